@@ -1,0 +1,121 @@
+"""Monte Carlo campaigns: batches of independent cells, each calibrated, its
+sniffer localized, then one full insertion cycle, run through the very same
+executor and strategy as the interactive cell. A scenario's `[[rows]]` each
+override the base scenario (Table 1's rows, or a sweep); every row's result
+is one object of `workcell run --json`."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from . import oracle
+from .cycle import insertion_cycle, setup
+from .executor import Executor
+from .model import GRIPPER, compile_model
+from .scenario import RowCfg, Scenario, row_scenario
+from .state import initial_state
+from .strategy import calibrate, run
+from .truth import draw
+
+CHUNK = 20_000  # trials per batch; fixed, so that a seed means the same draws at any size
+Progress = Callable[[int, int], None]
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+    """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s)."""
+    model = compile_model(sc)
+    truth = draw(model, rng, n)
+    st = initial_state(model, truth, rng)
+    ex = Executor(model, truth, st, rng)
+    informed = sc.strategy.kind == "informed"
+    if informed:
+        run(calibrate(ex))
+        setup(ex)
+    hole = np.arange(n) % model.n_holes
+    res = insertion_cycle(ex, hole)
+    out = {"inserted": res["outcome"]["inserted"], "insertion": res["outcome"]["radial_error"]}
+    out.update({f"t_{k}": v for k, v in res["cycle_s"].items()})
+    if informed:
+        cal = st.estimates["calibration"]
+        c_world = oracle.c_origin_world(truth, cal, *st.hidden["calibration"])
+        sm = model.sniffer_module
+        c_s = st.estimates["sniffer"]
+        peg = res["peg"]
+        hole_est = res["hole"]
+        t_s = oracle.at_c(truth, sm, c_world, truth.sniffer_offset)
+        t_g = oracle.at_c(truth, GRIPPER, c_world, st.grasp)
+        t_h = oracle.hole_at(truth, sm, hole, truth.sniffer_offset)
+        out["sniffer"] = np.hypot(c_s["x"] - t_s[:, 0], c_s["y"] - t_s[:, 1])
+        out["peg"] = np.hypot(peg["x"] - t_g[:, 0], peg["y"] - t_g[:, 1])
+        out["hole"] = np.linalg.norm(hole_est["centre"] - t_h, axis=-1)
+    return out
+
+
+def _stats_um(x: np.ndarray | None) -> dict | None:
+    if x is None:
+        return None
+    x = np.asarray(x) * 1e3
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return {"mean": round(float(x.mean()), 3), "p95": round(float(np.percentile(x, 95)), 3),
+            "max": round(float(x.max()), 3)}
+
+
+def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed: int,
+            progress: Progress | None = None, done_before: int = 0, grand_total: int | None = None) -> dict:
+    rsc = row_scenario(sc, row) if row is not None else sc
+    parts: list[dict] = []
+    done = 0
+    chunk_index = 0
+    while done < trials:
+        n = min(CHUNK, trials - done)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, row_index, chunk_index]))
+        parts.append(trial_batch(rsc, rng, n))
+        done += n
+        chunk_index += 1
+        if progress is not None:
+            progress(done_before + done, grand_total or trials)
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    k = int(cat["inserted"].sum())
+    lo, hi = wilson(k, trials)
+    chamfer = rsc.peg.chamfer_mm > 0 or rsc.hole.chamfer_mm > 0
+    return {
+        "label": row.label if row is not None else rsc.scenario.name,
+        "clearance_um": rsc.hole.clearance_um,
+        "chamfer": chamfer,
+        "attempted": trials,
+        "successful": k,
+        "success_rate": round(k / trials, 6),
+        "success_rate_ci95": [round(lo, 6), round(hi, 6)],
+        "paper": row.paper.model_dump() if (row is not None and row.paper is not None) else None,
+        "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
+        "cycle_s": {name: round(float(cat[f"t_{name}"].mean()), 4)
+                    for name in ("total", "sniffing", "localization", "transport", "wait")},
+    }
+
+
+def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
+                 progress: Progress | None = None) -> dict:
+    """The whole table: one result per row (or one row for a scenario without rows)."""
+    n = trials if trials is not None else sc.campaign.trials
+    s = seed if seed is not None else sc.campaign.seed
+    rows: list[RowCfg | None] = list(sc.rows) or [None]
+    out = []
+    for i, row in enumerate(rows):
+        out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows)))
+    return {"scenario": sc.scenario.name, "seed": s, "rows": out}

@@ -1,0 +1,142 @@
+"""One insertion cycle (twin-physics section 5, sequencing), batch-first.
+
+Informed strategy, sniffer on its own module (paper Fig. 1): the sniffer
+module sniffs the hole and parks while the gripper picks the peg and carries
+it through the cross-beam (localizing it without stopping) to a staging point;
+the gripper then inserts at C_g + (H_s - C_s). With the sniffer on the gripper
+(Fig. 3) the same steps run in series on one module. The baseline inserts at
+the nominal hole position with no sensing at all.
+
+The two modules' operations are generators interleaved by simulated clock, so
+the viewer and the pacer see them in time order; a campaign runs the very same
+code on a batch of thousands.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import motion
+from .errors import TwinError
+from .executor import Executor
+from .model import GRIPPER, SNIFFER
+from .state import TOOL_HELD
+from .strategy import home, insert, localize_sniffer, pass_beams, pass_z, pick, rise, run, sniff_hole
+
+WAIT = object()  # yielded by an operation that needs the other module to finish first
+
+
+def schedule(ex: Executor, procs: dict[int, object]) -> None:
+    """Run module -> generator pairs, always advancing the module that is
+    earliest on the simulated clock. A generator that yields WAIT resumes when
+    every other one has finished, at the later of the two clocks (the gap is
+    booked as `wait`)."""
+    live = dict(procs)
+    waiting: set[int] = set()
+    while live:
+        ready = [m for m in live if m not in waiting or len(live) == 1]
+        mod = min(ready, key=lambda m: float(ex.st.clock[0, m]))
+        if mod in waiting:  # the other one is done: catch up with its clock
+            waiting.discard(mod)
+            other = 1 - mod
+            gap = np.maximum(ex.st.clock[:, other] - ex.st.clock[:, mod], 0.0)
+            ex.st.clock[:, mod] += gap
+            ex.spent["wait"] += gap
+            ex.emit({"type": "wait", "t_s": float(ex.st.clock[0, mod] - gap[0]),
+                     "module": ("gripper", "sniffer")[mod], "duration_s": float(gap[0])})
+        try:
+            req = next(live[mod])
+        except StopIteration:
+            del live[mod]
+            continue
+        if req is WAIT:
+            waiting.add(mod)
+
+
+def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
+    sc, st, m = ex.sc, ex.st, ex.model
+    yield from pick(ex)
+    ex.move(GRIPPER, z=pass_z(ex, TOOL_HELD), cat="transport")
+    yield
+    stage = m.holes_nom[hole] - [0.0, sc.strategy.stage_before_hole_mm]
+    t_a = st.clock[:, GRIPPER].copy()
+    r_a = st.r[:, GRIPPER].copy()
+    peg = yield from pass_beams(ex, TOOL_HELD, "transport", then_xy=stage)
+    # what the pass cost: the route through the zone against going straight at full speed
+    r_s = r_a.copy()
+    r_s[:, :2] = stage
+    direct = motion.plan(r_a, r_s, sc.motion.xy_speed_mm_s, sc.motion.xy_accel_mm_s2).duration
+    overhead = np.maximum(st.clock[:, GRIPPER] - t_a - direct - sc.motion.settle_s, 0.0)
+    ex.spent["transport"] -= overhead
+    ex.spent["localization"] += overhead
+    shared["peg"] = peg
+    st.estimates["peg"] = peg
+    if not m.fig3:
+        yield WAIT  # the sniffer must have sniffed and parked
+    else:
+        shared["hole"] = yield from sniff_hole(ex, hole)
+    h, c_s = shared["hole"], st.estimates["sniffer"]
+    delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
+    target = np.stack([peg["x"], peg["y"]], axis=-1) + delta
+    ok = h["ok"] & peg["ok"]  # a trial whose sensing failed is not trusted: it goes to the drawing
+    target = np.where(ok[:, None], target, m.holes_nom[hole])
+    shared["target"] = target
+    out = yield from insert(ex, hole, target)
+    out["inserted"] = out["inserted"] & ok
+    shared["outcome"] = out
+    yield from home(ex, GRIPPER, "transport")
+
+
+def _sniffer_side(ex: Executor, hole: np.ndarray, shared: dict):
+    shared["hole"] = yield from sniff_hole(ex, hole)
+    yield from home(ex, SNIFFER, "sniffer_travel")
+
+
+def _baseline(ex: Executor, hole: np.ndarray, shared: dict):
+    yield from pick(ex)
+    yield from rise(ex, GRIPPER, "transport")
+    target = ex.model.holes_nom[hole].copy()  # the drawing's hole position, taken as reported
+    shared["target"] = target
+    shared["outcome"] = yield from insert(ex, hole, target)
+    yield from home(ex, GRIPPER, "transport")
+
+
+def setup(ex: Executor) -> None:
+    """Once per cell: the sniffer's localization (reused by every later cycle)."""
+    ex.sync()
+    run(localize_sniffer(ex))
+    if not ex.model.fig3:
+        run(home(ex, SNIFFER, "setup"))
+
+
+def insertion_cycle(ex: Executor, hole: np.ndarray) -> dict:
+    """One full cycle into `hole` (B,). Returns the shared results: estimates,
+    target, outcome, and the time split (s, (B,) each)."""
+    st = ex.st
+    kind = ex.sc.strategy.kind
+    if kind == "informed" and "sniffer" not in st.estimates:
+        setup(ex)
+    ex.sync()
+    for k in list(ex.spent):
+        ex.spent[k] = np.zeros(st.batch)
+    t0 = st.clock[:, GRIPPER].copy()
+    shared: dict = {}
+    if kind == "baseline":
+        schedule(ex, {GRIPPER: _baseline(ex, hole, shared)})
+    elif ex.model.fig3:
+        schedule(ex, {GRIPPER: _gripper_side(ex, hole, shared)})
+    else:
+        schedule(ex, {SNIFFER: _sniffer_side(ex, hole, shared), GRIPPER: _gripper_side(ex, hole, shared)})
+    total = st.clock[:, GRIPPER] - t0
+    sp = ex.spent
+    serial_sniff = sp["sniffing"] if ex.model.fig3 else 0.0  # on the gripper's own timeline
+    shared["cycle_s"] = {
+        "total": total,
+        "sniffing": sp["sniffing"].copy(),
+        "localization": sp["localization"].copy(),
+        "transport": total - sp["localization"] - sp["wait"] - serial_sniff,
+        "wait": sp["wait"].copy(),
+    }
+    if "outcome" not in shared:
+        raise TwinError("the cycle ended without an insertion")
+    return shared

@@ -1,0 +1,48 @@
+"""The twin's own exceptions. The twin never imports a web framework; the
+server maps these to HTTP problems in one handler."""
+
+from __future__ import annotations
+
+
+class TwinError(Exception):
+    """Root of every error the twin raises on purpose."""
+
+    #: short machine-readable kind, used by the server for the problem `type`
+    kind = "twin-error"
+
+
+class ScenarioError(TwinError, ValueError):
+    """A scenario file or override is invalid. The message names the key path."""
+
+    kind = "invalid-scenario"
+
+
+class UnknownName(TwinError, KeyError):
+    """A module, hole, beam or scenario name that does not exist; lists valid ones."""
+
+    kind = "not-found"
+
+    def __init__(self, what: str, name: object, valid: list[str] | tuple[str, ...]):
+        self.what, self.name, self.valid = what, name, list(valid)
+        super().__init__(f"unknown {what} {name!r}; valid: {', '.join(map(str, valid))}")
+
+    def __str__(self) -> str:  # KeyError quotes its message otherwise
+        return self.args[0]
+
+
+class InterlockError(TwinError):
+    """A motion or action refused before it started; nothing moved."""
+
+    kind = "interlock"
+
+
+class EstopEngaged(InterlockError):
+    """Motion refused, or stopped, because the emergency stop is engaged."""
+
+    kind = "estop"
+
+
+class StrategyError(TwinError):
+    """A sensing strategy could not complete (e.g. the spiral found no hole)."""
+
+    kind = "strategy-failed"

@@ -1,0 +1,415 @@
+"""The executor: the one imperative shell around the pure kernels. Every motion
+of every module, interactive or in a 100,000-trial campaign, goes through
+`Executor.move`, `move_until` or `spiral`: plan the profile, check the
+interlocks, compute sensor events in closed form, pace (interactive only),
+commit the new state, emit events (batch of one only)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import motion
+from .errors import EstopEngaged, StrategyError
+from .events import Interrupted, Pacer, Sink, mm, scalar
+from .hits import Latched, beam_state_at, first, latch, sniff_state_at
+from .interlocks import check_move
+from .model import BEAMS, MODULES, CellModel
+from .sensors import BeamHits, after_switch, beam_events, chord, sniff_events
+from .state import (TOOL_NAMES, TOOL_SNIFFER, CellState, level_sigmas, tool_offset, tool_radius_at,
+                    tool_section, tool_tip_z, tools_on)
+from .truth import CellTruth, true_xy
+
+ENTER, LEAVE = 0, 1  # sniffer event kinds (same axis as break, make)
+
+
+@dataclass
+class Moved:
+    """What one segment did: its profile, start time and the latched readings."""
+
+    seg: motion.Segment
+    t0: np.ndarray  # (B,) start time, s
+    beams: dict[int, Latched]  # tool -> readings over the three beams (G = 3)
+    sniff: Latched | None  # readings over the holes (G = H)
+
+
+@dataclass
+class _Sense:
+    beams: dict
+    sniff: tuple | None
+
+
+def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
+    """The truth of a subset of the batch."""
+    return replace(truth, **{k: v[idx] for k, v in truth.__dict__.items() if isinstance(v, np.ndarray)})
+
+
+class Executor:
+    def __init__(self, model: CellModel, truth: CellTruth, state: CellState, rng: np.random.Generator,
+                 sink: Sink | None = None, pacer: Pacer | None = None):
+        self.model, self.truth, self.st, self.rng = model, truth, state, rng
+        self.sink, self.pacer = sink, pacer
+        sc = model.scenario
+        self.sc = sc
+        self.lat = (sc.crossbeam.latency_min_us * 1e-6, sc.crossbeam.latency_max_us * 1e-6)
+        self.spent: dict[str, np.ndarray] = defaultdict(lambda: np.zeros(state.batch))
+        self.sig_beam, self.sig_sniff = level_sigmas(model)
+        if sink is not None and state.batch != 1:
+            raise ValueError("events are emitted for a batch of one only")
+
+    # ---- helpers -------------------------------------------------------
+    def emit(self, event: dict) -> None:
+        if self.sink is not None:
+            self.sink(event)
+
+    def now(self) -> np.ndarray:
+        return self.st.clock.max(axis=1)
+
+    def sync(self) -> None:
+        """Serial command: every module's clock jumps to the latest."""
+        self.st.clock[:] = self.now()[:, None]
+
+    def in_range(self, z_module: np.ndarray) -> np.ndarray:
+        sn = self.sc.sniffer
+        tip = z_module + self.model.sniffer_dz
+        return np.abs(tip - (self.sc.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
+
+    def dwell(self, module: int, dt: float, cat: str, what: str) -> None:
+        t0 = self.st.clock[:, module].copy()
+        self.st.clock[:, module] += dt
+        self.spent[cat] += dt
+        self.emit({"type": "dwell", "t_s": scalar(t0), "module": MODULES[module], "what": what,
+                   "duration_s": dt})
+        self._pace(self.st.clock[:, module])
+
+    def _latch(self, seg, s, valid) -> Latched:
+        return latch(seg, s, valid, self.lat, self.rng)
+
+    def _pace(self, t_end: np.ndarray) -> None:
+        if self.pacer is not None:
+            self.pacer.until(scalar(t_end))
+
+    # ---- sensing -------------------------------------------------------
+    def _sense(self, module: int, seg: motion.Segment, p1: np.ndarray) -> _Sense:
+        """Sensor events of a segment; p1 (B, 2) is the module axis's true end."""
+        m, st = self.model, self.st
+        p0 = st.p_true[:, module]
+        beams, sniff = {}, None
+        xy_move = np.any(seg.u[:, :2] != 0)
+        for tool in tools_on(m, module):
+            off = tool_offset(m, self.truth, st, tool)
+            tip0 = tool_tip_z(m, st, tool, seg.r0[:, 2])
+            tip1 = tool_tip_z(m, st, tool, seg.r1[:, 2])
+            if xy_move:
+                ch = chord(p0[:, None], p1[:, None], off, seg.r0[:, None, :2], seg.r1[:, None, :2])
+                rad = tool_radius_at(m, st, tool, m.beam_z - tip0)
+                h = beam_events(self.truth, module, off, ch, rad, st.blocked[:, tool], st.beam_noise[:, tool],
+                                m.beam_half_hyst, self.sig_beam, self.rng)
+                beams[tool] = (h, self._latch(seg, h.s[:, 0], h.valid[:, 0]))
+                if tool == TOOL_SNIFFER:
+                    ok = self.in_range(seg.r0[:, 2])
+                    hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff, st.sniff, st.sniff_noise, ok,
+                                      m.sniff_half_hyst, self.sig_sniff, self.rng)
+                    sniff = (hs, self._latch(seg, hs.s[:, 0], hs.valid[:, 0]))
+            else:
+                beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
+        return _Sense(beams, sniff)
+
+    def _z_beams(self, module, tool, seg, off, tip0, tip1):
+        """A vertical move: the tool's section at beam height changes with its tip
+        height (flat tip, 45 deg chamfer); the switch height is closed form."""
+        m, st = self.model, self.st
+        p = self.st.p_true[:, module] + self.st.eps[:, module] + off
+        th = self.truth.beam_angle
+        n = np.stack([-np.sin(th), np.cos(th)], axis=-1)
+        g = np.abs(np.sum(n * (p[:, None] - self.truth.beam_point), axis=-1))  # (B, 3)
+        # section radius at which it switches: break at |g| + hyst/2, make at |g| - hyst/2,
+        # each with the pending level noise (a make's level is drawn at the break)
+        fresh = self.rng.standard_normal(g.shape + (2,)) * self.sig_beam
+        pend = st.beam_noise[:, tool]
+        level = np.stack([g + m.beam_half_hyst - pend, g - m.beam_half_hyst - pend], axis=-1)
+        rad, cham = tool_section(m, st, tool)
+        rad, cham = rad[:, None, None], cham[:, None, None]
+        # height above the tip at which the section's radius reaches `level`
+        h_sw = np.where(level <= rad - cham, 0.0, level - (rad - cham))
+        reach = level < rad
+        h0 = (m.beam_z - tip0)[:, None]
+        h1 = (m.beam_z - tip1)[:, None]
+        blocked0 = st.blocked[:, tool]
+        down = h1 > h0  # the tip descends: the section at beam height grows
+        hb, hm = h_sw[..., 0], h_sw[..., 1]
+        vb = ~blocked0 & down & reach[..., 0] & (h0 < hb) & (h1 >= hb)
+        vm = blocked0 & ~down & ((h1 < hm) | ~reach[..., 1])
+        s = np.stack([hb - h0, np.clip(h0 - hm, 0, None)], axis=-1)
+        s = np.clip(s, 0, seg.length[:, None, None])
+        valid = np.stack([vb, vm], axis=-1)
+        # at most one switch in a vertical move
+        after = np.stack([after_switch(fresh[..., 0], pend, m.beam_half_hyst, entered=True),
+                          after_switch(fresh[..., 1], pend, m.beam_half_hyst, entered=False)], axis=-1)
+        end_noise = np.where(vm, after[..., 1], np.where(vb, after[..., 0], pend))
+        hits = BeamHits(s[:, None], valid[:, None], ((blocked0 | vb) & ~vm)[:, None], end_noise[:, None],
+                        after[:, None])
+        return hits, self._latch(seg, s, valid)
+
+    # ---- committing ----------------------------------------------------
+    def _finish(self, module: int, seg: motion.Segment, sense: _Sense, p1: np.ndarray, cat: str,
+                s_cut: np.ndarray | None = None, settle: bool = True) -> Moved:
+        st = self.st
+        t0 = st.clock[:, module].copy()
+        full = s_cut is None
+        s_cut = seg.length.copy() if full else s_cut
+        if self.sink is not None:
+            self.emit({"type": "motion", "t_s": scalar(t0), "module": MODULES[module],
+                       "from_mm": mm(seg.r0), "to_mm": mm(motion.point_at_s(seg, s_cut)),
+                       "duration_s": scalar(motion.t_at(seg, s_cut)), "v0_mm_s": scalar(seg.v0),
+                       "vmax_mm_s": scalar(seg.vp), "accel_mm_s2": scalar(seg.a), "category": cat})
+        interrupted = None
+        if self.pacer is not None:
+            try:
+                self.pacer.until(scalar(t0 + motion.t_at(seg, s_cut)))
+            except Interrupted as stop:
+                interrupted = stop
+                s_cut = motion.s_at(seg, np.array([stop.t_s]) - t0)
+                s_cut = np.minimum(s_cut, seg.length)
+        stopped = bool(np.all(s_cut >= seg.length - 1e-12)) and float(np.max(seg.v1)) == 0.0
+        dur = motion.t_at(seg, s_cut)
+        st.r[:, module] = motion.point_at_s(seg, s_cut)
+        cut = s_cut < seg.length
+        if np.any(cut):  # stopped short: the true position where it stopped
+            p1 = np.where(cut[:, None], true_xy(self.truth, module, st.r[:, module, :2]), p1)
+        st.p_true[:, module] = p1
+        extra = self.sc.motion.settle_s if (settle and (stopped or interrupted)) else 0.0
+        st.clock[:, module] = t0 + dur + extra
+        self.spent[cat] += dur + extra
+        if stopped or interrupted:
+            st.eps[:, module] = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
+        else:
+            st.eps[:, module] = 0.0
+        beams = {}
+        other = np.zeros((st.batch, 3), dtype=bool)
+        for t in range(2):
+            if t not in sense.beams:
+                other |= st.blocked[:, t]
+        for tool, (h, lat) in sense.beams.items():
+            v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
+                h, st.blocked[:, tool], st.beam_noise[:, tool], s_cut)
+            seen = v & ~other[..., None]  # another tool already holds the beam broken
+            beams[tool] = replace(lat, valid=seen, t=lat.t + t0[:, None, None],
+                                  t_latch=lat.t_latch + t0[:, None, None])
+        sniff = None
+        if sense.sniff is not None:
+            h, lat = sense.sniff
+            v, st.sniff, st.sniff_noise = sniff_state_at(h, st.sniff, st.sniff_noise, s_cut)
+            sniff = replace(lat, valid=v, t=lat.t + t0[:, None, None], t_latch=lat.t_latch + t0[:, None, None])
+        elif any(t == TOOL_SNIFFER for t in tools_on(self.model, module)):
+            self._static_sniff(module)
+        if self.sink is not None:
+            self._emit_switches(module, beams, sniff)
+        if interrupted is not None:
+            self.emit({"type": "estop_stop", "t_s": interrupted.t_s, "module": MODULES[module],
+                       "at_mm": mm(st.r[:, module])})
+            raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {interrupted.t_s:.3f} s")
+        return Moved(seg, t0, beams, sniff)
+
+    def _static_sniff(self, module: int) -> None:
+        """After a vertical move: what the spot reads where it now stands (out of
+        its standoff range it reads nothing, taken as SURFACE)."""
+        st, m = self.st, self.model
+        ok = self.in_range(st.r[:, module, 2])
+        p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
+        d = np.linalg.norm(p[:, None] - self.truth.holes, axis=-1)
+        inside0 = st.sniff[:, None] == np.arange(m.n_holes)[None]
+        level = m.hole_r_eff + np.where(inside0, m.sniff_half_hyst, -m.sniff_half_hyst) + st.sniff_noise
+        now_in = ok[:, None] & np.where(inside0, d < level, d <= level)
+        hole = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
+        fresh = self.rng.standard_normal(now_in.shape) * self.sig_sniff
+        st.sniff_noise = np.where(now_in & ~inside0, after_switch(fresh, st.sniff_noise, m.sniff_half_hyst, True),
+                                  np.where(inside0 & ~now_in,
+                                           after_switch(fresh, st.sniff_noise, m.sniff_half_hyst, False),
+                                           st.sniff_noise))
+        st.sniff = hole
+
+    def _emit_switches(self, module, beams, sniff) -> None:
+        evs = []
+        for tool, lat in beams.items():
+            for j in range(3):
+                for k in range(2):
+                    if lat.valid[0, j, k]:
+                        evs.append((lat.t[0, j, k], {"sensor": f"beam:{BEAMS[j]}",
+                                                     "state": ("broken", "made")[k], "tool": TOOL_NAMES[tool]},
+                                    lat, j, k))
+        if sniff is not None:
+            for j in range(sniff.valid.shape[1]):
+                for k in range(2):
+                    if sniff.valid[0, j, k]:
+                        evs.append((sniff.t[0, j, k], {"sensor": "sniffer", "state": ("hole", "surface")[k],
+                                                       "hole": j, "tool": "sniffer"}, sniff, j, k))
+        for t, info, lat, j, k in sorted(evs, key=lambda e: e[0]):
+            self.emit({"type": "switch", "t_s": float(t), "module": MODULES[module], **info,
+                       "latched_t_s": float(lat.t_latch[0, j, k]), "latched_mm": mm(lat.r_latch[0, j, k])})
+
+    # ---- the motions ---------------------------------------------------
+    def move(self, module: int, xy=None, z=None, speed: float | None = None, v0=0.0, v1=0.0,
+             cat: str = "transport", skip: frozenset[str] = frozenset(), settle: bool = True) -> Moved:
+        """A straight move of one module in xy or in z (never both at once)."""
+        if (xy is None) == (z is None):
+            raise ValueError("a move is either xy or z")
+        mo = self.sc.motion
+        r0 = self.st.r[:, module].copy()
+        r1 = r0.copy()
+        if xy is not None:
+            r1[:, :2] = xy
+            vmax, a = speed or mo.xy_speed_mm_s, mo.xy_accel_mm_s2
+        else:
+            r1[:, 2] = z
+            vmax, a = speed or mo.z_speed_mm_s, mo.z_accel_mm_s2
+        p1 = true_xy(self.truth, module, r1[:, :2]) if xy is not None else self.st.p_true[:, module]
+        check_move(self.model, self.truth, self.st, module, r0, r1, p1, skip)
+        seg = motion.plan(r0, r1, vmax, a, v0, v1)
+        return self._finish(module, seg, self._sense(module, seg, p1), p1, cat, settle=settle)
+
+    def move_until(self, module: int, direction, max_len: float, speed: float, kind: int,
+                   cat: str) -> tuple[np.ndarray, np.ndarray]:
+        """Move in xy along `direction` at `speed` until the sniffer reports a switch
+        of `kind` (ENTER or LEAVE); the controller then stops at the acceleration
+        limit. Returns (found (B,), the latched reported xy of that switch (B, 2))."""
+        mo = self.sc.motion
+        r0 = self.st.r[:, module].copy()
+        u = np.broadcast_to(np.asarray(direction, dtype=float), (self.st.batch, 2))
+        r1 = r0.copy()
+        r1[:, :2] = r0[:, :2] + u * max_len
+        p1 = true_xy(self.truth, module, r1[:, :2])
+        check_move(self.model, self.truth, self.st, module, r0, r1, p1)
+        seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
+        sense = self._sense(module, seg, p1)
+        _, lat = sense.sniff
+        found, idx = first(lat, kind)
+        rows = np.arange(self.st.batch)
+        t_stop = np.where(found, lat.t_latch[rows, idx, kind], seg.duration)
+        s_stop = np.minimum(motion.s_at(seg, t_stop), seg.length)
+        reading = lat.r_latch[rows, idx, kind]
+        v = motion.speed_at_s(seg, s_stop)
+        self._finish(module, seg, sense, p1, cat, s_cut=s_stop, settle=False)
+        # braking from the latched instant, at the acceleration limit
+        here = self.st.r[:, module].copy()
+        d = v**2 / (2 * mo.xy_accel_mm_s2)
+        end = here.copy()
+        end[:, :2] += seg.u[:, :2] * d[:, None]
+        self._brake(module, here, end, v, cat)
+        return found, reading
+
+    def _brake(self, module: int, here: np.ndarray, end: np.ndarray, v: np.ndarray, cat: str) -> None:
+        """Stop from speed v along here -> end at the acceleration limit."""
+        a = self.sc.motion.xy_accel_mm_s2
+        brake = motion.plan(here, end, np.maximum(v, 1e-9), a, v, 0.0)
+        p1 = true_xy(self.truth, module, end[:, :2])
+        self._finish(module, brake, self._sense(module, brake, p1), p1, cat)
+
+    def spiral(self, module: int, centre: np.ndarray, cat: str) -> np.ndarray:
+        """Archimedean spiral search from `centre` (B, 2) at search speed until the
+        sniffer reads HOLE; stops there. Returns found (B,)."""
+        sg, mo = self.sc.strategy, self.sc.motion
+        st = self.st
+        found = st.sniff >= 0
+        verts = spiral_vertices(sg.spiral_pitch_mm, sg.spiral_max_radius_mm, sg.spiral_step_mm)
+        for corner in ([1, 1], [1, -1], [-1, 1], [-1, -1]):  # the search box must be clear
+            r1 = st.r[:, module].copy()
+            r1[:, :2] = centre + np.asarray(corner) * sg.spiral_max_radius_mm
+            check_move(self.model, self.truth, st, module, st.r[:, module], r1,
+                       true_xy(self.truth, module, r1[:, :2]))
+        todo = np.flatnonzero(~found)
+        if todo.size == 0:
+            return found
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(verts, axis=0), axis=1))])
+        total = cum[-1]
+        n_seg = len(verts) - 1
+        hit_sigma = np.full(st.batch, np.nan)
+        hole_hit = np.full(st.batch, -1)
+        off_all = tool_offset(self.model, self.truth, st, TOOL_SNIFFER)
+        chunk = 16
+        for k0 in range(0, n_seg, chunk):
+            if todo.size == 0:
+                break
+            k1 = min(k0 + chunk, n_seg)
+            tr = take(self.truth, todo)
+            c = centre[todo][:, None, :]
+            rv = c + verts[k0:k1 + 1][None]  # (A, K + 1, 2) reported vertices
+            pv = true_xy(tr, module, rv)
+            ch = chord(pv[:, :-1], pv[:, 1:], off_all[todo], rv[:, :-1], rv[:, 1:])
+            h = sniff_events(tr, module, off_all[todo], ch, self.model.hole_r_eff,
+                             np.full(todo.size, -1), st.sniff_noise[todo], np.ones(todo.size, bool),
+                             self.model.sniff_half_hyst, self.sig_sniff, self.rng)
+            enter = h.valid[..., 0]  # (A, K, H)
+            s_enter = np.where(enter, h.s[..., 0], np.inf).min(axis=2)  # (A, K)
+            any_k = np.isfinite(s_enter)
+            got = any_k.any(axis=1)
+            kk = np.argmax(any_k, axis=1)
+            rows = np.arange(todo.size)
+            sel = todo[got]
+            hit_sigma[sel] = cum[k0 + kk[got]] + s_enter[rows[got], kk[got]]
+            hh = np.argmin(np.where(enter, h.s[..., 0], np.inf)[rows[got], kk[got]], axis=1)
+            hole_hit[sel] = hh
+            st.sniff_noise[sel, hh] = h.after[rows[got], kk[got], hh, 0]
+            todo = todo[~got]
+        hit = np.isfinite(hit_sigma)
+        # time along the polyline: one trapezoid over its arc length
+        b = st.batch
+        prof = motion.plan(np.zeros((b, 3)), np.tile([total, 0.0, 0.0], (b, 1)), mo.search_speed_mm_s,
+                           mo.xy_accel_mm_s2)
+        t_sw = motion.t_at(prof, np.where(hit, hit_sigma, total))
+        t_latch = np.where(hit, t_sw + self.rng.uniform(*self.lat, b), prof.duration)
+        sig_latch = np.minimum(motion.s_at(prof, t_latch), total)
+        t0 = st.clock[:, module].copy()
+        seg_i = np.clip(np.searchsorted(cum, sig_latch, side="right") - 1, 0, n_seg - 1)
+        frac = (sig_latch - cum[seg_i]) / np.maximum(cum[seg_i + 1] - cum[seg_i], 1e-12)
+        pos = centre + verts[seg_i] + (verts[seg_i + 1] - verts[seg_i]) * frac[:, None]
+        if self.sink is not None:
+            self._emit_spiral(module, centre, verts, cum, prof, t0, sig_latch, hit, t_sw, t_latch, hole_hit, pos)
+        st.r[:, module, :2] = np.where(hit[:, None], pos, st.r[:, module, :2])
+        st.r[:, module, :2] = np.where(~hit[:, None] & ~found[:, None], centre + verts[-1], st.r[:, module, :2])
+        st.p_true[:, module] = true_xy(self.truth, module, st.r[:, module, :2])
+        dt = np.where(found, 0.0, t_latch)
+        st.clock[:, module] = t0 + dt
+        self.spent[cat] += dt
+        st.sniff = np.where(hit, hole_hit, st.sniff)
+        self._pace(st.clock[:, module])
+        # brake along the chord the spot was on
+        here = st.r[:, module].copy()
+        v = np.where(hit, motion.speed_at_s(prof, sig_latch), 0.0)
+        dirn = verts[seg_i + 1] - verts[seg_i]
+        dirn = dirn / np.maximum(np.linalg.norm(dirn, axis=1, keepdims=True), 1e-12)
+        end = here.copy()
+        end[:, :2] += dirn * (v**2 / (2 * mo.xy_accel_mm_s2))[:, None]
+        self._brake(module, here, end, v, cat)
+        if self.st.batch == 1 and not (found | hit)[0]:
+            raise StrategyError(f"spiral search found no hole within {sg.spiral_max_radius_mm} mm "
+                                f"of the guess {mm(centre)}")
+        return found | (hit & (st.sniff >= 0))
+
+    def _emit_spiral(self, module, centre, verts, cum, prof, t0, sig_latch, hit, t_sw, t_latch, hole, pos):
+        last = int(np.searchsorted(cum, sig_latch[0], side="right"))
+        z = float(self.st.r[0, module, 2])
+        pts = [list(centre[0] + v) + [z] for v in verts[:last]] + [list(pos[0]) + [z]]
+        self.emit({"type": "path", "t_s": float(t0[0]), "module": MODULES[module], "what": "spiral",
+                   "points_mm": [mm(p) for p in pts],
+                   "times_s": [float(t0[0] + motion.t_at(prof, np.array([c]))[0]) for c in cum[:last]]
+                   + [float(t0[0] + t_latch[0])]})
+        if hit[0]:
+            self.emit({"type": "switch", "t_s": float(t0[0] + t_sw[0]), "module": MODULES[module],
+                       "sensor": "sniffer", "state": "hole", "hole": int(hole[0]), "tool": "sniffer",
+                       "latched_t_s": float(t0[0] + t_latch[0]), "latched_mm": mm(pos[0])})
+
+
+def spiral_vertices(pitch: float, r_max: float, step: float) -> np.ndarray:
+    """Vertices (N, 2) of an Archimedean spiral r = pitch * theta / 2pi, about
+    `step` apart along the curve, out to r_max."""
+    # arc length from the centre ~ pitch theta^2 / 4pi (exact enough for spacing)
+    s_max = np.pi * r_max**2 / pitch + r_max
+    s = np.arange(0.0, s_max + step, step)
+    theta = np.sqrt(4 * np.pi * s / pitch)
+    r = pitch * theta / (2 * np.pi)
+    keep = r <= r_max + 1e-9
+    v = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)[keep]
+    return v

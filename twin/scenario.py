@@ -1,0 +1,311 @@
+"""Scenario files: TOML validated by pydantic, with `--set` overrides.
+
+Every parameter of `twin-physics.md` is a field here, with that document's
+default. Units are in the field names (mm, um, s, deg, ppm, ...). A scenario
+compiles into a frozen `twin.model.CellModel`; nothing here is physics.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import ScenarioError
+
+Pos2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Real = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class PlatenCfg(Strict):
+    size_x_mm: Pos = 800.0
+    size_y_mm: Pos = 1300.0
+    rotation_mrad: NonNeg = Field(1.0, description="platen grid rotation, uniform +- this")
+    scale_ppm: NonNeg = Field(30.0, description="platen scale error, uniform +- this")
+    field_amplitude_um: NonNeg = Field(15.0, description="smooth platen error amplitude per axis")
+    field_min_wavelength_mm: Pos = 500.0
+    field_terms: Annotated[int, Field(ge=0, le=8)] = 3
+
+
+class ModuleCfg(Strict):
+    home_mm: Pos2
+    home_z_mm: NonNeg = 80.0
+
+
+class ModulesCfg(Strict):
+    footprint_mm: Pos = 120.0
+    margin_mm: NonNeg = 5.0
+    start_offset_mm: NonNeg = Field(5.0, description="unknown start offset, uniform +- per axis")
+    tooth_amplitude_um: NonNeg = 2.0
+    tooth_pitch_mm: Pos = 1.016
+    scale_ppm: NonNeg = 2.0
+    repeatability_um: NonNeg = Field(2.0, description="sigma per axis at each settled stop")
+    pass_jitter_um: NonNeg = Field(1.0, description="sigma per axis at each latched reading in motion")
+    z_min_mm: Real = 0.0
+    z_max_mm: Pos = 100.0
+    safe_z_mm: Pos = 80.0
+    gripper: ModuleCfg = ModuleCfg(home_mm=[400.0, 230.0])
+    sniffer: ModuleCfg = ModuleCfg(home_mm=[650.0, 1050.0])
+
+
+class MotionCfg(Strict):
+    xy_speed_mm_s: Pos = 300.0
+    xy_accel_mm_s2: Pos = 2000.0
+    z_speed_mm_s: Pos = 50.0
+    z_accel_mm_s2: Pos = 500.0
+    settle_s: NonNeg = 0.1
+    gripper_s: NonNeg = Field(0.3, description="gripper open or close")
+    pass_speed_mm_s: Pos = 100.0
+    sniff_speed_mm_s: Pos = 10.0
+    search_speed_mm_s: Pos = Field(10.0, description="spiral search speed (paper: not given)")
+
+
+class BeamCfg(Strict):
+    angle_deg: Annotated[float, Field(gt=-80, lt=80)]
+    through_mm: Pos2
+
+
+class CrossbeamCfg(Strict):
+    height_mm: Pos = 30.0
+    aperture_center_x_mm: Real = 400.0
+    aperture_half_width_mm: Pos = 15.0
+    head_clear_z_mm: Pos = 45.0
+    keepout_y_mm: Annotated[list[float], Field(min_length=2, max_length=2)] = [610.0, 700.0]
+    keepout_half_x_mm: Pos = 70.0
+    m: BeamCfg = BeamCfg(angle_deg=0.0, through_mm=[400.0, 650.0])
+    n: BeamCfg = BeamCfg(angle_deg=40.0, through_mm=[400.0, 662.0])
+    p: BeamCfg = BeamCfg(angle_deg=-35.0, through_mm=[400.0, 662.0])
+    install_angle_deg: NonNeg = Field(1.0, description="true angle off nominal, uniform +-")
+    install_offset_mm: NonNeg = Field(0.5, description="true line off nominal, uniform +-")
+    hysteresis_um: NonNeg = 3.0
+    edge_noise_um: NonNeg = 1.5
+    latency_min_us: NonNeg = 20.0
+    latency_max_us: NonNeg = 50.0
+
+    @model_validator(mode="after")
+    def _check(self) -> CrossbeamCfg:
+        if self.latency_max_us < self.latency_min_us:
+            raise ValueError("latency_max_us must be >= latency_min_us")
+        if abs(self.n.angle_deg - self.p.angle_deg) < 10:
+            raise ValueError("beams n and p must differ in angle by at least 10 deg")
+        if self.keepout_y_mm[1] <= self.keepout_y_mm[0]:
+            raise ValueError("keepout_y_mm must be [low, high]")
+        return self
+
+
+class SnifferCfg(Strict):
+    mount: Literal["module", "gripper"] = Field(
+        "module", description="'module': own module (paper Fig. 1); 'gripper': on the gripper (Fig. 3)")
+    tip_diameter_mm: Pos = 3.0
+    tip_offset_mm: NonNeg = Field(1.0, description="unknown tip offset, uniform +- per axis")
+    gripper_offset_mm: Pos2 = Field([40.0, 0.0], description="Fig. 3: nominal tip offset from gripper axis")
+    gripper_drop_mm: NonNeg = Field(20.0, description="Fig. 3: sniffer tip below the gripper's tool height")
+    standoff_mm: Pos = 2.0
+    standoff_tol_mm: NonNeg = 1.0
+    hysteresis_um: NonNeg = 4.0
+    edge_noise_um: NonNeg = 2.0
+    spot_mm: Pos = 0.2
+
+
+class BinCfg(Strict):
+    pick_mm: Pos2 = [400.0, 150.0]
+    tray_top_mm: NonNeg = 10.0
+    pick_tip_z_mm: NonNeg = Field(5.0, description="peg tip height when standing in the tray")
+    displacement_mm: NonNeg = 10.0
+    pegs: Annotated[int, Field(ge=1, le=10000)] = 50
+
+
+class FixtureCfg(Strict):
+    holes_mm: Annotated[list[Pos2], Field(min_length=1, max_length=16)] = [
+        [370.0, 1050.0], [400.0, 1050.0], [430.0, 1050.0]]
+    plate_top_mm: Pos = 10.0
+    plate_half_size_mm: Pos2 = [80.0, 40.0]
+    displacement_mm: NonNeg = 10.0
+
+
+class PegCfg(Strict):
+    diameter_mm: Pos = 6.35
+    length_mm: Pos = 25.0
+    chamfer_mm: NonNeg = 0.0
+    grasp_offset_mm: NonNeg = Field(0.3, description="peg axis in gripper: uniform within this radius")
+
+
+class HoleCfg(Strict):
+    clearance_um: Annotated[float, Field(gt=0, le=5000, allow_inf_nan=False)] = 25.0
+    depth_mm: Pos = 10.0
+    chamfer_mm: NonNeg = 0.0
+
+
+class InsertionCfg(Strict):
+    force_n: NonNeg = 5.0
+    stiffness_n_mm: Pos = 100.0
+    depth_mm: Pos = Field(8.0, description="how deep the peg tip goes on success")
+
+
+class CalibrationCfg(Strict):
+    pin_diameter_mm: Pos = 4.0
+    points_per_beam: Annotated[int, Field(ge=2, le=50)] = 4
+    span_mm: Pos = Field(10.0, description="crossings spread over this length of x in the aperture")
+
+
+class StrategyCfg(Strict):
+    kind: Literal["informed", "baseline"] = "informed"
+    pass_above_tip_mm: Pos = Field(2.0, description="beams cut the tool this far above its tip")
+    pass_approach_mm: Pos = Field(30.0, description="constant-speed zone starts this far before beam M")
+    spiral_pitch_mm: Pos = 2.0
+    spiral_max_radius_mm: Pos = 15.0
+    spiral_step_mm: Pos = Field(0.5, description="spiral polyline chord length")
+    edge_search_mm: Pos = Field(20.0, description="longest move while looking for a hole edge")
+    stage_before_hole_mm: Pos = Field(200.0, description="gripper waits this far before the hole in y")
+    latency_compensation: bool = False
+
+
+class CampaignCfg(Strict):
+    trials: Annotated[int, Field(ge=1, le=10_000_000)] = 100
+    seed: Annotated[int, Field(ge=0)] = 1993
+
+
+class PaperFigure(Strict):
+    attempted: Annotated[int, Field(ge=0)]
+    successful: Annotated[int, Field(ge=0)]
+
+
+class RowCfg(Strict):
+    label: str
+    set: dict[str, Any] = Field(default_factory=dict, description="dotted path -> value overrides")
+    paper: PaperFigure | None = None
+
+
+class ScenarioMeta(Strict):
+    name: str = "unnamed"
+    description: str = ""
+
+
+class Scenario(Strict):
+    scenario: ScenarioMeta = ScenarioMeta()
+    platen: PlatenCfg = PlatenCfg()
+    modules: ModulesCfg = ModulesCfg()
+    motion: MotionCfg = MotionCfg()
+    crossbeam: CrossbeamCfg = CrossbeamCfg()
+    sniffer: SnifferCfg = SnifferCfg()
+    bin: BinCfg = BinCfg()
+    fixture: FixtureCfg = FixtureCfg()
+    peg: PegCfg = PegCfg()
+    hole: HoleCfg = HoleCfg()
+    insertion: InsertionCfg = InsertionCfg()
+    calibration: CalibrationCfg = CalibrationCfg()
+    strategy: StrategyCfg = StrategyCfg()
+    campaign: CampaignCfg = CampaignCfg()
+    rows: list[RowCfg] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _geometry(self) -> Scenario:
+        sx, sy = self.platen.size_x_mm, self.platen.size_y_mm
+        for i, (x, y) in enumerate(self.fixture.holes_mm):
+            if not (0 <= x <= sx and 0 <= y <= sy):
+                raise ValueError(f"fixture.holes_mm[{i}] = [{x}, {y}] is off the {sx} x {sy} mm platen")
+        x, y = self.bin.pick_mm
+        if not (0 <= x <= sx and 0 <= y <= sy):
+            raise ValueError(f"bin.pick_mm = [{x}, {y}] is off the platen")
+        if not self.modules.z_min_mm < self.modules.safe_z_mm <= self.modules.z_max_mm:
+            raise ValueError("modules.safe_z_mm must lie in (z_min_mm, z_max_mm]")
+        if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
+            raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
+        labels = [r.label for r in self.rows]
+        if len(set(labels)) != len(labels):
+            raise ValueError("rows: labels must be unique")
+        return self
+
+
+def _format_error(err: ValidationError, prefix: str = "") -> str:
+    lines = []
+    for e in err.errors():
+        path = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        lines.append(f"{prefix}{path}: {msg}")
+    return "; ".join(lines)
+
+
+def parse_value(text: str) -> Any:
+    """Read a `--set` value as a TOML value; a bare word is a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        if re.fullmatch(r"[A-Za-z_][\w\-]*", text):
+            return text
+        raise ScenarioError(f"cannot read {text!r} as a TOML value") from None
+
+
+def apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Return a copy of raw scenario data with dotted-path overrides applied.
+
+    Each path must name a field of the schema; an unknown one is an error that
+    names it and lists the keys valid at that level."""
+    out = copy.deepcopy(data)
+    for path, value in overrides.items():
+        parts = path.split(".")
+        model: type[BaseModel] = Scenario
+        node = out
+        for depth, key in enumerate(parts):
+            fields = model.model_fields
+            if key not in fields:
+                where = ".".join(parts[:depth]) or "top level"
+                raise ScenarioError(
+                    f"unknown parameter {path!r}: no {key!r} at {where}; valid: {', '.join(fields)}")
+            if depth == len(parts) - 1:
+                node[key] = value
+                break
+            ann = fields[key].annotation
+            if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+                raise ScenarioError(f"unknown parameter {path!r}: {'.'.join(parts[:depth + 1])} is a value")
+            model = ann
+            node = node.setdefault(key, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"parameter {'.'.join(parts[:depth + 1])} is not a table")
+    return out
+
+
+def validate(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as err:
+        raise ScenarioError(f"{source}: {_format_error(err)}") from None
+
+
+def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load and validate a scenario file, applying `--set` style overrides."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"no scenario file {str(p)!r}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{p}: not valid TOML: {err}") from None
+    return validate(apply_overrides(data, overrides or {}), source=str(p))
+
+
+def row_scenario(base: Scenario, row: RowCfg) -> Scenario:
+    """The scenario one table row runs: the base with the row's overrides."""
+    data = base.model_dump(exclude={"rows"})
+    return validate(apply_overrides(data, row.set), source=f"rows[{row.label}]")
+
+
+def json_schema() -> str:
+    return json.dumps(Scenario.model_json_schema(), indent=2)
+
+
+DEG = math.pi / 180.0

@@ -1,0 +1,240 @@
+"""Sensor switching events computed from geometry, never by time stepping.
+
+For each straight xy segment the true tool path is the reported line mapped
+through `truth.true_xy`. On the chord between the true end points the distance
+to a beam line is linear in the path coordinate s and the distance to a hole
+axis is the root of a quadratic, so each switching point has a closed form;
+a few Newton steps on the exact (tooth- and field-bent) path then take it to
+well below 0.001 um. Hysteresis sets the switching level, edge noise and the
+module's pass jitter perturb it, and the trapezoidal profile maps s to time.
+
+Shapes: B trials, K segments per trial (K = 1 for an ordinary move), E events.
+Distances in mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .truth import CellTruth, platen_rows, true_xy
+
+NEWTON_STEPS = 3  # the bend's slope is ~0.012: 2 um -> 0.03 -> 3e-4 -> 4e-6 um
+
+
+@dataclass(frozen=True)
+class Chord:
+    """A batch of straight xy segments and their true tool paths."""
+
+    r0: np.ndarray  # (B, K, 2) reported start
+    u: np.ndarray  # (B, K, 2) reported unit direction
+    length: np.ndarray  # (B, K) reported length
+    p0: np.ndarray  # (B, K, 2) true tool position at s = 0
+    w: np.ndarray  # (B, K, 2) true tool displacement per reported mm along the chord
+
+
+def chord(p0: np.ndarray, p1: np.ndarray, offset: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> Chord:
+    """Chords for segments r0 -> r1 (B, K, 2) reported xy whose module axis is
+    truly at p0 -> p1 (B, K, 2); the tool sits at `offset` (B, 2) from the axis."""
+    d = r1 - r0
+    length = np.linalg.norm(d, axis=-1)
+    safe = np.where(length > 0, length, 1.0)[..., None]
+    off = offset[:, None, :]
+    return Chord(r0, d / safe, length, p0 + off, (p1 - p0) / safe)
+
+
+def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
+    """Switching-level noise: the sensor's edge noise and the module's jitter
+    projected on the switching normal (an isotropic Gaussian projects to one of
+    the same sigma), added in quadrature into `sigma`."""
+    return rng.standard_normal(shape) * sigma
+
+
+def after_switch(fresh: np.ndarray, used: np.ndarray, half_hyst: float, entered: bool) -> np.ndarray:
+    """Noise of the next (opposite) switching level, drawn at a switch whose level
+    carried noise `used`. A comparator never switches back before the signal has
+    retreated by at least half its hysteresis from where it switched, so the
+    fresh draw is clamped to keep the two levels that far apart (without this a
+    sensor would chatter whenever the noise exceeds the hysteresis)."""
+    return np.maximum(fresh, used - half_hyst) if entered else np.minimum(fresh, used + half_hyst)
+
+
+@dataclass(frozen=True)
+class BeamHits:
+    """Events of one tool against the three beams over (B, K) segments.
+    Axis -1 of s/valid is (break, make)."""
+
+    s: np.ndarray  # (B, K, 3, 2) path coordinate of each switch, mm
+    valid: np.ndarray  # (B, K, 3, 2) bool
+    blocked_end: np.ndarray  # (B, K, 3) bool, tool blocks the beam at the segment's end
+    noise_end: np.ndarray  # (B, K, 3) pending level noise after each segment
+    after: np.ndarray  # (B, K, 3, 2) the pending noise each switch leaves behind
+
+
+def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, rad: np.ndarray,
+                blocked0: np.ndarray, noise0: np.ndarray, half_hyst: float, sigma: float,
+                rng: np.random.Generator) -> BeamHits:
+    """Break/make events of a cylinder of radius `rad` (B,) at beam height
+    (rad <= 0: the tool does not reach the beams) moving along chords `ch`.
+    `blocked0` (B, 3) is the tool's blocking state at the start of segment 0 and
+    `noise0` (B, 3) the noise of the level at which it next switches (drawn at
+    the previous switch, so a sensor at rest never chatters); with K > 1 the
+    segments are consecutive. A straight pass has at most a break then a make."""
+    b, k = ch.length.shape
+    theta = truth.beam_angle  # (B, 3)
+    n = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)[:, None]  # (B, 1, 3, 2)
+    q = truth.beam_point[:, None]  # (B, 1, 3, 2)
+    g0 = np.sum(n * (ch.p0[:, :, None, :] - q), axis=-1)  # (B, K, 3)
+    gs = np.sum(n * ch.w[:, :, None, :], axis=-1)
+    reach = (rad > 0)[:, None]
+    fresh = _level_noise(rng, (b, k, 3, 2), sigma)
+    rad3 = rad[:, None]
+    out_s = np.zeros((b, k, 3, 2))
+    out_v = np.zeros((b, k, 3, 2), dtype=bool)
+    target = np.zeros((b, k, 3, 2))
+    after = np.zeros((b, k, 3, 2))
+    ends = np.empty((b, k, 3), dtype=bool)
+    noise_end = np.empty((b, k, 3))
+    state, pend = blocked0.copy(), noise0.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for j in range(k):  # consecutive segments carry state and pending noise along
+            g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
+            lb = rad3 - half_hyst + pend  # |g| at which a made beam breaks
+            s_b = np.where(np.abs(g) <= lb, 0.0, np.where(g * v < 0, (np.sign(g) * lb - g) / v, np.inf))
+            vb = reach & ~state & (s_b >= 0) & (s_b <= L)
+            # the make level: pending if broken at the start, drawn at the break otherwise
+            n_b = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
+            n_m_used = np.where(vb, n_b, pend)
+            lm = rad3 + half_hyst + n_m_used
+            s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
+            s_m = np.where(state & (np.abs(g) >= lm), 0.0, s_m)
+            vm = reach & (state | vb) & (s_m >= np.where(vb, s_b, 0.0)) & (s_m <= L)
+            lifted = ~reach & state  # tool lifted out of the beam plane
+            vm |= lifted
+            s_m = np.where(lifted, 0.0, s_m)
+            out_s[:, j, :, 0], out_s[:, j, :, 1] = s_b, s_m
+            out_v[:, j, :, 0], out_v[:, j, :, 1] = vb, vm
+            target[:, j, :, 0], target[:, j, :, 1] = np.sign(g) * lb, np.sign(v) * lm
+            n_m = after_switch(fresh[:, j, :, 1], n_m_used, half_hyst, entered=False)
+            after[:, j, :, 0], after[:, j, :, 1] = n_b, n_m
+            pend = np.where(vm, n_m, np.where(vb, n_b, pend))
+            state = (state | vb) & ~vm
+            ends[:, j], noise_end[:, j] = state, pend
+    s = np.where(out_v, out_s, 0.0)
+    refine = out_v & (s > 0)
+    if refine.any():
+        s = _refine_beam(truth, module, offset, ch, n, q, gs, s, target, refine)
+    return BeamHits(s, out_v, ends, noise_end, after)
+
+
+def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
+    """Newton on the exact path, only at the switches that happened: g_true(s)
+    equals the level crossed; the chord's slope is the derivative (the bend is
+    a few um over a mm, so each step gains about two digits)."""
+    ib, ik, ig, ie = np.nonzero(mask)
+    rows = ib
+    sub = platen_rows(truth, rows)
+    sv = s[ib, ik, ig, ie]
+    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
+    nn, qq = n[ib, 0, ig], q[ib, 0, ig]
+    tgt = target[ib, ik, ig, ie]
+    slope = gs[ib, ik, ig]
+    slope = np.where(np.abs(slope) > 1e-12, slope, 1.0)
+    off = offset[ib]
+    for _ in range(NEWTON_STEPS):
+        p = true_xy(sub, module, r0 + u * sv[:, None]) + off
+        g = np.sum(nn * (p - qq), axis=-1)
+        sv = np.clip(sv - (g - tgt) / slope, 0.0, L)
+    out = s.copy()
+    out[ib, ik, ig, ie] = sv
+    return out
+
+
+@dataclass(frozen=True)
+class SniffHits:
+    """Sniffer events over (B, K) segments; axis -1 is (enter, leave); axis -2 the hole."""
+
+    s: np.ndarray  # (B, K, H, 2)
+    valid: np.ndarray  # (B, K, H, 2)
+    hole_end: np.ndarray  # (B, K) hole index the spot is in at each segment's end, -1 surface
+    noise_end: np.ndarray  # (B, K, H) pending level noise per hole after each segment
+    after: np.ndarray  # (B, K, H, 2) the pending noise each switch leaves behind
+
+
+def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
+                 hole0: np.ndarray, noise0: np.ndarray, in_range: np.ndarray, half_hyst: float,
+                 sigma: float, rng: np.random.Generator) -> SniffHits:
+    """HOLE/SURFACE events of the reflective sniffer's spot along chords `ch`.
+    `hole0` (B,) is the hole the spot is in at the start (-1 surface), `noise0`
+    (B, H) the pending level noise per hole, `in_range` (B,) whether the sniffer
+    is at its standoff (else it reads nothing). Per hole and straight segment
+    there is at most an enter then a leave."""
+    b, k = ch.length.shape
+    holes = truth.holes[:, None]  # (B, 1, H, 2)
+    h = holes.shape[2]
+    d = ch.p0[:, :, None, :] - holes  # (B, K, H, 2)
+    w = ch.w[:, :, None, :]
+    A = np.sum(w * w, axis=-1)
+    beta = np.sum(w * d, axis=-1)
+    C = np.sum(d * d, axis=-1)
+    fresh = _level_noise(rng, (b, k, h, 2), sigma)
+    idx = np.arange(h)
+    out_s = np.zeros((b, k, h, 2))
+    out_v = np.zeros((b, k, h, 2), dtype=bool)
+    rho = np.zeros((b, k, h, 2))
+    after = np.zeros((b, k, h, 2))
+    ends = np.empty((b, k), dtype=int)
+    noise_end = np.empty((b, k, h))
+    state, pend = np.where(in_range, hole0, -1), noise0.copy()
+    ok = in_range[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(k):
+            a_, be, c_, L = A[:, j], beta[:, j], C[:, j], ch.length[:, j, None]
+            inside = state[:, None] == idx[None]  # (B, H)
+            r_in = r_eff - half_hyst + pend
+            disc = be**2 - a_ * (c_ - r_in**2)
+            s_in = np.where(c_ <= r_in**2, 0.0,
+                            np.where(disc > 0, (-be - np.sqrt(np.maximum(disc, 0))) / a_, np.inf))
+            ve = ok & ~inside & (s_in >= 0) & (s_in <= L)
+            n_e = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
+            n_l_used = np.where(ve, n_e, pend)
+            r_out = r_eff + half_hyst + n_l_used
+            disc = be**2 - a_ * (c_ - r_out**2)
+            s_out = np.where(disc > 0, (-be + np.sqrt(np.maximum(disc, 0))) / a_, np.inf)
+            s_out = np.where(inside & (c_ >= r_out**2), 0.0, s_out)
+            vl = ok & (inside | ve) & (s_out >= np.where(ve, s_in, 0.0)) & (s_out <= L)
+            out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
+            out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl
+            rho[:, j, :, 0], rho[:, j, :, 1] = r_in, r_out
+            n_l = after_switch(fresh[:, j, :, 1], n_l_used, half_hyst, entered=False)
+            after[:, j, :, 0], after[:, j, :, 1] = n_e, n_l
+            pend = np.where(vl, n_l, np.where(ve, n_e, pend))
+            now_in = (inside | ve) & ~vl
+            state = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
+            ends[:, j], noise_end[:, j] = state, pend
+    s = np.where(out_v, out_s, 0.0)
+    refine = out_v & (s > 0)
+    if refine.any():
+        s = _refine_sniff(truth, module, offset, ch, holes, s, rho, refine)
+    return SniffHits(s, out_v, ends, noise_end, after)
+
+
+def _refine_sniff(truth, module, offset, ch, holes, s, rho, mask):
+    """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
+    ib, ik, ih, ie = np.nonzero(mask)
+    sub = platen_rows(truth, ib)
+    sv = s[ib, ik, ih, ie]
+    r0, u, L, w = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], ch.w[ib, ik]
+    c = holes[ib, 0, ih]
+    rr = rho[ib, ik, ih, ie]
+    off = offset[ib]
+    for _ in range(NEWTON_STEPS):
+        dv = true_xy(sub, module, r0 + u * sv[:, None]) + off - c
+        dist = np.linalg.norm(dv, axis=-1)
+        fp = np.sum(w * dv, axis=-1) / np.maximum(dist, 1e-12)
+        ok = np.abs(fp) > 1e-6
+        sv = np.clip(sv - np.where(ok, (dist - rr) / np.where(ok, fp, 1.0), 0.0), 0.0, L)
+    out = s.copy()
+    out[ib, ik, ih, ie] = sv
+    return out

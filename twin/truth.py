@@ -1,0 +1,135 @@
+"""The hidden ground truth of a batch of cells, and the map from a module's
+reported position to where its axis truly is (twin-physics section 2):
+
+    p_true = G((1 + s_i) r + b_i) + tooth_i(r) + eps
+    G(q)   = R(phi_G) (1 + s_G) q + field(q)
+
+The strategy never reads this module; the oracle and the sensors do.
+All arrays have the batch axis first; positions are mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .model import UM, CellModel
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class CellTruth:
+    phi: np.ndarray  # (B,) platen rotation, rad
+    scale: np.ndarray  # (B,) platen scale error (dimensionless)
+    field_amp: np.ndarray  # (B, 2, T) mm, per axis and term
+    field_k: np.ndarray  # (B, 2, T, 2) 1/mm wave vectors
+    field_phase: np.ndarray  # (B, 2, T)
+    b: np.ndarray  # (B, 2, 2) module start offsets [module, axis], mm
+    mod_scale: np.ndarray  # (B, 2, 2) per-module scale error
+    tooth_phase: np.ndarray  # (B, 2, 2)
+    tooth_amp: float  # mm
+    tooth_pitch: float  # mm
+    sniffer_offset: np.ndarray  # (B, 2) true tip offset from its module axis, mm
+    beam_angle: np.ndarray  # (B, 3) rad, true
+    beam_point: np.ndarray  # (B, 3, 2) mm, a true point on each beam line
+    holes: np.ndarray  # (B, H, 2) true hole centres, mm
+    bin_pick: np.ndarray  # (B, 2) true pick point, mm
+
+    @property
+    def batch(self) -> int:
+        return self.phi.shape[0]
+
+
+def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
+    """Draw n independent cells (each with its own displaced fixture and bin)."""
+    sc = model.scenario
+    pl, mo, cb = sc.platen, sc.modules, sc.crossbeam
+    u = rng.uniform
+    T = pl.field_terms
+    lam = u(pl.field_min_wavelength_mm, 3 * pl.field_min_wavelength_mm, (n, 2, T))
+    ang = u(0, TWO_PI, (n, 2, T))
+    k = (TWO_PI / lam)[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    amp = np.full((n, 2, T), pl.field_amplitude_um * UM / np.sqrt(max(T, 1)))
+    nominal_off = np.asarray(sc.sniffer.gripper_offset_mm) if model.fig3 else np.zeros(2)
+    ang_err = u(-1, 1, (n, 3)) * cb.install_angle_deg * np.pi / 180
+    beam_angle = model.beam_angle_nom[None] + ang_err
+    normal = np.stack([-np.sin(beam_angle), np.cos(beam_angle)], axis=-1)
+    beam_point = model.beam_point_nom[None] + normal * (u(-1, 1, (n, 3)) * cb.install_offset_mm)[..., None]
+    return CellTruth(
+        phi=u(-1, 1, n) * pl.rotation_mrad * 1e-3,
+        scale=u(-1, 1, n) * pl.scale_ppm * 1e-6,
+        field_amp=amp,
+        field_k=k,
+        field_phase=u(0, TWO_PI, (n, 2, T)),
+        b=u(-1, 1, (n, 2, 2)) * mo.start_offset_mm,
+        mod_scale=u(-1, 1, (n, 2, 2)) * mo.scale_ppm * 1e-6,
+        tooth_phase=u(0, TWO_PI, (n, 2, 2)),
+        tooth_amp=mo.tooth_amplitude_um * UM,
+        tooth_pitch=mo.tooth_pitch_mm,
+        sniffer_offset=nominal_off + u(-1, 1, (n, 2)) * sc.sniffer.tip_offset_mm,
+        beam_angle=beam_angle,
+        beam_point=beam_point,
+        # the fixture is one rigid plate: every hole moves with it
+        holes=model.holes_nom[None] + (u(-1, 1, (n, 2)) * sc.fixture.displacement_mm)[:, None],
+        bin_pick=model.bin_pick_nom[None] + u(-1, 1, (n, 2)) * sc.bin.displacement_mm,
+    )
+
+
+PLATEN_FIELDS = ("phi", "scale", "field_amp", "field_k", "field_phase", "b", "mod_scale", "tooth_phase")
+
+
+def platen_rows(truth: CellTruth, rows: np.ndarray) -> CellTruth:
+    """A truth whose batch is `rows` of this one, for the platen map only (the
+    other fields are left as they are: do not read them)."""
+    return replace(truth, **{k: getattr(truth, k)[rows] for k in PLATEN_FIELDS})
+
+
+def _expand(x: np.ndarray, extra: int) -> np.ndarray:
+    """Insert `extra` singleton axes after the batch axis."""
+    return x.reshape(x.shape[:1] + (1,) * extra + x.shape[1:])
+
+
+def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
+    """True work-surface position of module `module`'s axis when it reports r.
+
+    r is (B, ..., 2) (extra axes between batch and xy are allowed); settled
+    repeatability `eps` is not included (the caller adds it at a stop)."""
+    extra = r.ndim - 2
+    e = lambda x: _expand(x, extra)  # noqa: E731
+    ms = e(truth.mod_scale[:, module])  # (B, .., 2)
+    b = e(truth.b[:, module])
+    qx = (1.0 + ms[..., 0]) * r[..., 0] + b[..., 0]
+    qy = (1.0 + ms[..., 1]) * r[..., 1] + b[..., 1]
+    g = 1.0 + truth.scale
+    gc, gs = e(g * np.cos(truth.phi)), e(g * np.sin(truth.phi))
+    px = gc * qx - gs * qy
+    py = gs * qx + gc * qy
+    # smooth platen field, per axis: sum_t A sin(k . q + phase)
+    amp, k, ph = truth.field_amp, truth.field_k, truth.field_phase
+    for t in range(amp.shape[2]):
+        px = px + e(amp[:, 0, t]) * np.sin(e(k[:, 0, t, 0]) * qx + e(k[:, 0, t, 1]) * qy + e(ph[:, 0, t]))
+        py = py + e(amp[:, 1, t]) * np.sin(e(k[:, 1, t, 0]) * qx + e(k[:, 1, t, 1]) * qy + e(ph[:, 1, t]))
+    # the module's own microstepping error on its own reported coordinate
+    tp = e(truth.tooth_phase[:, module])
+    w = TWO_PI / truth.tooth_pitch
+    px = px + truth.tooth_amp * np.sin(w * r[..., 0] + tp[..., 0])
+    py = py + truth.tooth_amp * np.sin(w * r[..., 1] + tp[..., 1])
+    return np.stack([px, py], axis=-1)
+
+
+def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """The oracle's inverse: the reported position at which module `module`'s
+    tool (at `offset` from its axis) is truly at p. Newton on true_xy, (B, 2)."""
+    r = p - offset - truth.b[:, module]
+    for _ in range(8):
+        h = 1e-3
+        f = true_xy(truth, module, r) + offset - p
+        jx = (true_xy(truth, module, r + [h, 0]) - true_xy(truth, module, r - [h, 0])) / (2 * h)
+        jy = (true_xy(truth, module, r + [0, h]) - true_xy(truth, module, r - [0, h])) / (2 * h)
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
+        dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
+        r = r - np.stack([dx, dy], axis=-1)
+    return r
