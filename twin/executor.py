@@ -163,8 +163,9 @@ class Executor:
         if self.sink is not None:
             self.emit({"type": "motion", "t_s": scalar(t0), "module": MODULES[module],
                        "from_mm": mm(seg.r0), "to_mm": mm(motion.point_at_s(seg, s_cut)),
-                       "duration_s": scalar(motion.t_at(seg, s_cut)), "v0_mm_s": scalar(seg.v0),
-                       "vmax_mm_s": scalar(seg.vp), "accel_mm_s2": scalar(seg.a), "category": cat})
+                       "planned_to_mm": mm(seg.r1), "duration_s": scalar(motion.t_at(seg, s_cut)),
+                       "v0_mm_s": scalar(seg.v0), "v1_mm_s": scalar(seg.v1), "vmax_mm_s": scalar(seg.vp),
+                       "accel_mm_s2": scalar(seg.a), "category": cat})
         interrupted = None
         if self.pacer is not None:
             try:

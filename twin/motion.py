@@ -148,3 +148,13 @@ def truncate(seg: Segment, s_end: np.ndarray) -> Segment:
                    seg.a_up, seg.a_dn,
                    np.minimum(seg.s1, s_end), np.minimum(seg.s2, s_end),
                    np.minimum(seg.t1, t_end), np.minimum(seg.t2, t_end), t_end)
+
+
+def position_at_event(event: dict, t_s: float) -> np.ndarray:
+    """Reported position (3,) at simulated time t_s during a `motion` event of
+    the event stream (before it: its start; after it: where it ended). The
+    viewer and playback use this, so they animate exactly the planned profile."""
+    seg = plan(np.array([event["from_mm"]]), np.array([event["planned_to_mm"]]), event["vmax_mm_s"],
+               event["accel_mm_s2"], event["v0_mm_s"], event["v1_mm_s"])
+    t = min(max(t_s - event["t_s"], 0.0), event["duration_s"])
+    return point_at_t(seg, np.array([t]))[0]

@@ -1,0 +1,327 @@
+"""The interactive cell: a batch of one, driven command by command.
+
+It runs the same executor and strategy code as a campaign; it adds a sink
+(every event, as the viewer, recorder and API see it) and an optional pacer
+(real-time display, e-stop). Every report shows each estimate beside the
+hidden truth and the error in um.
+
+    cell = Cell.from_file("scenarios/paper-1993.toml", seed=7)
+    cell.calibrate()
+    print(cell.insert(hole=1)["outcome"])
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import oracle
+from .cycle import insertion_cycle, setup
+from .errors import EstopEngaged, InterlockError, UnknownName
+from .events import Event, Pacer, Sink
+from .executor import Executor
+from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
+from .scenario import Scenario, load
+from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
+from .strategy import calibrate, home, localize_sniffer, pass_beams, pick, rise, run, sniff_hole
+from .truth import draw
+
+DEG = 180.0 / np.pi
+
+
+def _xy(v) -> dict[str, float]:
+    v = np.ravel(v)
+    return {"x_mm": round(float(v[0]), 6), "y_mm": round(float(v[1]), 6)}
+
+
+def beside(estimate, truth) -> dict[str, Any]:
+    """An xy estimate (mm) beside its truth, with the error in um."""
+    e, t = np.ravel(estimate), np.ravel(truth)
+    d = (e - t) * 1e3
+    return {"estimate": _xy(e), "truth": _xy(t),
+            "error_um": {"x": round(float(d[0]), 4), "y": round(float(d[1]), 4),
+                         "radial": round(float(np.hypot(*d)), 4)}}
+
+
+def _scalar_beside(estimate, truth) -> dict[str, float]:
+    e, t = float(np.ravel(estimate)[0]), float(np.ravel(truth)[0])
+    return {"estimate_mm": round(e, 6), "truth_mm": round(t, 6), "error_um": round((e - t) * 1e3, 4)}
+
+
+class Cell:
+    def __init__(self, scenario: Scenario, seed: int = 0, sink: Sink | None = None, pacer: Pacer | None = None):
+        self._listeners: list[Sink] = [sink] if sink else []
+        self.pacer = pacer
+        self.last: dict[str, Any] = {}
+        self.reset(scenario, seed)
+
+    @classmethod
+    def from_file(cls, path: str | Path, seed: int = 0, **kw) -> Cell:
+        return cls(load(path), seed, **kw)
+
+    # ---- lifecycle ---------------------------------------------------------
+    def subscribe(self, sink: Sink) -> None:
+        self._listeners.append(sink)
+
+    def _emit(self, event: Event) -> None:
+        for s in self._listeners:
+            s(event)
+
+    def reset(self, scenario: Scenario | None = None, seed: int | None = None) -> dict:
+        """A fresh cell: new hidden truth from `seed`, modules at home, nothing known."""
+        self.scenario = scenario or self.scenario
+        self.seed = self.seed if seed is None else int(seed)
+        self.model = compile_model(self.scenario)
+        self.rng = np.random.default_rng(self.seed)
+        self.truth = draw(self.model, self.rng, 1)
+        self.state = initial_state(self.model, self.truth, self.rng)
+        self.ex = Executor(self.model, self.truth, self.state, self.rng, sink=self._emit, pacer=self.pacer)
+        self.last = {}
+        self._emit({"type": "reset", "t_s": 0.0, "scenario": self.scenario.scenario.name, "seed": self.seed})
+        return self.snapshot()
+
+    @property
+    def t_s(self) -> float:
+        return float(self.ex.now()[0])
+
+    # ---- names -------------------------------------------------------------
+    def module_index(self, name: str) -> int:
+        if name not in MODULES:
+            raise UnknownName("module", name, MODULES)
+        return MODULES.index(name)
+
+    def hole_index(self, hole: int) -> int:
+        if not isinstance(hole, (int, np.integer)) or not 0 <= hole < self.model.n_holes:
+            raise UnknownName("hole", hole, [str(i) for i in range(self.model.n_holes)])
+        return int(hole)
+
+    # ---- commands ----------------------------------------------------------
+    def jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
+        """Move one module by `delta_mm` (dx, dy, dz) or to `target_mm` (x, y, z; None
+        keeps an axis). A move in both xy and z rises first, or descends last."""
+        m = self.module_index(module)
+        here = self.state.r[0, m].copy()
+        if (delta_mm is None) == (target_mm is None):
+            raise ValueError("give exactly one of delta_mm or target_mm")
+        if delta_mm is not None:
+            goal = here + np.asarray(delta_mm, dtype=float)
+        else:
+            goal = np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
+        if speed_mm_s is not None and not speed_mm_s > 0:
+            raise ValueError("speed_mm_s must be positive")
+        xy_change = np.any(np.abs(goal[:2] - here[:2]) > 1e-12)
+        z_change = abs(goal[2] - here[2]) > 1e-12
+        self.ex.sync()
+        if z_change and goal[2] > here[2]:
+            self.ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
+            z_change = False
+        if xy_change:
+            self.ex.move(m, xy=goal[None, :2], speed=self._speed(speed_mm_s, "xy"), cat="jog")
+        if z_change:
+            self.ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
+        return self.module_pose(m)
+
+    def _speed(self, v: float | None, axis: str) -> float | None:
+        if v is None:
+            return None
+        mo = self.scenario.motion
+        cap = mo.xy_speed_mm_s if axis == "xy" else mo.z_speed_mm_s
+        if v > cap:
+            raise ValueError(f"speed_mm_s {v} exceeds the {axis} limit {cap} mm/s")
+        return v
+
+    def calibrate(self, module: str = "gripper", points_per_beam: int | None = None) -> dict:
+        m = self.module_index(module)
+        if points_per_beam is not None and not 2 <= points_per_beam <= 50:
+            raise ValueError("points_per_beam must be in [2, 50]")
+        self.ex.sync()
+        run(calibrate(self.ex, m, points_per_beam))
+        self.state.estimates.pop("sniffer", None)  # a new C frame: earlier localizations are void
+        self.state.estimates.pop("peg", None)
+        self.last.pop("sniffer", None)
+        self.last.pop("peg", None)
+        self.last["calibration"] = self.calibration_report()
+        self._emit({"type": "estimate", "t_s": self.t_s, "what": "calibration", **self.last["calibration"]})
+        return self.last["calibration"]
+
+    def calibration_report(self) -> dict | None:
+        cal = self.state.estimates.get("calibration")
+        if cal is None:
+            return None
+        mod, off = self.state.hidden["calibration"]
+        err = oracle.calibration_errors(self.truth, cal, mod, off)
+        beams = {}
+        for j, name in enumerate(BEAMS):
+            beams[name] = {
+                "angle_deg": round(float(cal.angle[0, j] * DEG), 6),
+                "true_angle_deg": round(float(self.truth.beam_angle[0, j] * DEG), 6),
+                "nominal_angle_deg": round(float(self.model.beam_angle_nom[j] * DEG), 6),
+                "angle_error_mrad": round(float(err["angle_rad"][0, j] * 1e3), 5),
+                "offset_error_um": round(float(err["offset_mm"][0, j] * 1e3), 4),
+                "residual_rms_um": round(float(cal.residual_rms[0, j] * 1e3), 4),
+            }
+        return {"module": MODULES[mod], "beams": beams, "c_origin_mm": _xy(cal.crossing[0])}
+
+    def _c_world(self):
+        cal = self.state.estimates["calibration"]
+        return oracle.c_origin_world(self.truth, cal, *self.state.hidden["calibration"])
+
+    def localize_sniffer(self) -> dict:
+        self._need_calibration()
+        self.ex.sync()
+        est = run(localize_sniffer(self.ex))
+        if not self.model.fig3:
+            run(home(self.ex, SNIFFER, "setup"))
+        return self._report_sniffer(est)
+
+    def _report_sniffer(self, est) -> dict:
+        sm = self.model.sniffer_module
+        truth = oracle.at_c(self.truth, sm, self._c_world(), self.truth.sniffer_offset)
+        rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.sniffer_radius)}
+        self.last["sniffer"] = rep
+        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        return rep
+
+    def pick(self) -> dict:
+        self.ex.sync()
+        run(pick(self.ex))
+        run(rise(self.ex, GRIPPER, "transport"))
+        return self.module_pose(GRIPPER)
+
+    def localize_peg(self) -> dict:
+        """Pass the held peg (picking one first if the gripper is empty) through the beams."""
+        self._need_calibration()
+        self.ex.sync()
+        if self.state.held[0] == HELD_NONE:
+            run(pick(self.ex))
+        if self.state.held[0] != HELD_PEG:
+            raise InterlockError("localize peg: the gripper holds no peg")
+        est = run(pass_beams(self.ex, TOOL_HELD, "localization"))
+        run(rise(self.ex, GRIPPER, "transport"))
+        self.state.estimates["peg"] = est
+        return self._report_peg(est)
+
+    def _report_peg(self, est) -> dict:
+        truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
+        rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.peg_radius)}
+        self.last["peg"] = rep
+        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        return rep
+
+    def localize_hole(self, hole: int, guess_mm=None) -> dict:
+        h = self.hole_index(hole)
+        self.ex.sync()
+        guess = None if guess_mm is None else np.asarray(guess_mm, dtype=float)[None, :2]
+        est = run(sniff_hole(self.ex, np.array([h]), guess))
+        if not self.model.fig3:
+            run(home(self.ex, SNIFFER, "sniffer_travel"))
+        return self._report_hole(h, est)
+
+    def _report_hole(self, h: int, est) -> dict:
+        sm = self.model.sniffer_module
+        truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
+        rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.hole_r_eff),
+               "edges_mm": [_xy(p) for p in est["edges"][0]]}
+        self.state.estimates.setdefault("holes", {})[h] = est
+        self.last[f"hole:{h}"] = rep
+        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        return rep
+
+    def insert(self, hole: int) -> dict:
+        """The paper's whole cycle into `hole`: sniffer localized first if needed,
+        hole sniffed, peg picked and localized in passing, dead-reckoning insertion."""
+        h = self.hole_index(hole)
+        kind = self.scenario.strategy.kind
+        if kind == "informed":
+            self._need_calibration()
+        if self.state.filled[0, h]:
+            raise InterlockError(f"insert: hole {h} is already filled")
+        if self.state.held[0] != HELD_NONE:
+            raise InterlockError("insert: the gripper already holds a part; put it back first")
+        if self.state.pegs_left[0] <= 0:
+            raise InterlockError("insert: the parts bin is empty")
+        self.ex.sync()
+        if kind == "informed" and "sniffer" not in self.state.estimates:
+            setup(self.ex)
+            self._report_sniffer(self.state.estimates["sniffer"])
+        res = insertion_cycle(self.ex, np.array([h]))
+        out = res["outcome"]
+        ideal = oracle.hole_at(self.truth, GRIPPER, np.array([h]), self.state.grasp)
+        rep: dict[str, Any] = {
+            "hole": h,
+            "strategy": kind,
+            "outcome": {"inserted": bool(out["inserted"][0]),
+                        "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
+                        "margin_um": round(self.model.insert_margin * 1e3, 4),
+                        "clearance_um": self.scenario.hole.clearance_um},
+            "target": beside(res["target"][0], ideal),
+            "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
+        }
+        if kind == "informed":
+            rep["hole_estimate"] = self._report_hole(h, res["hole"])
+            rep["peg_estimate"] = self._report_peg(res["peg"])
+            rep["sniffer_estimate"] = self.last.get("sniffer")
+        self.last["insertion"] = rep
+        self._emit({"type": "insertion_result", "t_s": self.t_s, **rep})
+        return rep
+
+    def put_back(self) -> dict:
+        """Return whatever the gripper holds to the parts bin."""
+        if self.state.held[0] == HELD_NONE:
+            raise InterlockError("put back: the gripper holds nothing")
+        self.ex.sync()
+        run(rise(self.ex, GRIPPER, "transport"))
+        self.ex.move(GRIPPER, xy=self.truth.bin_pick, cat="transport")
+        self.ex.dwell(GRIPPER, self.scenario.motion.gripper_s, "transport", "release into bin")
+        if self.state.held[0] == HELD_PEG:
+            self.state.pegs_left += 1
+        self.state.held[:] = HELD_NONE
+        return self.module_pose(GRIPPER)
+
+    def _need_calibration(self) -> None:
+        if "calibration" not in self.state.estimates:
+            raise InterlockError("the beams are not calibrated: run a beam calibration first")
+
+    # ---- state ---------------------------------------------------------------
+    def module_pose(self, m: int) -> dict:
+        st = self.state
+        r = st.r[0, m]
+        p = st.p_true[0, m] + st.eps[0, m]
+        return {"module": MODULES[m], "reported_mm": {"x": float(r[0]), "y": float(r[1]), "z": float(r[2])},
+                "true_mm": {"x": float(p[0]), "y": float(p[1]), "z": float(r[2])}, "t_s": self.t_s}
+
+    def snapshot(self) -> dict:
+        """The whole state, for the API and the console."""
+        st, tr, m = self.state, self.truth, self.model
+        blocked = st.blocked[0].any(axis=0)
+        sniff_mod = m.sniffer_module
+        in_range = bool(self.ex.in_range(st.r[:, sniff_mod, 2])[0])
+        reading = "out_of_range" if not in_range else ("hole" if st.sniff[0] >= 0 else "surface")
+        modules = {MODULES[i]: self.module_pose(i) for i in (GRIPPER, SNIFFER)}
+        modules["gripper"]["holding"] = HELD_NAMES[int(st.held[0])]
+        tip = st.p_true[0, sniff_mod] + st.eps[0, sniff_mod] + tr.sniffer_offset[0]
+        modules["sniffer"]["tip_true_mm"] = _xy(tip)
+        modules["sniffer"]["mount"] = self.scenario.sniffer.mount
+        return {
+            "scenario": self.scenario.scenario.name, "seed": self.seed, "t_s": self.t_s,
+            "modules": modules,
+            "beams": {name: {"broken": bool(blocked[j]),
+                             "true_angle_deg": round(float(tr.beam_angle[0, j] * DEG), 6),
+                             "true_point_mm": _xy(tr.beam_point[0, j])} for j, name in enumerate(BEAMS)},
+            "sniffer_reading": reading,
+            "calibration": self.calibration_report(),
+            "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.held[0])],
+                      "bin_pick_true_mm": _xy(tr.bin_pick[0])},
+            "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom[i]), "true_mm": _xy(tr.holes[0, i]),
+                       "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius, 6)}
+                      for i in range(m.n_holes)],
+            "estimates": self.last,
+        }
+
+
+__all__ = ["Cell", "EstopEngaged", "InterlockError"]
