@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from . import oracle
+from .batch import trials_of_cells
 from .cycle import insertion_cycle, setup
 from .executor import Executor
 from .model import GRIPPER, compile_model
@@ -38,13 +39,18 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
     """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s)."""
     model = compile_model(sc)
-    truth = draw(model, rng, n)
+    per_cell = sc.campaign.trials_per_cell
+    cells = -(-n // per_cell)
+    truth = draw(model, rng, cells)
     st = initial_state(model, truth, rng)
     ex = Executor(model, truth, st, rng)
     informed = sc.strategy.kind == "informed"
-    if informed:
+    if informed:  # once per cell: calibrate the beams, localize the sniffer
         run(calibrate(ex))
         setup(ex)
+    if per_cell > 1 or cells != n:
+        truth, st = trials_of_cells(model, truth, st, per_cell, n, rng)
+        ex = Executor(model, truth, st, rng)
     hole = np.arange(n) % model.n_holes
     res = insertion_cycle(ex, hole)
     out = {"inserted": res["outcome"]["inserted"], "insertion": res["outcome"]["radial_error"]}

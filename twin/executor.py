@@ -17,7 +17,7 @@ from .events import Interrupted, Pacer, Sink, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
-from .sensors import BeamHits, after_switch, beam_events, chord, sniff_events
+from .sensors import BeamHits, after_switch, beam_events, chord, first_entry, sniff_events
 from .state import (TOOL_NAMES, TOOL_SNIFFER, CellState, level_sigmas, tool_offset, tool_radius_at,
                     tool_section, tool_tip_z, tools_on)
 from .truth import CellTruth, true_xy
@@ -39,6 +39,11 @@ class Moved:
 class _Sense:
     beams: dict
     sniff: tuple | None
+
+
+def _NO_READING(b: int, g: int) -> Latched:
+    z = np.zeros((b, g, 2))
+    return Latched(z, np.zeros((b, g, 2), dtype=bool), z, z, np.zeros((b, g, 2, 2)))
 
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
@@ -105,17 +110,32 @@ class Executor:
             if xy_move:
                 ch = chord(p0[:, None], p1[:, None], off, seg.r0[:, None, :2], seg.r1[:, None, :2])
                 rad = tool_radius_at(m, st, tool, m.beam_z - tip0)
-                h = beam_events(self.truth, module, off, ch, rad, st.blocked[:, tool], st.beam_noise[:, tool],
-                                m.beam_half_hyst, self.sig_beam, self.rng)
-                beams[tool] = (h, self._latch(seg, h.s[:, 0], h.valid[:, 0]))
+                near = (rad > 0) & self._near_beams(ch, rad)
+                if np.any(near) or np.any(st.blocked[:, tool]):
+                    h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
+                                    st.beam_noise[:, tool], m.beam_half_hyst, self.sig_beam, self.rng)
+                    beams[tool] = (h, self._latch(seg, h.s[:, 0], h.valid[:, 0]))
                 if tool == TOOL_SNIFFER:
                     ok = self.in_range(seg.r0[:, 2])
-                    hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff, st.sniff, st.sniff_noise, ok,
-                                      m.sniff_half_hyst, self.sig_sniff, self.rng)
-                    sniff = (hs, self._latch(seg, hs.s[:, 0], hs.valid[:, 0]))
+                    if np.any(ok):
+                        hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff, st.sniff, st.sniff_noise,
+                                          ok, m.sniff_half_hyst, self.sig_sniff, self.rng)
+                        sniff = (hs, self._latch(seg, hs.s[:, 0], hs.valid[:, 0]))
             else:
                 beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
         return _Sense(beams, sniff)
+
+    def _near_beams(self, ch, rad: np.ndarray) -> np.ndarray:
+        """Whether a chord's swept box (widened by the tool radius) reaches the
+        beams' span between their heads: beams are only light between emitter
+        and receiver, so nowhere else can a tool break one."""
+        cb = self.sc.crossbeam
+        a, b = ch.p0[:, 0], ch.p0[:, 0] + ch.w[:, 0] * ch.length[:, 0, None]
+        lo = np.minimum(a, b) - rad[:, None]
+        hi = np.maximum(a, b) + rad[:, None]
+        cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
+        ylo, yhi = cb.keepout_y_mm
+        return (hi[:, 0] > cx - hx) & (lo[:, 0] < cx + hx) & (hi[:, 1] > ylo) & (lo[:, 1] < yhi)
 
     def _z_beams(self, module, tool, seg, off, tip0, tip1):
         """A vertical move: the tool's section at beam height changes with its tip
@@ -188,11 +208,12 @@ class Executor:
             st.eps[:, module] = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
         else:
             st.eps[:, module] = 0.0
-        beams = {}
+        mine = tools_on(self.model, module)
         other = np.zeros((st.batch, 3), dtype=bool)
         for t in range(2):
-            if t not in sense.beams:
+            if t not in mine:
                 other |= st.blocked[:, t]
+        beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
         for tool, (h, lat) in sense.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
                 h, st.blocked[:, tool], st.beam_noise[:, tool], s_cut)
@@ -326,34 +347,7 @@ class Executor:
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(verts, axis=0), axis=1))])
         total = cum[-1]
         n_seg = len(verts) - 1
-        hit_sigma = np.full(st.batch, np.nan)
-        hole_hit = np.full(st.batch, -1)
-        off_all = tool_offset(self.model, self.truth, st, TOOL_SNIFFER)
-        chunk = 16
-        for k0 in range(0, n_seg, chunk):
-            if todo.size == 0:
-                break
-            k1 = min(k0 + chunk, n_seg)
-            tr = take(self.truth, todo)
-            c = centre[todo][:, None, :]
-            rv = c + verts[k0:k1 + 1][None]  # (A, K + 1, 2) reported vertices
-            pv = true_xy(tr, module, rv)
-            ch = chord(pv[:, :-1], pv[:, 1:], off_all[todo], rv[:, :-1], rv[:, 1:])
-            h = sniff_events(tr, module, off_all[todo], ch, self.model.hole_r_eff,
-                             np.full(todo.size, -1), st.sniff_noise[todo], np.ones(todo.size, bool),
-                             self.model.sniff_half_hyst, self.sig_sniff, self.rng)
-            enter = h.valid[..., 0]  # (A, K, H)
-            s_enter = np.where(enter, h.s[..., 0], np.inf).min(axis=2)  # (A, K)
-            any_k = np.isfinite(s_enter)
-            got = any_k.any(axis=1)
-            kk = np.argmax(any_k, axis=1)
-            rows = np.arange(todo.size)
-            sel = todo[got]
-            hit_sigma[sel] = cum[k0 + kk[got]] + s_enter[rows[got], kk[got]]
-            hh = np.argmin(np.where(enter, h.s[..., 0], np.inf)[rows[got], kk[got]], axis=1)
-            hole_hit[sel] = hh
-            st.sniff_noise[sel, hh] = h.after[rows[got], kk[got], hh, 0]
-            todo = todo[~got]
+        hit_sigma, hole_hit = self._spiral_hits(module, centre, verts, cum, todo)
         hit = np.isfinite(hit_sigma)
         # time along the polyline: one trapezoid over its arc length
         b = st.batch
@@ -388,6 +382,68 @@ class Executor:
             raise StrategyError(f"spiral search found no hole within {sg.spiral_max_radius_mm} mm "
                                 f"of the guess {mm(centre)}")
         return found | (hit & (st.sniff >= 0))
+
+    def _spiral_hits(self, module, centre, verts, cum, todo):
+        """Where along the spiral each trial's spot first reads HOLE: arc length
+        (nan: never) and hole. The exact kernel runs only on a short window of
+        chords; the window starts at the first vertex that comes within
+        r_eff + margin of a hole placed by the local affine platen map, so no
+        earlier chord can reach the hole (the margin covers the map's bend, the
+        level noise and a chord's sag)."""
+        st, tr_all = self.st, self.truth
+        sg = self.sc.strategy
+        b = st.batch
+        hit_sigma = np.full(b, np.nan)
+        hole_hit = np.full(b, -1)
+        off = tool_offset(self.model, tr_all, st, TOOL_SNIFFER)
+        n_seg = len(verts) - 1
+        # the holes in this trial's reported frame, by the platen map linearized at the centre
+        c = centre[todo]
+        tr = take(tr_all, todo)
+        h = 1e-2
+        p_c = true_xy(tr, module, c)
+        jx = (true_xy(tr, module, c + [h, 0]) - p_c) / h
+        jy = (true_xy(tr, module, c + [0, h]) - p_c) / h
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        d = tr.holes - (p_c + off[todo])[:, None]  # (A, H, 2)
+        rel = np.stack([(jy[:, None, 1] * d[..., 0] - jy[:, None, 0] * d[..., 1]) / det[:, None],
+                        (-jx[:, None, 1] * d[..., 0] + jx[:, None, 0] * d[..., 1]) / det[:, None]], axis=-1)
+        reach = self.model.hole_r_eff + 0.1 + 0.5 * sg.spiral_step_mm
+        window = 8
+        start = np.zeros(todo.size, dtype=int)
+        cols = 96
+        while todo.size:
+            # first candidate vertex at or after `start`, scanning the spiral in column blocks
+            cand = np.full(todo.size, -1)
+            for c0 in range(0, n_seg + 1, cols):
+                open_ = np.flatnonzero(cand < 0)
+                if open_.size == 0:
+                    break
+                v = verts[c0:c0 + cols]  # (C, 2)
+                dd = np.min(np.sum((v[None, :, None, :] - rel[open_, None]) ** 2, axis=-1), axis=-1)
+                ok = (dd < reach**2) & (np.arange(c0, c0 + len(v))[None] >= start[open_, None])
+                anyc = ok.any(axis=1)
+                cand[open_[anyc]] = c0 + np.argmax(ok[anyc], axis=1)
+            live = cand >= 0
+            todo, start, cand, rel = todo[live], start[live], cand[live], rel[live]
+            if todo.size == 0:
+                break
+            k0 = np.clip(np.maximum(cand - 1, start), 0, n_seg - 1)
+            idx = np.minimum(k0[:, None] + np.arange(window + 1)[None], n_seg)  # (A, W + 1)
+            rv = centre[todo][:, None, :] + verts[idx]
+            tr = take(tr_all, todo)
+            pv = true_xy(tr, module, rv)
+            ch = chord(pv[:, :-1], pv[:, 1:], off[todo], rv[:, :-1], rv[:, 1:])
+            got, kk, hh, s_hit, after = first_entry(tr, module, off[todo], ch, self.model.hole_r_eff,
+                                                     st.sniff_noise[todo], self.model.sniff_half_hyst,
+                                                     self.sig_sniff, self.rng)
+            sel = todo[got]
+            hit_sigma[sel] = cum[idx[got, kk[got]]] + s_hit[got]
+            hole_hit[sel] = hh[got]
+            st.sniff_noise[sel, hh[got]] = after[got]
+            more = ~got & (k0 + window < n_seg)
+            todo, start, rel = todo[more], (k0 + window)[more], rel[more]
+        return hit_sigma, hole_hit
 
     def _emit_spiral(self, module, centre, verts, cum, prof, t0, sig_latch, hit, t_sw, t_latch, hole, pos):
         last = int(np.searchsorted(cum, sig_latch[0], side="right"))

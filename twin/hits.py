@@ -28,6 +28,9 @@ def latch(seg: motion.Segment, s: np.ndarray, valid: np.ndarray, lat_range_s: tu
           rng: np.random.Generator) -> Latched:
     """s, valid: (B, G, 2). Latency is drawn per switch, uniform in lat_range_s."""
     b = s.shape[0]
+    if not valid.any():  # nothing switched: no reading to latch
+        z = np.zeros(s.shape)
+        return Latched(s, valid, z, z, np.zeros(s.shape + (2,)))
     flat = s.reshape(b, -1)
     t = motion.t_at(seg, flat)
     lat = rng.uniform(lat_range_s[0], lat_range_s[1], flat.shape)

@@ -175,6 +175,9 @@ class StrategyCfg(Strict):
 class CampaignCfg(Strict):
     trials: Annotated[int, Field(ge=1, le=10_000_000)] = 100
     seed: Annotated[int, Field(ge=0)] = 1993
+    trials_per_cell: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        1, description="insertions on each drawn cell (calibrated and its sniffer localized once); "
+                       "1 = every trial an independent cell")
 
 
 class PaperFigure(Strict):

@@ -162,6 +162,52 @@ class SniffHits:
     after: np.ndarray  # (B, K, H, 2) the pending noise each switch leaves behind
 
 
+def _enter_at(A, beta, C, r_in):
+    """Path coordinate at which a chord first comes within r_in of a hole axis
+    (0 if it starts inside, inf if never): the smaller root of a quadratic."""
+    disc = beta**2 - A * (C - r_in**2)
+    return np.where(C <= r_in**2, 0.0, np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf))
+
+
+def _chord_to_holes(ch: Chord, holes: np.ndarray):
+    d = ch.p0[:, :, None, :] - holes  # (B, K, H, 2)
+    w = ch.w[:, :, None, :]
+    return np.sum(w * w, axis=-1), np.sum(w * d, axis=-1), np.sum(d * d, axis=-1)
+
+
+def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
+                noise0: np.ndarray, half_hyst: float, sigma: float, rng: np.random.Generator):
+    """The first HOLE reading along K consecutive chords that start on the
+    surface (a search): until that switch nothing changes, so every chord is
+    solved at once. Returns (found (B,), chord index, hole, s, pending noise
+    after the switch), each (B,)."""
+    b, k = ch.length.shape
+    holes = truth.holes[:, None]
+    A, beta, C = _chord_to_holes(ch, holes)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s_in = _enter_at(A, beta, C, r_eff - half_hyst + noise0[:, None, :])
+    s_in = np.where((s_in >= 0) & (s_in <= ch.length[..., None]), s_in, np.inf)
+    flat = s_in.reshape(b, -1)
+    # first chord with an entry, then the earliest hole along it
+    per_k = s_in.min(axis=2)
+    found = np.isfinite(per_k).any(axis=1)
+    kk = np.argmax(np.isfinite(per_k), axis=1)
+    rows = np.arange(b)
+    hh = np.argmin(s_in[rows, kk], axis=1)
+    sv = flat[rows, kk * s_in.shape[2] + hh]
+    mask = np.zeros(s_in.shape + (2,), dtype=bool)
+    mask[rows[found], kk[found], hh[found], 0] = True
+    sfull = np.zeros(s_in.shape + (2,))
+    sfull[rows, kk, hh, 0] = np.where(found, sv, 0.0)
+    rho = np.zeros(s_in.shape + (2,))
+    rho[rows, kk, hh, 0] = r_eff - half_hyst + noise0[rows, hh]
+    mask &= sfull > 0
+    if mask.any():
+        sfull = _refine_sniff(truth, module, offset, ch, holes, sfull, rho, mask)
+    after = after_switch(rng.standard_normal(b) * sigma, noise0[rows, hh], half_hyst, entered=True)
+    return found, kk, hh, sfull[rows, kk, hh, 0], after
+
+
 def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
                  hole0: np.ndarray, noise0: np.ndarray, in_range: np.ndarray, half_hyst: float,
                  sigma: float, rng: np.random.Generator) -> SniffHits:
@@ -173,11 +219,7 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     b, k = ch.length.shape
     holes = truth.holes[:, None]  # (B, 1, H, 2)
     h = holes.shape[2]
-    d = ch.p0[:, :, None, :] - holes  # (B, K, H, 2)
-    w = ch.w[:, :, None, :]
-    A = np.sum(w * w, axis=-1)
-    beta = np.sum(w * d, axis=-1)
-    C = np.sum(d * d, axis=-1)
+    A, beta, C = _chord_to_holes(ch, holes)
     fresh = _level_noise(rng, (b, k, h, 2), sigma)
     idx = np.arange(h)
     out_s = np.zeros((b, k, h, 2))
@@ -193,9 +235,7 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
             a_, be, c_, L = A[:, j], beta[:, j], C[:, j], ch.length[:, j, None]
             inside = state[:, None] == idx[None]  # (B, H)
             r_in = r_eff - half_hyst + pend
-            disc = be**2 - a_ * (c_ - r_in**2)
-            s_in = np.where(c_ <= r_in**2, 0.0,
-                            np.where(disc > 0, (-be - np.sqrt(np.maximum(disc, 0))) / a_, np.inf))
+            s_in = _enter_at(a_, be, c_, r_in)
             ve = ok & ~inside & (s_in >= 0) & (s_in <= L)
             n_e = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
             n_l_used = np.where(ve, n_e, pend)
