@@ -329,12 +329,15 @@ class Executor:
         p1 = true_xy(self.truth, module, end[:, :2])
         self._finish(module, brake, self._sense(module, brake, p1), p1, cat)
 
-    def spiral(self, module: int, centre: np.ndarray, cat: str) -> np.ndarray:
+    def spiral(self, module: int, centre: np.ndarray, cat: str,
+               active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Archimedean spiral search from `centre` (B, 2) at search speed until the
-        sniffer reads HOLE; stops there. Returns found (B,)."""
+        sniffer reads HOLE; stops there. Only trials in `active` search. Returns
+        (reads HOLE now, saw a HOLE switch) per trial: a chord that grazes the
+        edge can read HOLE and, braking, SURFACE again."""
         sg, mo = self.sc.strategy, self.sc.motion
         st = self.st
-        found = st.sniff >= 0
+        found = (st.sniff >= 0) | (np.zeros(st.batch, bool) if active is None else ~active)
         verts = spiral_vertices(sg.spiral_pitch_mm, sg.spiral_max_radius_mm, sg.spiral_step_mm)
         for corner in ([1, 1], [1, -1], [-1, 1], [-1, -1]):  # the search box must be clear
             r1 = st.r[:, module].copy()
@@ -343,7 +346,7 @@ class Executor:
                        true_xy(self.truth, module, r1[:, :2]))
         todo = np.flatnonzero(~found)
         if todo.size == 0:
-            return found
+            return st.sniff >= 0, np.zeros(st.batch, bool)
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(verts, axis=0), axis=1))])
         total = cum[-1]
         n_seg = len(verts) - 1
@@ -381,7 +384,7 @@ class Executor:
         if self.st.batch == 1 and not (found | hit)[0]:
             raise StrategyError(f"spiral search found no hole within {sg.spiral_max_radius_mm} mm "
                                 f"of the guess {mm(centre)}")
-        return found | (hit & (st.sniff >= 0))
+        return st.sniff >= 0, hit
 
     def _spiral_hits(self, module, centre, verts, cum, todo):
         """Where along the spiral each trial's spot first reads HOLE: arc length
@@ -409,23 +412,32 @@ class Executor:
         rel = np.stack([(jy[:, None, 1] * d[..., 0] - jy[:, None, 0] * d[..., 1]) / det[:, None],
                         (-jx[:, None, 1] * d[..., 0] + jx[:, None, 0] * d[..., 1]) / det[:, None]], axis=-1)
         reach = self.model.hole_r_eff + 0.1 + 0.5 * sg.spiral_step_mm
-        window = 8
-        start = np.zeros(todo.size, dtype=int)
-        cols = 96
+        vnorm = np.linalg.norm(verts, axis=1)  # grows along the spiral
+        dist = np.linalg.norm(rel, axis=-1)  # (A, H)
+        in_reach = dist < vnorm[-1] + reach  # holes this spiral could ever find
+        # no vertex nearer the centre than (hole distance - reach) can see that hole
+        start = np.searchsorted(vnorm, np.where(in_reach, dist, np.inf).min(axis=1) - reach)
+        window, cols = 8, 128
         while todo.size:
-            # first candidate vertex at or after `start`, scanning the spiral in column blocks
+            # first candidate vertex at or after `start`, scanning column blocks per trial
             cand = np.full(todo.size, -1)
-            for c0 in range(0, n_seg + 1, cols):
-                open_ = np.flatnonzero(cand < 0)
+            c0 = start.copy()
+            while True:
+                open_ = np.flatnonzero((cand < 0) & (c0 <= n_seg))
                 if open_.size == 0:
                     break
-                v = verts[c0:c0 + cols]  # (C, 2)
-                dd = np.min(np.sum((v[None, :, None, :] - rel[open_, None]) ** 2, axis=-1), axis=-1)
-                ok = (dd < reach**2) & (np.arange(c0, c0 + len(v))[None] >= start[open_, None])
+                j = np.minimum(c0[open_, None] + np.arange(cols)[None], n_seg)  # (O, C)
+                v = verts[j]
+                dd = np.full(j.shape, np.inf)
+                for hh_ in np.flatnonzero(in_reach[open_].any(axis=0)):
+                    q = np.where(in_reach[open_, hh_, None], 0.0, np.inf)
+                    dd = np.minimum(dd, np.sum((v - rel[open_, None, hh_]) ** 2, axis=-1) + q)
+                ok = dd < reach**2
                 anyc = ok.any(axis=1)
-                cand[open_[anyc]] = c0 + np.argmax(ok[anyc], axis=1)
+                cand[open_[anyc]] = j[anyc, np.argmax(ok[anyc], axis=1)]
+                c0[open_] += cols
             live = cand >= 0
-            todo, start, cand, rel = todo[live], start[live], cand[live], rel[live]
+            todo, start, cand, rel, in_reach = todo[live], start[live], cand[live], rel[live], in_reach[live]
             if todo.size == 0:
                 break
             k0 = np.clip(np.maximum(cand - 1, start), 0, n_seg - 1)
@@ -442,7 +454,7 @@ class Executor:
             hole_hit[sel] = hh[got]
             st.sniff_noise[sel, hh[got]] = after[got]
             more = ~got & (k0 + window < n_seg)
-            todo, start, rel = todo[more], (k0 + window)[more], rel[more]
+            todo, start, rel, in_reach = todo[more], (k0 + window)[more], rel[more], in_reach[more]
         return hit_sigma, hole_hit
 
     def _emit_spiral(self, module, centre, verts, cum, prof, t0, sig_latch, hit, t_sw, t_latch, hole, pos):

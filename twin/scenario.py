@@ -170,6 +170,9 @@ class StrategyCfg(Strict):
     edge_search_mm: Pos = Field(20.0, description="longest move while looking for a hole edge")
     stage_before_hole_mm: Pos = Field(200.0, description="gripper waits this far before the hole in y")
     latency_compensation: bool = False
+    hole_pattern: Literal["paper", "two_diameters"] = Field(
+        "paper", description="'paper': Fig. 6 (x from the first chord); 'two_diameters': x from a "
+                             "second crossing through the centre found (beyond the paper)")
 
 
 class CampaignCfg(Strict):

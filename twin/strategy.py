@@ -215,7 +215,9 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     ex.move(module, z=tool_z(ex, TOOL_SNIFFER, sc.fixture.plate_top_mm + sc.sniffer.standoff_mm),
             cat="sniffer_travel")
     yield
-    found = ex.spiral(module, centre, "sniffing")
+    found, hit = ex.spiral(module, centre, "sniffing")
+    if np.any(hit & ~found):  # grazed the edge: search again from where it stopped
+        found, _ = ex.spiral(module, st.r[:, module, :2].copy(), "sniffing", active=hit & ~found)
     yield
     v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
     f0, p0 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
@@ -229,12 +231,26 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     yield
     f3, p3 = ex.move_until(module, [0.0, -1.0], span, v, LEAVE, "sniffing")
     yield
-    yield from rise(ex, module, "sniffer_travel")
     ok = found & f0 & f1 & f2 & f3
-    if st.batch == 1 and not ok[0]:
-        raise StrategyError("hole sniffing lost the edge: fewer than four edge points")
     est = hole_from_edges(p0, p1, p2, p3)
-    est.update(ok=ok, hole=hole, edges=np.stack([p0, p1, p2, p3], axis=1))
+    edges = [p0, p1, p2, p3]
+    if sc.strategy.hole_pattern == "two_diameters":
+        # beyond the paper: x from a second diameter through the centre found, not
+        # from the first chord (short when the search enters near the top or bottom)
+        ex.move(module, xy=est["centre"], speed=v, cat="sniffing")
+        yield
+        f4, p4 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
+        yield
+        f5, p5 = ex.move_until(module, [1.0, 0.0], span, v, LEAVE, "sniffing")
+        yield
+        ok &= f4 & f5
+        est["centre"] = np.stack([0.5 * (p4[:, 0] + p5[:, 0]), est["centre"][:, 1]], axis=-1)
+        est["diameter"] = 0.5 * (est["diameter"] + np.abs(p5[:, 0] - p4[:, 0]))
+        edges += [p4, p5]
+    yield from rise(ex, module, "sniffer_travel")
+    if st.batch == 1 and not ok[0]:
+        raise StrategyError("hole sniffing lost the edge: an edge point was not found")
+    est.update(ok=ok, hole=hole, edges=np.stack(edges, axis=1))
     return est
 
 

@@ -121,15 +121,15 @@ def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
 
 def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """The oracle's inverse: the reported position at which module `module`'s
-    tool (at `offset` from its axis) is truly at p. Newton on true_xy, (B, 2)."""
-    r = p - offset - truth.b[:, module]
-    for _ in range(8):
-        h = 1e-3
+    tool (at `offset` from its axis) is truly at p, (B, 2). Fixed-point on
+    true_xy with the platen's linear part as the Jacobian: the field and tooth
+    slopes (< 0.013) are what is left, so each step gains about two digits."""
+    c, s = np.cos(truth.phi), np.sin(truth.phi)
+    g = (1.0 + truth.scale)[:, None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    jac = g * (1.0 + truth.mod_scale[:, module])[:, None, :]
+    inv = np.linalg.inv(jac)
+    r = np.einsum("bij,bj->bi", inv, p - offset) - truth.b[:, module]
+    for _ in range(6):
         f = true_xy(truth, module, r) + offset - p
-        jx = (true_xy(truth, module, r + [h, 0]) - true_xy(truth, module, r - [h, 0])) / (2 * h)
-        jy = (true_xy(truth, module, r + [0, h]) - true_xy(truth, module, r - [0, h])) / (2 * h)
-        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
-        dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
-        dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
-        r = r - np.stack([dx, dy], axis=-1)
+        r = r - np.einsum("bij,bj->bi", inv, f)
     return r
