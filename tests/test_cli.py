@@ -1,0 +1,269 @@
+"""The `workcell` command line, run as a subprocess the way a user runs it."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from twin import cli
+
+REPO = Path(__file__).resolve().parents[1]
+ROW_KEYS = {"label", "clearance_um", "chamfer", "attempted", "successful", "success_rate", "success_rate_ci95",
+            "paper", "error_um", "cycle_s"}
+ERROR_KEYS = {"sniffer", "hole", "peg", "insertion"}
+CYCLE_KEYS = {"total", "sniffing", "localization", "transport", "wait"}
+LABELS = ["25 um, no chamfer", "26 um, chamfer", "26 um, no chamfer"]
+
+
+def workcell(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """`python -m twin.cli ARGS`, from another folder by default (bare scenario
+    names must resolve in the repo's scenarios/ wherever the user stands)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "twin.cli", *args], check=False, capture_output=True, text=True,
+                          cwd=cwd or Path("/"), env=env, timeout=300)
+
+
+def assert_usage_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("workcell: error: "), lines[0]
+    for n in needles:
+        assert n in lines[0]
+    return lines[0]
+
+
+# ---- schema --------------------------------------------------------------------------------------
+def test_schema_is_json_schema():
+    proc = workcell("schema")
+    assert proc.returncode == 0, proc.stderr
+    schema = json.loads(proc.stdout)
+    assert schema["title"] == "Scenario"
+    assert {"hole", "peg", "crossbeam", "rows", "campaign"} <= set(schema["properties"])
+    assert schema["additionalProperties"] is False
+
+
+# ---- run --json ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def paper_json() -> subprocess.CompletedProcess:
+    return workcell("run", "paper-1993", "--trials", "20", "--json")
+
+
+def test_run_json_is_one_object_with_the_documented_keys(paper_json):
+    assert paper_json.returncode == 0, paper_json.stderr
+    assert paper_json.stderr == ""  # no progress bar for a small run off a terminal
+    assert paper_json.stdout.endswith("}\n") and paper_json.stdout.count("\n") == 1
+    result = json.loads(paper_json.stdout)
+    assert list(result) == ["scenario", "seed", "rows"]
+    assert result["scenario"] == "paper-1993"
+    assert result["seed"] == 1993  # the scenario's campaign.seed
+    assert [r["label"] for r in result["rows"]] == LABELS
+    for row in result["rows"]:
+        assert set(row) == ROW_KEYS
+        assert set(row["error_um"]) == ERROR_KEYS
+        assert set(row["cycle_s"]) == CYCLE_KEYS
+        assert row["attempted"] == 20
+        assert 0 <= row["successful"] <= 20
+        lo, hi = row["success_rate_ci95"]
+        assert 0 <= lo <= row["success_rate"] <= hi <= 1
+        for stats in row["error_um"].values():  # informed strategy: every localization is reported
+            assert set(stats) >= {"mean", "p95"}
+            assert 0 <= stats["mean"] and 0 <= stats["p95"]
+    rows = result["rows"]
+    assert [r["clearance_um"] for r in rows] == [25.0, 26.0, 26.0]
+    assert [r["chamfer"] for r in rows] == [False, True, False]
+    assert [r["paper"] for r in rows] == [{"attempted": 100, "successful": 99}, {"attempted": 100, "successful": 99},
+                                          {"attempted": 100, "successful": 100}]
+
+
+def test_same_seed_gives_byte_identical_output(paper_json):
+    again = workcell("run", "paper-1993", "--trials", "20", "--json", "--seed", "1993")
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == paper_json.stdout
+
+
+def test_another_seed_gives_another_result(paper_json):
+    other = workcell("run", "paper-1993", "--trials", "20", "--json", "--seed", "7")
+    assert other.returncode == 0, other.stderr
+    assert json.loads(other.stdout)["seed"] == 7
+    assert other.stdout != paper_json.stdout
+
+
+def test_run_by_path_and_with_overrides(tmp_path):
+    proc = workcell("run", str(REPO / "scenarios" / "paper-1993.toml"), "--trials", "5", "--json",
+                    "--set", "rows=[]", "--set", "hole.clearance_um=40", "--set", "scenario.name=\"mine\"",
+                    cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["scenario"] == "mine"
+    (row,) = result["rows"]
+    assert row["label"] == "mine" and row["clearance_um"] == 40.0 and row["paper"] is None
+
+
+def test_set_shadowed_by_the_rows_says_so():
+    proc = workcell("run", "paper-1993", "--trials", "3", "--json", "--set", "hole.clearance_um=40")
+    assert proc.returncode == 0, proc.stderr
+    assert "workcell: note: --set hole.clearance_um has no effect" in proc.stderr
+    assert [r["clearance_um"] for r in json.loads(proc.stdout)["rows"]] == [25.0, 26.0, 26.0]
+
+
+def test_campaign_trials_from_set_and_from_the_file():
+    proc = workcell("run", "paper-1993", "--json", "--set", "campaign.trials=4")
+    assert proc.returncode == 0, proc.stderr
+    assert [r["attempted"] for r in json.loads(proc.stdout)["rows"]] == [4, 4, 4]
+
+
+def test_progress_goes_to_stderr_never_stdout():
+    proc = workcell("run", "paper-1993", "--set", "rows=[]", "--trials", "5001", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["rows"][0]["attempted"] == 5001
+    assert "5001/5001 trials" in proc.stderr
+
+
+def test_no_progress_flag():
+    proc = workcell("run", "paper-1993", "--set", "rows=[]", "--trials", "5001", "--json", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+
+
+# ---- run, text table -----------------------------------------------------------------------------
+def test_text_table_has_one_line_per_row():
+    proc = workcell("run", "paper-1993", "--trials", "10")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    header = next(i for i, ln in enumerate(lines) if ln.startswith("label"))
+    for col in ("clearance_um", "chamfer", "attempted", "successful", "rate [95% CI]", "paper", "sniffer_um",
+                "hole_um", "peg_um", "insertion_um", "total_s", "sniffing_s", "localization_s", "transport_s",
+                "wait_s"):
+        assert col in lines[header]
+    body = lines[header + 1:]
+    assert len(body) == 3
+    for line, label, paper, chamfer in zip(body, LABELS, ["99/100", "99/100", "100/100"], ["no", "yes", "no"]):
+        assert line.startswith(label)
+        cells = line[len(label):].split()
+        assert cells[1] == chamfer and cells[2] == "10" and paper in cells
+
+
+def test_baseline_table_has_no_localization_errors():
+    proc = workcell("run", "baseline-no-sensing", "--trials", "5")
+    assert proc.returncode == 0, proc.stderr
+    body = proc.stdout.splitlines()[-3:]
+    for line in body:
+        assert line.count(" - ") >= 3  # sniffer, hole, peg: nothing was localized
+
+
+SCENARIO_NAMES = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
+KNOWN_BROKEN = {
+    "paper-1993-fig3": "core: with the sniffer on the gripper the beam calibration is refused by an interlock "
+                       "(the sniffer tip, 40 mm off the gripper axis, would hit the cross-beam heads)",
+}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_BROKEN[n])) if n in KNOWN_BROKEN else n
+    for n in SCENARIO_NAMES])
+def test_every_scenario_runs(name):
+    proc = workcell("run", name, "--trials", "3", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert len(json.loads(proc.stdout)["rows"]) >= 1
+
+
+# ---- errors --------------------------------------------------------------------------------------
+def test_bad_set_path_is_a_one_line_error():
+    proc = workcell("run", "paper-1993", "--trials", "2", "--set", "hole.clearence_um=30")
+    assert_usage_error(proc, "'hole.clearence_um'", "clearance_um")
+
+
+def test_bad_set_value_is_a_one_line_error():
+    assert_usage_error(workcell("run", "paper-1993", "--set", "hole.clearance_um=-5"), "hole.clearance_um")
+    assert_usage_error(workcell("run", "paper-1993", "--set", "hole.clearance_um=[1,"), "hole.clearance_um")
+    assert_usage_error(workcell("run", "paper-1993", "--set", "sniffer.mount=wrist"), "sniffer.mount")
+
+
+def test_set_without_equals_is_a_one_line_error():
+    assert_usage_error(workcell("run", "paper-1993", "--set", "hole.clearance_um"), "path.to.key=value")
+
+
+def test_missing_scenario_file_is_a_one_line_error(tmp_path):
+    assert_usage_error(workcell("run", str(tmp_path / "absent.toml")), "absent.toml")
+
+
+def test_unknown_scenario_name_lists_the_known_ones():
+    line = assert_usage_error(workcell("run", "paper-1994"), "paper-1994")
+    assert "paper-1993" in line
+
+
+def test_scenario_that_is_a_directory_is_a_one_line_error(tmp_path):
+    assert_usage_error(workcell("run", str(tmp_path)), "directory")
+
+
+def test_invalid_scenario_file_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[hole]\nclearance_um = 25.0\nchamfer = 0.5\n")
+    assert_usage_error(workcell("run", str(bad)), "hole.chamfer", "unknown key")
+    bad.write_text("[hole\n")
+    assert_usage_error(workcell("run", str(bad)), "not valid TOML")
+    bad.write_bytes(b"\xff\xfe[hole]\n")
+    assert_usage_error(workcell("run", str(bad)), "bad.toml")
+
+
+@pytest.mark.parametrize("args", [[], ["bogus"], ["run"], ["run", "paper-1993", "--trials", "0"],
+                                  ["run", "paper-1993", "--trials", "x"], ["run", "paper-1993", "--seed", "-1"]])
+def test_usage_errors_exit_2(args):
+    proc = workcell(*args)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert "Traceback" not in proc.stderr
+    assert "error:" in proc.stderr
+
+
+def test_version():
+    proc = workcell("--version")
+    assert proc.returncode == 0
+    assert proc.stdout.startswith("workcell ")
+
+
+def test_console_script_is_installed():
+    script = Path(sys.executable).parent / "workcell"
+    if not script.exists():
+        pytest.skip("the package is not installed in this interpreter's environment (pip install -e .)")
+    proc = subprocess.run([str(script), "run", "paper-1993", "--trials", "2", "--json"], check=False,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["scenario"] == "paper-1993"
+
+
+# ---- in-process pieces ---------------------------------------------------------------------------
+def test_progress_bar_on_a_terminal_redraws_and_erases():
+    out = io.StringIO()
+    bar = cli.Progress(out, tty=True)
+    bar(10, 40)
+    bar(40, 40)
+    bar.close()
+    text = out.getvalue()
+    assert text.count("\r") >= 3 and "40/40 trials" in text
+    assert text.endswith("\r") and "\n" not in text
+
+
+def test_progress_off_a_terminal_prints_at_most_every_tenth():
+    out = io.StringIO()
+    bar = cli.Progress(out, tty=False)
+    for done in range(0, 1001, 10):
+        bar(done, 1000)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert 10 <= len(lines) <= 12
+    assert lines[-1].startswith("workcell: 1000/1000 trials")
+
+
+def test_command_table_has_run_and_schema():
+    assert {c.name for c in cli.COMMANDS} >= {"run", "schema"}

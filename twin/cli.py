@@ -1,0 +1,332 @@
+"""The `workcell` command line.
+
+    workcell schema                       print the scenario JSON Schema
+    workcell run SCENARIO [options]       run a Monte Carlo campaign (Table 1)
+
+Subcommands are entries of the `COMMANDS` table below (name, help, argument
+setup, handler); `workcell serve` is to be registered there. Every error the
+twin raises on purpose (`twin.errors.TwinError`) ends the command with
+"workcell: error: <message>" on stderr and exit status 2, as argparse does for
+usage errors; a traceback means a bug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from . import __version__
+from . import scenario as scn
+from .campaign import run_campaign
+from .errors import ScenarioError, TwinError
+
+PROG = "workcell"
+#: the repo's scenario folder (this file is twin/cli.py in the repo)
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+#: runs with more trials than this (all rows together) show progress even when stderr is not a terminal
+PROGRESS_MIN_TRIALS = 5000
+EXIT_ERROR = 2
+
+
+# ---- scenario lookup and overrides ---------------------------------------------------------------
+def scenario_dirs() -> list[Path]:
+    """Where a bare scenario name is looked up: the repo's scenarios/, then ./scenarios."""
+    dirs = [SCENARIO_DIR]
+    cwd = Path.cwd() / "scenarios"
+    if cwd.resolve() != SCENARIO_DIR:
+        dirs.append(cwd)
+    return dirs
+
+
+def scenario_names() -> list[str]:
+    names: set[str] = set()
+    for d in scenario_dirs():
+        if d.is_dir():
+            names.update(p.stem for p in d.glob("*.toml"))
+    return sorted(names)
+
+
+def resolve_scenario(arg: str) -> Path:
+    """A scenario argument is a path to a TOML file, or a bare name such as
+    `paper-1993` for scenarios/paper-1993.toml."""
+    p = Path(arg)
+    if p.is_dir():
+        raise ScenarioError(f"{arg!r} is a directory, not a scenario file")
+    if p.exists():
+        return p
+    bare = arg and "/" not in arg and os.sep not in arg
+    if not bare:
+        return p  # scenario.load says that there is no such file
+    stem = arg.removesuffix(".toml")
+    for d in scenario_dirs():
+        cand = d / f"{stem}.toml"
+        if cand.is_file():
+            return cand
+    known = ", ".join(scenario_names()) or "none"
+    raise ScenarioError(f"no scenario {arg!r}: not a file, nor a name in {SCENARIO_DIR}/ (known: {known})")
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """`--set path.to.key=value` items -> {path: value}; the last one of a path wins."""
+    out: dict[str, Any] = {}
+    for item in items:
+        path, sep, text = item.partition("=")
+        path = path.strip()
+        if not sep or not path:
+            raise ScenarioError(f"--set {item!r}: expected path.to.key=value")
+        try:
+            out[path] = scn.parse_value(text.strip())
+        except ScenarioError as err:
+            raise ScenarioError(f"--set {path}: {err}") from None
+    return out
+
+
+def load_scenario(arg: str, overrides: dict[str, Any]) -> scn.Scenario:
+    path = resolve_scenario(arg)
+    try:
+        return scn.load(path, overrides)
+    except (OSError, UnicodeDecodeError) as err:  # FileNotFoundError is handled by scenario.load
+        reason = getattr(err, "strerror", None) or str(err)
+        raise ScenarioError(f"cannot read scenario file {str(path)!r}: {reason}") from None
+
+
+def _overlaps(a: str, b: str) -> bool:
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
+
+
+def shadowed_sets(sc: scn.Scenario, overrides: dict[str, Any]) -> dict[str, list[str]]:
+    """--set paths that a row's own `set` overrides again (the row wins), with those rows' labels."""
+    out: dict[str, list[str]] = {}
+    for path in overrides:
+        labels = [r.label for r in sc.rows if any(_overlaps(path, k) for k in r.set)]
+        if labels:
+            out[path] = labels
+    return out
+
+
+# ---- progress on stderr --------------------------------------------------------------------------
+class Progress:
+    """`progress(done, total)` for run_campaign. On a terminal, a bar redrawn in
+    place (and erased at the end); elsewhere, a line at most every 10 %."""
+
+    WIDTH = 30
+
+    def __init__(self, stream: TextIO, tty: bool):
+        self.stream, self.tty = stream, tty
+        self.t0 = time.monotonic()
+        self.last_decile = -1
+        self.drawn = False
+
+    def __call__(self, done: int, total: int) -> None:
+        frac = done / total if total else 1.0
+        elapsed = time.monotonic() - self.t0
+        text = f"{done}/{total} trials ({100 * frac:.0f} %), {elapsed:.1f} s"
+        if self.tty:
+            fill = round(self.WIDTH * frac)
+            self.stream.write(f"\r[{'#' * fill}{'.' * (self.WIDTH - fill)}] {text}")
+            self.drawn = True
+        else:
+            decile = int(10 * frac)
+            if decile == self.last_decile and done < total:
+                return
+            self.last_decile = decile
+            self.stream.write(f"{PROG}: {text}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self.drawn:
+            self.stream.write("\r" + " " * (self.WIDTH + 60) + "\r")
+            self.stream.flush()
+
+
+# ---- the text table ------------------------------------------------------------------------------
+COLUMNS = ["label", "clearance_um", "chamfer", "attempted", "successful", "rate [95% CI]", "paper",
+           "sniffer_um", "hole_um", "peg_um", "insertion_um",
+           "total_s", "sniffing_s", "localization_s", "transport_s", "wait_s"]
+CYCLE_KEYS = ["total", "sniffing", "localization", "transport", "wait"]
+
+
+def _err_cell(stats: dict | None) -> str:
+    return "-" if stats is None else f"{stats['mean']:.1f}/{stats['p95']:.1f}"
+
+
+def table_rows(result: dict) -> list[list[str]]:
+    rows = []
+    for r in result["rows"]:
+        lo, hi = r["success_rate_ci95"]
+        paper = r["paper"]
+        rows.append([
+            r["label"],
+            f"{r['clearance_um']:g}",
+            "yes" if r["chamfer"] else "no",
+            str(r["attempted"]),
+            str(r["successful"]),
+            f"{100 * r['success_rate']:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]",
+            f"{paper['successful']}/{paper['attempted']}" if paper else "-",
+            *(_err_cell(r["error_um"][k]) for k in ("sniffer", "hole", "peg", "insertion")),
+            *(f"{r['cycle_s'][k]:.2f}" for k in CYCLE_KEYS),
+        ])
+    return rows
+
+
+def format_table(result: dict) -> str:
+    body = table_rows(result)
+    widths = [max(len(c) for c in col) for col in zip(COLUMNS, *body)]
+
+    def line(cells: list[str]) -> str:
+        out = [cells[0].ljust(widths[0])] + [c.rjust(w) for c, w in zip(cells[1:], widths[1:])]
+        return "  ".join(out).rstrip()
+
+    n = result["rows"][0]["attempted"] if result["rows"] else 0
+    head = [
+        f"scenario {result['scenario']}, seed {result['seed']}, {n} trials per row",
+        "errors: mean/p95 um; paper: successful/attempted (Table 1); cycle: mean s per insertion",
+        line(COLUMNS),
+    ]
+    return "\n".join(head + [line(r) for r in body]) + "\n"
+
+
+# ---- subcommands ---------------------------------------------------------------------------------
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {v}")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more: {v}")
+    return v
+
+
+def configure_schema(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    sys.stdout.write(scn.json_schema() + "\n")
+    return 0
+
+
+def configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="a scenario TOML file, or a name in scenarios/ (e.g. paper-1993)")
+    p.add_argument("--trials", type=_positive_int, metavar="N",
+                   help="trials per row (default: the scenario's campaign.trials)")
+    p.add_argument("--seed", type=_non_negative_int, metavar="S",
+                   help="random seed (default: the scenario's campaign.seed); same seed, same result")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a parameter, e.g. --set hole.clearance_um=30 (repeatable; "
+                        "VALUE is a TOML value; a row's own setting of the same key wins)")
+    p.add_argument("--json", action="store_true",
+                   help="print the result as one JSON object on stdout instead of a table")
+    p.add_argument("--no-progress", action="store_true", help="never draw the progress bar")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    overrides = parse_sets(args.sets)
+    sc = load_scenario(args.scenario, overrides)
+    for path, labels in shadowed_sets(sc, overrides).items():
+        _note(f"--set {path} has no effect in rows {', '.join(map(repr, labels))}, which set it themselves")
+    trials = args.trials if args.trials is not None else sc.campaign.trials
+    seed = args.seed if args.seed is not None else sc.campaign.seed
+    total = trials * max(1, len(sc.rows))
+    progress = None
+    if not args.no_progress and (_isatty(sys.stderr) or total > PROGRESS_MIN_TRIALS):
+        progress = Progress(sys.stderr, _isatty(sys.stderr))
+    try:
+        result = run_campaign(sc, trials=trials, seed=seed, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    if args.json:
+        sys.stdout.write(json.dumps(result, sort_keys=False) + "\n")
+    else:
+        sys.stdout.write(format_table(result))
+    return 0
+
+
+@dataclass(frozen=True)
+class Command:
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    handler: Callable[[argparse.Namespace], int]
+
+
+#: The subcommand table; `workcell NAME` runs `handler(args)`, whose return is the exit status.
+COMMANDS: list[Command] = [
+    Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
+    Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
+    # `workcell serve` (the server with console and 3D view) goes here:
+    #     Command("serve", "...", server_configure, server_main)
+    # or `register(...)` from the module that implements it.
+]
+
+
+def register(command: Command) -> None:
+    """Add (or replace) a subcommand."""
+    COMMANDS[:] = [c for c in COMMANDS if c.name != command.name] + [command]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Workcell Twin: a digital twin of Paulos & Canny's peg-in-hole cell.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for c in COMMANDS:
+        p = sub.add_parser(c.name, help=c.help, description=c.help)
+        c.configure(p)
+        p.set_defaults(handler=c.handler)
+    return parser
+
+
+# ---- entry point ---------------------------------------------------------------------------------
+def _isatty(stream: TextIO) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split("\n")).strip()
+
+
+def _note(message: str) -> None:
+    sys.stderr.write(f"{PROG}: note: {_one_line(message)}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)  # usage errors exit 2 here
+    try:
+        return args.handler(args)
+    except TwinError as err:
+        sys.stderr.write(f"{PROG}: error: {_one_line(str(err))}\n")
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\n{PROG}: interrupted\n")
+        return 130
+    except BrokenPipeError:  # e.g. `workcell schema | head`
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
