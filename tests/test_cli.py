@@ -162,15 +162,7 @@ def test_baseline_table_has_no_localization_errors():
 
 
 SCENARIO_NAMES = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
-KNOWN_BROKEN = {
-    "paper-1993-fig3": "core: with the sniffer on the gripper the beam calibration is refused by an interlock "
-                       "(the sniffer tip, 40 mm off the gripper axis, would hit the cross-beam heads)",
-}
-
-
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_BROKEN[n])) if n in KNOWN_BROKEN else n
-    for n in SCENARIO_NAMES])
+@pytest.mark.parametrize("name", SCENARIO_NAMES)
 def test_every_scenario_runs(name):
     proc = workcell("run", name, "--trials", "3", "--json")
     assert proc.returncode == 0, proc.stderr

@@ -55,6 +55,8 @@ def schedule(ex: Executor, procs: dict[int, object]) -> None:
 
 def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     sc, st, m = ex.sc, ex.st, ex.model
+    if m.fig3:  # one module: sniff before the pick (a held peg would reach the plate)
+        shared["hole"] = yield from sniff_hole(ex, hole)
     yield from pick(ex)
     ex.move(GRIPPER, z=pass_z(ex, TOOL_HELD), cat="transport")
     yield
@@ -73,8 +75,6 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     st.estimates["peg"] = peg
     if not m.fig3:
         yield WAIT  # the sniffer must have sniffed and parked
-    else:
-        shared["hole"] = yield from sniff_hole(ex, hole)
     h, c_s = shared["hole"], st.estimates["sniffer"]
     delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
     target = np.stack([peg["x"], peg["y"]], axis=-1) + delta

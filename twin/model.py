@@ -53,7 +53,7 @@ class CellModel:
     @property
     def sniffer_dz(self) -> float:
         """Sniffer tip height relative to its module's tool height, mm."""
-        return -self.scenario.sniffer.gripper_drop_mm if self.fig3 else 0.0
+        return self.scenario.sniffer.gripper_height_mm if self.fig3 else 0.0
 
     @property
     def crossing_nom(self) -> np.ndarray:

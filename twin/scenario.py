@@ -110,8 +110,12 @@ class SnifferCfg(Strict):
         "module", description="'module': own module (paper Fig. 1); 'gripper': on the gripper (Fig. 3)")
     tip_diameter_mm: Pos = 3.0
     tip_offset_mm: NonNeg = Field(1.0, description="unknown tip offset, uniform +- per axis")
-    gripper_offset_mm: Pos2 = Field([40.0, 0.0], description="Fig. 3: nominal tip offset from gripper axis")
-    gripper_drop_mm: NonNeg = Field(20.0, description="Fig. 3: sniffer tip below the gripper's tool height")
+    gripper_offset_mm: Pos2 = Field(
+        [0.0, -40.0], description="Fig. 3: nominal tip offset from the gripper axis; along y (the pass "
+                                  "direction) both tools pass the 30 mm aperture")
+    gripper_height_mm: float = Field(
+        10.0, ge=0.0, le=50.0, allow_inf_nan=False,
+        description="Fig. 3: sniffer tip above the held peg's tip (clear of the plate when the peg is in)")
     standoff_mm: Pos = 2.0
     standoff_tol_mm: NonNeg = 1.0
     hysteresis_um: NonNeg = 4.0
@@ -138,6 +142,8 @@ class FixtureCfg(Strict):
 class PegCfg(Strict):
     diameter_mm: Pos = 6.35
     length_mm: Pos = 25.0
+    protrusion_mm: Pos = Field(15.0, description="held peg's tip below the gripper's fingertips; the "
+                                                 "gripper's tool height is the held peg's tip")
     chamfer_mm: NonNeg = 0.0
     grasp_offset_mm: NonNeg = Field(0.3, description="peg axis in gripper: uniform within this radius")
 
@@ -227,6 +233,8 @@ class Scenario(Strict):
             raise ValueError(f"bin.pick_mm = [{x}, {y}] is off the platen")
         if not self.modules.z_min_mm < self.modules.safe_z_mm <= self.modules.z_max_mm:
             raise ValueError("modules.safe_z_mm must lie in (z_min_mm, z_max_mm]")
+        if self.peg.protrusion_mm > self.peg.length_mm:
+            raise ValueError("peg.protrusion_mm cannot exceed peg.length_mm")
         if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
             raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
         labels = [r.label for r in self.rows]
@@ -299,6 +307,8 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioError(f"no scenario file {str(p)!r}") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"cannot read scenario file {str(p)!r}: {err}") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{p}: not valid TOML: {err}") from None
     return validate(apply_overrides(data, overrides or {}), source=str(p))

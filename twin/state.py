@@ -86,12 +86,16 @@ def tool_offset(model: CellModel, truth: CellTruth, state: CellState, tool: int)
 
 
 def tool_tip_z(model: CellModel, state: CellState, tool: int, z_module: np.ndarray) -> np.ndarray:
-    return z_module + (0.0 if tool == TOOL_HELD else model.sniffer_dz)
+    """Lowest point of a tool at module height z_module. The gripper's height is
+    that of a held part's tip; empty, its fingertips are the protrusion higher."""
+    if tool == TOOL_HELD:
+        return z_module + np.where(state.held == HELD_NONE, model.scenario.peg.protrusion_mm, 0.0)
+    return z_module + model.sniffer_dz
 
 
 def tool_section(model: CellModel, state: CellState, tool: int) -> tuple[np.ndarray, np.ndarray]:
     """(radius, tip chamfer width) of a tool, (B,) each, mm. The empty gripper's
-    fingertips are modelled as a peg-sized cylinder."""
+    fingertips are modelled as a peg-sized cylinder (their tip is `tool_tip_z`)."""
     b = state.batch
     if tool == TOOL_SNIFFER:
         return np.full(b, model.sniffer_radius), np.zeros(b)

@@ -51,8 +51,9 @@ def pass_z(ex: Executor, tool: int) -> float:
 def pass_zone(ex: Executor, tool: int) -> tuple[float, float, float]:
     """(module x, zone start y, zone end y) of a +y pass through the aperture."""
     cb, sg = ex.sc.crossbeam, ex.sc.strategy
-    x = cb.aperture_center_x_mm - nominal_offset(ex, tool)[0]
-    return x, cb.m.through_mm[1] - sg.pass_approach_mm, cb.keepout_y_mm[1]
+    off = nominal_offset(ex, tool)
+    x = cb.aperture_center_x_mm - off[0]
+    return x, cb.m.through_mm[1] - sg.pass_approach_mm - off[1], cb.keepout_y_mm[1] - off[1]
 
 
 def rise(ex: Executor, module: int, cat: str) -> Op:
