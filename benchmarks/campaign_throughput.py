@@ -1,0 +1,71 @@
+"""Full-pipeline campaign throughput on one core.
+
+A trial is one insertion cycle on a calibrated cell whose sniffer is already
+localized (reused): hole sniffed (spiral + Fig. 6 pattern), peg picked and
+localized in passing through the cross-beam, dead-reckoning insertion, outcome.
+Cells are calibrated and their sniffer localized once per `trials_per_cell`
+trials, as in the paper's runs of 100 on one cell; the setup rate (a fresh cell
+per trial) is printed too.
+
+    python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100]
+
+Prints trials/s for each size; numbers are wall-clock on this machine, with
+numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from twin.campaign import CHUNK, trial_batch  # noqa: E402
+from twin.scenario import load, row_scenario  # noqa: E402
+
+
+def measure(sc, n: int, seed: int) -> tuple[float, float]:
+    """(trials per second, success rate) for n trials in CHUNK-sized batches."""
+    done, ok = 0, 0
+    t0 = time.perf_counter()
+    chunk = 0
+    while done < n:
+        m = min(CHUNK, n - done)
+        out = trial_batch(sc, np.random.default_rng([seed, chunk]), m)
+        ok += int(out["inserted"].sum())
+        done += m
+        chunk += 1
+    dt = time.perf_counter() - t0
+    return n / dt, ok / n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, nargs="+", default=[1000, 100_000])
+    ap.add_argument("--per-cell", type=int, default=100)
+    ap.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios/paper-1993.toml"))
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    base = load(args.scenario)
+    sc = row_scenario(base, base.rows[0]) if base.rows else base
+    print(f"scenario {sc.scenario.name} row '{base.rows[0].label if base.rows else '-'}', "
+          f"numpy {np.__version__}, one thread")
+    for per_cell, what in ((args.per_cell, f"cycle, {args.per_cell} trials per calibrated cell"),
+                           (1, "cycle + setup, a fresh cell (calibration, sniffer pass) per trial")):
+        s = sc.model_copy(deep=True)
+        s.campaign.trials_per_cell = per_cell
+        for n in args.trials:
+            rate, succ = measure(s, n, args.seed)
+            print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s  (success {succ:.4f})")
+
+
+if __name__ == "__main__":
+    main()
