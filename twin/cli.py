@@ -261,6 +261,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def configure_budget(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file, or a name in scenarios/")
+    p.add_argument("--row", metavar="LABEL", help="the table row to analyse (default: the first)")
+    p.add_argument("--trials", type=_positive_int, default=2000, metavar="N", help="trials per run (2000)")
+    p.add_argument("--seed", type=_non_negative_int, metavar="S", help="random seed (default: the scenario's)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a parameter of the base scenario (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def cmd_budget(args: argparse.Namespace) -> int:
+    from .budget import error_budget, format_budget
+
+    sc = load_scenario(args.scenario, parse_sets(args.sets))
+    if sc.rows:
+        labels = [r.label for r in sc.rows]
+        if args.row is not None and args.row not in labels:
+            raise ScenarioError(f"no row {args.row!r}; rows: {', '.join(map(repr, labels))}")
+        row = sc.rows[labels.index(args.row) if args.row is not None else 0]
+        sc = scn.row_scenario(sc, row)
+    elif args.row is not None:
+        raise ScenarioError("this scenario has no rows")
+    seed = args.seed if args.seed is not None else sc.campaign.seed
+    result = error_budget(sc, args.trials, seed)
+    sys.stdout.write(json.dumps(result) + "\n" if args.json else format_budget(result))
+    return 0
+
+
 @dataclass(frozen=True)
 class Command:
     name: str
@@ -273,6 +301,8 @@ class Command:
 COMMANDS: list[Command] = [
     Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
     Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
+    Command("budget", "which error term dominates the insertion error (each term off, and alone)",
+            configure_budget, cmd_budget),
     # `workcell serve` (the server with console and 3D view) goes here:
     #     Command("serve", "...", server_configure, server_main)
     # or `register(...)` from the module that implements it.

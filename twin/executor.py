@@ -46,6 +46,18 @@ def _NO_READING(b: int, g: int) -> Latched:
     return Latched(z, np.zeros((b, g, 2), dtype=bool), z, z, np.zeros((b, g, 2, 2)))
 
 
+def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
+    """The same switches on the same line, timed by another profile (latencies kept)."""
+    def one(pair):
+        h, lat = pair
+        b = lat.s.shape[0]
+        t = motion.t_at(seg, lat.s.reshape(b, -1)).reshape(lat.s.shape)
+        tl = t + (lat.t_latch - lat.t)
+        r = motion.point_at_t(seg, tl.reshape(b, -1))[..., :2].reshape(lat.r_latch.shape)
+        return h, replace(lat, t=t, t_latch=tl, r_latch=r)
+    return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff))
+
+
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
     """The truth of a subset of the batch."""
     return replace(truth, **{k: v[idx] for k, v in truth.__dict__.items() if isinstance(v, np.ndarray)})
@@ -312,14 +324,15 @@ class Executor:
         t_stop = np.where(found, lat.t_latch[rows, idx, kind], seg.duration)
         s_stop = np.minimum(motion.s_at(seg, t_stop), seg.length)
         reading = lat.r_latch[rows, idx, kind]
+        # the controller brakes from the latched instant at the acceleration limit:
+        # the same line, so the events already solved stand; only their timing is
+        # that of the shorter trapezoid (identical up to the latch once at speed)
         v = motion.speed_at_s(seg, s_stop)
-        self._finish(module, seg, sense, p1, cat, s_cut=s_stop, settle=False)
-        # braking from the latched instant, at the acceleration limit
-        here = self.st.r[:, module].copy()
-        d = v**2 / (2 * mo.xy_accel_mm_s2)
-        end = here.copy()
-        end[:, :2] += seg.u[:, :2] * d[:, None]
-        self._brake(module, here, end, v, cat)
+        s_end = np.minimum(s_stop + v**2 / (2 * mo.xy_accel_mm_s2), seg.length)
+        r_end = motion.point_at_s(seg, s_end)
+        actual = motion.plan(r0, r_end, speed, mo.xy_accel_mm_s2)
+        p_end = true_xy(self.truth, module, r_end[:, :2])
+        self._finish(module, actual, _retime(sense, actual), p_end, cat)
         return found, reading
 
     def _brake(self, module: int, here: np.ndarray, end: np.ndarray, v: np.ndarray, cat: str) -> None:
@@ -414,7 +427,12 @@ class Executor:
         reach = self.model.hole_r_eff + 0.1 + 0.5 * sg.spiral_step_mm
         vnorm = np.linalg.norm(verts, axis=1)  # grows along the spiral
         dist = np.linalg.norm(rel, axis=-1)  # (A, H)
-        in_reach = dist < vnorm[-1] + reach  # holes this spiral could ever find
+        # only holes within the spiral's reach can be found: keep those, nearest first
+        n_keep = max(1, int((dist < vnorm[-1] + reach).sum(axis=1).max()))
+        near = np.argsort(dist, axis=1)[:, :n_keep]
+        rel = np.take_along_axis(rel, near[..., None], axis=1)
+        dist = np.take_along_axis(dist, near, axis=1)
+        in_reach = dist < vnorm[-1] + reach
         # no vertex nearer the centre than (hole distance - reach) can see that hole
         start = np.searchsorted(vnorm, np.where(in_reach, dist, np.inf).min(axis=1) - reach)
         window, cols = 8, 128
