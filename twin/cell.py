@@ -12,6 +12,7 @@ hidden truth and the error in um.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,21 @@ class Cell:
         self._emit({"type": "reset", "t_s": 0.0, "scenario": self.scenario.scenario.name, "seed": self.seed})
         return self.snapshot()
 
+    # ---- transactions --------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """A copy of everything a command changes (state, beliefs, random stream,
+        time split); `restore` puts it back, e.g. after an unexpected fault."""
+        return {"state": copy.deepcopy(self.state), "rng": copy.deepcopy(self.rng.bit_generator.state),
+                "last": copy.deepcopy(self.last), "spent": {k: v.copy() for k, v in self.ex.spent.items()}}
+
+    def restore(self, cp: dict) -> None:
+        self.state = cp["state"]
+        self.ex.st = self.state
+        self.rng.bit_generator.state = copy.deepcopy(cp["rng"])
+        self.last = copy.deepcopy(cp["last"])
+        self.ex.spent.clear()
+        self.ex.spent.update({k: v.copy() for k, v in cp["spent"].items()})
+
     @property
     def t_s(self) -> float:
         return float(self.ex.now()[0])
@@ -111,17 +127,22 @@ class Cell:
             goal = np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
         if speed_mm_s is not None and not speed_mm_s > 0:
             raise ValueError("speed_mm_s must be positive")
+        self.ex.sync()
+        # every segment is checked before the first moves: a refused jog moves nothing
+        self._jog_segments(self.ex.dry_run(), m, here, goal, speed_mm_s)
+        self._jog_segments(self.ex, m, here, goal, speed_mm_s)
+        return self.module_pose(m)
+
+    def _jog_segments(self, ex, m: int, here, goal, speed_mm_s) -> None:
         xy_change = np.any(np.abs(goal[:2] - here[:2]) > 1e-12)
         z_change = abs(goal[2] - here[2]) > 1e-12
-        self.ex.sync()
         if z_change and goal[2] > here[2]:
-            self.ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
+            ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
             z_change = False
         if xy_change:
-            self.ex.move(m, xy=goal[None, :2], speed=self._speed(speed_mm_s, "xy"), cat="jog")
+            ex.move(m, xy=goal[None, :2], speed=self._speed(speed_mm_s, "xy"), cat="jog")
         if z_change:
-            self.ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
-        return self.module_pose(m)
+            ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
 
     def _speed(self, v: float | None, axis: str) -> float | None:
         if v is None:

@@ -77,6 +77,13 @@ class Executor:
             raise ValueError("events are emitted for a batch of one only")
 
     # ---- helpers -------------------------------------------------------
+    def dry_run(self) -> Executor:
+        """An executor on a copy of the state and of the random stream, with no
+        sink and no pacer: to check a sequence of motions before making any."""
+        rng = np.random.Generator(type(self.rng.bit_generator)())
+        rng.bit_generator.state = self.rng.bit_generator.state
+        return Executor(self.model, self.truth, self.st.copy(), rng)
+
     def emit(self, event: dict) -> None:
         if self.sink is not None:
             self.sink(event)
