@@ -129,7 +129,7 @@ def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.n
     jac = g * (1.0 + truth.mod_scale[:, module])[:, None, :]
     inv = np.linalg.inv(jac)
     r = np.einsum("bij,bj->bi", inv, p - offset) - truth.b[:, module]
-    for _ in range(6):
+    for _ in range(4):  # from ~20 um off (field, tooth): 20 um * 0.013^4 < 1e-9 um
         f = true_xy(truth, module, r) + offset - p
         r = r - np.einsum("bij,bj->bi", inv, f)
     return r
