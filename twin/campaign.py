@@ -67,7 +67,9 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.
         t_h = oracle.hole_at(truth, sm, hole, truth.sniffer_offset)
         out["sniffer"] = np.hypot(c_s["x"] - t_s[:, 0], c_s["y"] - t_s[:, 1])
         out["peg"] = np.hypot(peg["x"] - t_g[:, 0], peg["y"] - t_g[:, 1])
-        out["hole"] = np.linalg.norm(hole_est["centre"] - t_h, axis=-1)
+        # a trial whose sniffing lost an edge point has no hole estimate to compare
+        out["hole"] = np.where(hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
+        out["sensing_failed"] = ~(hole_est["ok"] & peg["ok"])
     return out
 
 
@@ -109,6 +111,7 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "success_rate": round(k / trials, 6),
         "success_rate_ci95": [round(lo, 6), round(hi, 6)],
         "paper": row.paper.model_dump() if (row is not None and row.paper is not None) else None,
+        "sensing_failed": int(cat["sensing_failed"].sum()) if "sensing_failed" in cat else 0,
         "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
         "cycle_s": {name: round(float(cat[f"t_{name}"].mean()), 4)
                     for name in ("total", "sniffing", "localization", "transport", "wait")},

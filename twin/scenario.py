@@ -68,6 +68,9 @@ class MotionCfg(Strict):
     settle_s: NonNeg = 0.1
     gripper_s: NonNeg = Field(0.3, description="gripper open or close")
     pass_speed_mm_s: Pos = 100.0
+    peg_pass_speed_mm_s: Pos | None = Field(
+        None, description="the peg's pass speed if not pass_speed_mm_s: its latency bias then no "
+                          "longer cancels against the sniffer's")
     sniff_speed_mm_s: Pos = 10.0
     search_speed_mm_s: Pos = Field(10.0, description="spiral search speed (paper: not given)")
 

@@ -75,6 +75,14 @@ def draw_grasp(ex: Executor) -> np.ndarray:
     return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
 
+def latency_shift(ex: Executor, speed: float) -> float:
+    """How far past the switch a reading is latched on average, mm, when the
+    strategy compensates latency (beyond the paper); 0 when it does not."""
+    if not ex.sc.strategy.latency_compensation:
+        return 0.0
+    return speed * 0.5 * (ex.lat[0] + ex.lat[1])
+
+
 # ---- beam calibration (section 4) ------------------------------------------
 def calibrate(ex: Executor, module: int = GRIPPER, points: int | None = None) -> Op:
     """Cross each beam perpendicularly at K points along the aperture with a
@@ -125,7 +133,7 @@ def calibrate(ex: Executor, module: int = GRIPPER, points: int | None = None) ->
             if not ok.all():
                 raise StrategyError(f"calibration: beam {'MNP'[j]} gave no break/make at x = {x:.1f} mm "
                                     f"in {int((~ok).sum())} trial(s)")
-            pts[:, j, i] = lat.r_latch[:, j].mean(axis=1)
+            pts[:, j, i] = lat.r_latch[:, j].mean(axis=1) - latency_shift(ex, vp) * n
     yield from rise(ex, module, "setup")
     angle = np.zeros((st.batch, 3))
     point = np.zeros((st.batch, 3, 2))
@@ -160,6 +168,8 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     module = GRIPPER if tool == TOOL_HELD else ex.model.sniffer_module
     x, y0, y1 = pass_zone(ex, tool)
     vp = sc.motion.pass_speed_mm_s
+    if tool == TOOL_HELD and sc.motion.peg_pass_speed_mm_s is not None:
+        vp = sc.motion.peg_pass_speed_mm_s
     z = pass_z(ex, tool)
     here = ex.st.r[:, module]
     if np.any(np.abs(here[:, 2] - z) > 1e-9):
@@ -177,9 +187,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     if ex.st.batch == 1 and not ok[0]:
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
-    y_latch = lat.r_latch[..., 1]
-    if sc.strategy.latency_compensation:
-        y_latch = y_latch - vp * 0.5 * (ex.lat[0] + ex.lat[1])
+    y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
     est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
     est["ok"] = ok
     target = _full(ex, [x, y1 + 20.0]) if then_xy is None else then_xy
