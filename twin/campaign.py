@@ -21,7 +21,7 @@ from .state import initial_state
 from .strategy import calibrate, run
 from .truth import draw
 
-CHUNK = 20_000  # trials per batch; fixed, so that a seed means the same draws at any size
+CHUNK = 8_000  # trials per batch (cache-sized arrays); fixed, so a seed means the same draws at any size
 Progress = Callable[[int, int], None]
 
 
