@@ -20,6 +20,9 @@ import numpy as np
 
 from .truth import CellTruth, platen_rows, true_xy
 
+#: a switch level crossed by less than this at a segment's start is taken as touched, not
+#: crossed (a module that stopped exactly on a level, up to rounding), mm
+TOUCH = 1e-9
 NEWTON_STEPS = 3  # the bend's slope is ~0.012: 2 um -> 0.03 -> 3e-4 -> 4e-6 um
 
 
@@ -101,14 +104,18 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
         for j in range(k):  # consecutive segments carry state and pending noise along
             g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
             lb = rad3 - half_hyst + pend  # |g| at which a made beam breaks
-            s_b = np.where(np.abs(g) <= lb, 0.0, np.where(g * v < 0, (np.sign(g) * lb - g) / v, np.inf))
+            # already past a level at s = 0 switches at once, unless it is only by
+            # rounding while moving back across it (a stop exactly on the level)
+            at_once = (np.abs(g) <= lb) & ((g * v <= 0) | (np.abs(g) < lb - TOUCH))
+            s_b = np.where(at_once, 0.0, np.where((g * v < 0) & (np.abs(g) > lb), (np.sign(g) * lb - g) / v,
+                                                  np.inf))
             vb = reach & ~state & (s_b >= 0) & (s_b <= L)
             # the make level: pending if broken at the start, drawn at the break otherwise
             n_b = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
             n_m_used = np.where(vb, n_b, pend)
             lm = rad3 + half_hyst + n_m_used
             s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
-            s_m = np.where(state & (np.abs(g) >= lm), 0.0, s_m)
+            s_m = np.where(state & (np.abs(g) >= lm) & ((g * v >= 0) | (np.abs(g) > lm + TOUCH)), 0.0, s_m)
             vm = reach & (state | vb) & (s_m >= np.where(vb, s_b, 0.0)) & (s_m <= L)
             lifted = ~reach & state  # tool lifted out of the beam plane
             vm |= lifted
@@ -166,7 +173,10 @@ def _enter_at(A, beta, C, r_in):
     """Path coordinate at which a chord first comes within r_in of a hole axis
     (0 if it starts inside, inf if never): the smaller root of a quadratic."""
     disc = beta**2 - A * (C - r_in**2)
-    return np.where(C <= r_in**2, 0.0, np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf))
+    inside = (C <= r_in**2) & ((beta <= 0) | (C < (r_in - TOUCH) ** 2))
+    first = np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf)
+    outside = C > r_in**2  # (a spot just touching the level and moving out never enters)
+    return np.where(inside, 0.0, np.where(outside & (first >= 0), first, np.inf))
 
 
 def _chord_to_holes(ch: Chord, holes: np.ndarray):
@@ -242,7 +252,7 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
             r_out = r_eff + half_hyst + n_l_used
             disc = be**2 - a_ * (c_ - r_out**2)
             s_out = np.where(disc > 0, (-be + np.sqrt(np.maximum(disc, 0))) / a_, np.inf)
-            s_out = np.where(inside & (c_ >= r_out**2), 0.0, s_out)
+            s_out = np.where(inside & (c_ >= r_out**2) & ((be >= 0) | (c_ > (r_out + TOUCH) ** 2)), 0.0, s_out)
             vl = ok & (inside | ve) & (s_out >= np.where(ve, s_in, 0.0)) & (s_out <= L)
             out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
             out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl

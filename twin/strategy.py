@@ -14,6 +14,7 @@ from .errors import InterlockError, StrategyError
 from .executor import LEAVE, Executor
 from .localize import BeamCalibration, cylinder_from_pass, fit_line, hole_from_edges
 from .model import GRIPPER, MODULES
+from .search import spiral
 from .state import HELD_NONE, HELD_PEG, HELD_PIN, TOOL_HELD, TOOL_SNIFFER
 from .truth import true_xy
 
@@ -224,9 +225,9 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     ex.move(module, z=tool_z(ex, TOOL_SNIFFER, sc.fixture.plate_top_mm + sc.sniffer.standoff_mm),
             cat="sniffer_travel")
     yield
-    found, hit = ex.spiral(module, centre, "sniffing")
+    found, hit = spiral(ex, module, centre, "sniffing")
     if np.any(hit & ~found):  # grazed the edge: search again from where it stopped
-        found, _ = ex.spiral(module, st.r[:, module, :2].copy(), "sniffing", active=hit & ~found)
+        found, _ = spiral(ex, module, st.r[:, module, :2].copy(), "sniffing", active=hit & ~found)
     yield
     v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
     f0, p0 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
