@@ -78,3 +78,30 @@ def hole_from_edges(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarr
     h_d = np.linalg.norm(p2 - p3, axis=-1)  # eq. 5
     centre = p3 + np.stack([np.zeros_like(h_d), h_d / 2], axis=-1)  # eq. 6
     return {"centre": centre, "diameter": h_d, "chord": np.abs(p1[:, 0] - p0[:, 0])}
+
+
+def cylinder_lsq(r_latch: np.ndarray, cal: BeamCalibration, sigma_mm: np.ndarray) -> dict:
+    """Beyond the paper: a cylinder from all six switches of a straight pass in
+    any direction, by least squares, with its uncertainty.
+
+    r_latch (B, 3, 2, 2): reported xy latched at break and make of M, N, P. The
+    midpoint of each pair is a module position at which the object's axis is on
+    that beam's line, so with c the module position at which the object is at
+    C's origin O, n_j . c = n_j . (m_j + O - p_j) for each calibrated line j
+    (normal n_j through p_j). Three lines, two unknowns: the residual checks the
+    calibration and the readings. sigma_mm (3,): each midpoint's noise along
+    its beam's normal. Returns x, y, diameter (mean over the beams), cov (B, 2, 2)
+    and residual_rms."""
+    ang = cal.angle
+    n = np.stack([-np.sin(ang), np.cos(ang)], axis=-1)  # (B, 3, 2)
+    mid = r_latch.mean(axis=2)  # (B, 3, 2)
+    o = cal.crossing[:, None, :]
+    b = np.sum(n * (mid + o - cal.point), axis=-1)  # (B, 3)
+    w = 1.0 / np.maximum(np.asarray(sigma_mm, dtype=float), 1e-9) ** 2  # (3,); a noiseless model weighs alike
+    ntn = np.einsum("bji,bjk,j->bik", n, n, w)
+    cov = np.linalg.inv(ntn)
+    c = np.einsum("bik,bjk,bj,j->bi", cov, n, b, w)
+    res = np.einsum("bji,bi->bj", n, c) - b
+    d = np.abs(np.sum((r_latch[:, :, 1] - r_latch[:, :, 0]) * n, axis=-1))  # (B, 3)
+    return {"x": c[:, 0], "y": c[:, 1], "diameter": d.mean(axis=1), "diameter_per_beam": d, "cov": cov,
+            "residual_rms": np.sqrt(np.mean(res**2, axis=1))}

@@ -179,6 +179,9 @@ class StrategyCfg(Strict):
     edge_search_mm: Pos = Field(20.0, description="longest move while looking for a hole edge")
     stage_before_hole_mm: Pos = Field(200.0, description="gripper waits this far before the hole in y")
     latency_compensation: bool = False
+    cylinder_fit: Literal["paper", "lsq"] = Field(
+        "paper", description="'paper': equations 1-4 (y from M, x from N and P); 'lsq': least squares "
+                             "over all three beams, with an uncertainty (beyond the paper)")
     hole_pattern: Literal["paper", "two_diameters"] = Field(
         "paper", description="'paper': Fig. 6 (x from the first chord); 'two_diameters': x from a "
                              "second crossing through the centre found (beyond the paper)")

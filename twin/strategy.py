@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import InterlockError, StrategyError
 from .executor import LEAVE, Executor
-from .localize import BeamCalibration, cylinder_from_pass, fit_line, hole_from_edges
+from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, fit_line, hole_from_edges
 from .model import GRIPPER, MODULES
 from .search import spiral
 from .state import HELD_NONE, HELD_PEG, HELD_PIN, TOOL_HELD, TOOL_SNIFFER
@@ -188,8 +188,16 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     if ex.st.batch == 1 and not ok[0]:
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
-    y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
-    est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
+    if sc.strategy.cylinder_fit == "lsq":
+        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom))  # the pass is along +y
+        lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * n_dot_u
+        sigma = np.sqrt(0.5 * ex.sig_beam**2 + 0.5 * lat_sd**2)  # a midpoint of two readings
+        r = lat.r_latch.copy()
+        r[..., 1] -= latency_shift(ex, vp)
+        est = cylinder_lsq(r, cal, sigma)
+    else:
+        y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
+        est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
     est["ok"] = ok
     target = _full(ex, [x, y1 + 20.0]) if then_xy is None else then_xy
     ex.move(module, xy=target, speed=None, v0=vp, v1=v_out, cat="transport" if then_xy is not None else cat)
