@@ -297,10 +297,24 @@ class Command:
     handler: Callable[[argparse.Namespace], int]
 
 
+def _recorded(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
+    """configure/handler of a recorded-session subcommand (server/replay_cli.py, imported when used)."""
+    def configure(p: argparse.ArgumentParser) -> None:
+        from server import replay_cli
+        getattr(replay_cli, f"configure_{name}")(p)
+
+    def handler(args: argparse.Namespace) -> int:
+        from server import replay_cli
+        return getattr(replay_cli, f"cmd_{name}")(args)
+    return configure, handler
+
+
 #: The subcommand table; `workcell NAME` runs `handler(args)`, whose return is the exit status.
 COMMANDS: list[Command] = [
     Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
     Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
+    Command("replay", "play a recorded session's event log, or --verify it against a re-run", *_recorded("replay")),
+    Command("export", "export a recorded session to MCAP (Foxglove) or a viser recording", *_recorded("export")),
     Command("budget", "which error term dominates the insertion error (each term off, and alone)",
             configure_budget, cmd_budget),
     # `workcell serve` (the server with console and 3D view) goes here:

@@ -8,7 +8,8 @@ um, angles deg, each field named with its unit."""
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 

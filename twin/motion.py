@@ -143,8 +143,10 @@ def truncate(seg: Segment, s_end: np.ndarray) -> Segment:
     s_end = np.clip(np.asarray(s_end, dtype=float), 0.0, seg.length)
     r1 = point_at_s(seg, s_end)
     t_end = t_at(seg, s_end)
-    # keep the original timing up to s_end (an instant stop, no decel ramp)
-    return Segment(seg.r0, r1, s_end, seg.u, seg.v0, np.zeros_like(seg.v1), seg.vp, seg.a,
+    # keep the original timing up to s_end (an instant stop, no decel ramp); cut inside
+    # the first ramp, the profile never got past the speed it had there
+    vp = np.where(s_end < seg.s1, speed_at_s(seg, s_end), seg.vp)
+    return Segment(seg.r0, r1, s_end, seg.u, seg.v0, np.zeros_like(seg.v1), vp, seg.a,
                    seg.a_up, seg.a_dn,
                    np.minimum(seg.s1, s_end), np.minimum(seg.s2, s_end),
                    np.minimum(seg.t1, t_end), np.minimum(seg.t2, t_end), t_end)

@@ -74,6 +74,14 @@ class MotionCfg(Strict):
     sniff_speed_mm_s: Pos = 10.0
     search_speed_mm_s: Pos = Field(10.0, description="spiral search speed (paper: not given)")
 
+    @model_validator(mode="after")
+    def _limits(self) -> MotionCfg:
+        for name in ("pass_speed_mm_s", "peg_pass_speed_mm_s", "sniff_speed_mm_s", "search_speed_mm_s"):
+            v = getattr(self, name)
+            if v is not None and v > self.xy_speed_mm_s:
+                raise ValueError(f"{name} = {v} exceeds xy_speed_mm_s = {self.xy_speed_mm_s}")
+        return self
+
 
 class BeamCfg(Strict):
     angle_deg: Annotated[float, Field(gt=-80, lt=80)]

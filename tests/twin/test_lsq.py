@@ -52,3 +52,27 @@ def test_lsq_covariance_matches_the_scatter():
     pred = est["cov"].mean(axis=0)
     # the calibration's own scatter adds to the pass's; the prediction is the pass's alone
     assert 0.8 < emp[0, 0] / pred[0, 0] < 2.0 and 0.8 < emp[1, 1] / pred[1, 1] < 2.0
+
+
+def test_latency_compensation_removes_the_mean_latency():
+    # a spread latency (20-50 us), nothing else: the pass's bias is v * mean latency in +y
+    only_latency = {**NOISELESS, "crossbeam.latency_min_us": 20.0, "crossbeam.latency_max_us": 50.0}
+    for fit in ("paper", "lsq"):
+        plain, truth = sniffer_passes({**only_latency, "strategy.cylinder_fit": fit}, 1500, 3)
+        comp, truth_c = sniffer_passes({**only_latency, "strategy.cylinder_fit": fit,
+                                        "strategy.latency_compensation": True}, 1500, 3)
+        # the calibration is compensated too, so C's origin itself moves by the bias:
+        # compare each against its own truth
+        bias_plain = np.mean(plain["y"] - truth[:, 1]) * 1e3
+        bias_comp = np.mean(comp["y"] - truth_c[:, 1]) * 1e3
+        assert abs(bias_comp) < 0.1, (fit, bias_comp)
+        # without compensation the pass and the calibration share the bias along M's
+        # normal, which is all the paper's y uses: ~0 on average. The calibration
+        # crosses each diagonal along its normal while a pass crosses it along y, so
+        # their biases differ by v * latency * (1 - cos theta) on N and P, which the
+        # least-squares y feels (~0.6 um at 100 mm/s; alike for sniffer and peg)
+        if fit == "paper":
+            assert abs(bias_plain) < 0.3, bias_plain
+        else:
+            expect = 100.0 * 35e-6 * 1e3 * (1 - np.cos(np.radians(37.5)))
+            assert 0.3 * expect < abs(bias_plain) < 1.5 * expect, (bias_plain, expect)

@@ -245,7 +245,8 @@ def test_every_scenario_file_loads(path):
         scn.row_scenario(sc, row)
 
 
-TABLE_1 = [("25 um, no chamfer", 25.0, 0.0, 99), ("26 um, chamfer", 26.0, 0.5, 99), ("26 um, no chamfer", 26.0, 0.0, 100)]
+TABLE_1 = [("25 um, no chamfer", 25.0, 0.0, 99), ("26 um, chamfer", 26.0, 0.5, 99),
+           ("26 um, no chamfer", 26.0, 0.0, 100)]
 
 
 @pytest.mark.parametrize("name", ["paper-1993", "paper-1993-fig3", "baseline-no-sensing"])
