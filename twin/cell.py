@@ -128,21 +128,29 @@ class Cell:
         if speed_mm_s is not None and not speed_mm_s > 0:
             raise ValueError("speed_mm_s must be positive")
         self.ex.sync()
+        steps = self._jog_steps(here, goal)
         # every segment is checked before the first moves: a refused jog moves nothing
-        self._jog_segments(self.ex.dry_run(), m, here, goal, speed_mm_s)
-        self._jog_segments(self.ex, m, here, goal, speed_mm_s)
+        self.ex.check_moves(m, steps)
+        for kind, target in steps:
+            if kind == "xy":
+                self.ex.move(m, xy=target, speed=self._speed(speed_mm_s, "xy"), cat="jog")
+            else:
+                self.ex.move(m, z=target, speed=self._speed(speed_mm_s, "z"), cat="jog")
         return self.module_pose(m)
 
-    def _jog_segments(self, ex, m: int, here, goal, speed_mm_s) -> None:
-        xy_change = np.any(np.abs(goal[:2] - here[:2]) > 1e-12)
+    @staticmethod
+    def _jog_steps(here, goal) -> list[tuple[str, object]]:
+        """Up first, across, then down: a move in both xy and z never sweeps low."""
+        steps: list[tuple[str, object]] = []
         z_change = abs(goal[2] - here[2]) > 1e-12
         if z_change and goal[2] > here[2]:
-            ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
+            steps.append(("z", float(goal[2])))
             z_change = False
-        if xy_change:
-            ex.move(m, xy=goal[None, :2], speed=self._speed(speed_mm_s, "xy"), cat="jog")
+        if np.any(np.abs(goal[:2] - here[:2]) > 1e-12):
+            steps.append(("xy", goal[None, :2]))
         if z_change:
-            ex.move(m, z=float(goal[2]), speed=self._speed(speed_mm_s, "z"), cat="jog")
+            steps.append(("z", float(goal[2])))
+        return steps
 
     def _speed(self, v: float | None, axis: str) -> float | None:
         if v is None:

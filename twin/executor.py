@@ -86,12 +86,21 @@ class Executor:
             raise ValueError("events are emitted for a batch of one only")
 
     # ---- helpers -------------------------------------------------------
-    def dry_run(self) -> Executor:
-        """An executor on a copy of the state and of the random stream, with no
-        sink and no pacer: to check a sequence of motions before making any."""
-        rng = np.random.Generator(type(self.rng.bit_generator)())
-        rng.bit_generator.state = self.rng.bit_generator.state
-        return Executor(self.model, self.truth, self.st.copy(), rng)
+    def check_moves(self, module: int, steps: list[tuple[str, object]]) -> None:
+        """Check a sequence of moves ("xy", target (B, 2)) / ("z", height) against
+        the interlocks, each from where the one before ends, moving nothing."""
+        st = self.st.copy()
+        for kind, target in steps:
+            r0 = st.r[:, module].copy()
+            r1 = r0.copy()
+            if kind == "xy":
+                r1[:, :2] = target
+                p1 = true_xy(self.truth, module, r1[:, :2])
+            else:
+                r1[:, 2] = target
+                p1 = st.p_true[:, module]
+            check_move(self.model, self.truth, st, module, r0, r1, p1)
+            st.r[:, module], st.p_true[:, module] = r1, p1
 
     def emit(self, event: dict) -> None:
         if self.sink is not None:
@@ -111,11 +120,24 @@ class Executor:
 
     def dwell(self, module: int, dt: float, cat: str, what: str) -> None:
         t0 = self.st.clock[:, module].copy()
-        self.st.clock[:, module] += dt
-        self.spent[cat] += dt
         self.emit({"type": "dwell", "t_s": scalar(t0), "module": MODULES[module], "what": what,
                    "duration_s": dt})
-        self._pace(self.st.clock[:, module])
+        try:
+            self._pace(t0 + dt)
+        except Interrupted as stop:
+            t = max(stop.t_s, float(t0[0]))
+            self.st.clock[:, module] = t
+            self.spent[cat] += t - t0
+            self.stopped(module, t)
+        self.st.clock[:, module] += dt
+        self.spent[cat] += dt
+
+    def stopped(self, module: int, t_s: float):
+        """An e-stop landed at t_s with `module` where the state now has it: say so
+        on the stream (the viewer and the recorder see where it stopped) and raise."""
+        self.emit({"type": "estop_stop", "t_s": t_s, "module": MODULES[module],
+                   "at_mm": mm(self.st.r[:, module])})
+        raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {t_s:.3f} s")
 
     def _latch(self, seg, s, valid) -> Latched:
         return latch(seg, s, valid, self.lat, self.rng)
@@ -218,9 +240,9 @@ class Executor:
         if self.pacer is not None:
             try:
                 self.pacer.until(scalar(t0 + motion.t_at(seg, s_cut)))
-            except Interrupted as stop:
-                interrupted = stop
-                s_cut = motion.s_at(seg, np.array([stop.t_s]) - t0)
+            except Interrupted as stop:  # (it may land in the settle before this motion began)
+                interrupted = Interrupted(max(stop.t_s, float(t0[0])))
+                s_cut = motion.s_at(seg, np.array([interrupted.t_s]) - t0)
                 s_cut = np.minimum(s_cut, seg.length)
         stopped = bool(np.all(s_cut >= seg.length - 1e-12)) and float(np.max(seg.v1)) == 0.0
         dur = motion.t_at(seg, s_cut)
@@ -258,9 +280,7 @@ class Executor:
         if self.sink is not None:
             self._emit_switches(module, beams, sniff)
         if interrupted is not None:
-            self.emit({"type": "estop_stop", "t_s": interrupted.t_s, "module": MODULES[module],
-                       "at_mm": mm(st.r[:, module])})
-            raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {interrupted.t_s:.3f} s")
+            self.stopped(module, interrupted.t_s)
         return Moved(seg, t0, beams, sniff)
 
     def _static_sniff(self, module: int) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import motion
 from .errors import StrategyError
-from .events import mm
+from .events import Interrupted, mm
 from .executor import Executor, take
 from .interlocks import check_move
 from .model import MODULES
@@ -64,7 +64,20 @@ def spiral(ex: Executor, module: int, centre: np.ndarray, cat: str,
     st.clock[:, module] = t0 + dt
     ex.spent[cat] += dt
     st.sniff = np.where(hit, hole_hit, st.sniff)
-    ex._pace(st.clock[:, module])
+    try:
+        ex._pace(st.clock[:, module])
+    except Interrupted as stop:  # stopped on the spiral: where it was then, before or after the edge
+        t = min(max(stop.t_s, float(t0[0])), float(st.clock[0, module]))
+        sig = float(motion.s_at(prof, np.array([t - t0[0]]))[0])
+        k = int(np.clip(np.searchsorted(cum, sig, side="right") - 1, 0, n_seg - 1))
+        f = (sig - cum[k]) / max(cum[k + 1] - cum[k], 1e-12)
+        st.r[0, module, :2] = centre[0] + verts[k] + (verts[k + 1] - verts[k]) * f
+        st.p_true[:, module] = true_xy(ex.truth, module, st.r[:, module, :2])
+        if not (hit[0] and t >= float(t0[0] + t_sw[0])):
+            st.sniff[:] = -1
+        ex.spent[cat] += t - st.clock[:, module]
+        st.clock[:, module] = t
+        ex.stopped(module, t)
     # brake along the chord the spot was on
     here = st.r[:, module].copy()
     v = np.where(hit, motion.speed_at_s(prof, sig_latch), 0.0)
