@@ -309,6 +309,18 @@ def _recorded(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], Cal
     return configure, handler
 
 
+def _serve() -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
+    """configure/handler of `workcell serve` (server/main.py, imported when used)."""
+    def configure(p: argparse.ArgumentParser) -> None:
+        from server import main as server_main
+        server_main.configure(p)
+
+    def handler(args: argparse.Namespace) -> int:
+        from server import main as server_main
+        return server_main.run_from_args(args)
+    return configure, handler
+
+
 #: The subcommand table; `workcell NAME` runs `handler(args)`, whose return is the exit status.
 COMMANDS: list[Command] = [
     Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
@@ -317,9 +329,7 @@ COMMANDS: list[Command] = [
     Command("export", "export a recorded session to MCAP (Foxglove) or a viser recording", *_recorded("export")),
     Command("budget", "which error term dominates the insertion error (each term off, and alone)",
             configure_budget, cmd_budget),
-    # `workcell serve` (the server with console and 3D view) goes here:
-    #     Command("serve", "...", server_configure, server_main)
-    # or `register(...)` from the module that implements it.
+    Command("serve", "serve the cell: REST API and console, with the 3D viewer beside it", *_serve()),
 ]
 
 

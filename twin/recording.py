@@ -142,12 +142,14 @@ class RecordingWriter:
             if isinstance(t, (int, float)) and math.isfinite(t):
                 self.last_t_s = max(self.last_t_s, float(t))
 
-    def close(self, reason: str = "closed") -> None:
+    def close(self, reason: str = "closed", end: bool = True) -> None:
+        """Write the end line and close (`end=False`: close as a crash would leave it, for tests)."""
         with self._lock:
             if self._f.closed:
                 return
-            self._line({"type": END, "t_s": self.last_t_s, "reason": reason, "events": self.events,
-                        "ended_at": iso()})
+            if end:
+                self._line({"type": END, "t_s": self.last_t_s, "reason": reason, "events": self.events,
+                            "ended_at": iso()})
             self._f.close()
 
     @property

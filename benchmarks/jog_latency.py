@@ -1,0 +1,92 @@
+"""Jog round-trip latency through a real uvicorn on loopback, instant mode.
+
+Starts `python -m server` in its own process (instant time, no viewer, a
+throw-away data folder), then times N jog requests over one keep-alive HTTP
+connection: each is a full round trip (request, validation, the cell's worker
+thread, the events and their recording, the response). Prints p50, p90, p99
+and max in ms; the target is p99 < 10 ms.
+
+    .venv/bin/python benchmarks/jog_latency.py            # 1000 jogs
+    .venv/bin/python benchmarks/jog_latency.py -n 5000
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+REPO = Path(__file__).resolve().parent.parent
+TARGET_P99_MS = 10.0
+
+
+def start_server(data_dir: str) -> tuple[subprocess.Popen, str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "WORKCELL_DATA_DIR": data_dir}
+    env.pop("WORKCELL_TOKEN", None)
+    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", "0", "--no-viewer", "--time-scale", "instant",
+                             "--log-level", "warning"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 30:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        m = re.search(r"console and API at (http://\S+?)/ ", line)
+        if m:
+            return proc, m.group(1)
+    proc.kill()
+    raise SystemExit("the server did not start")
+
+
+def percentile(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    k = (len(s) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-n", type=int, default=1000, help="timed jogs (default 1000; at most 100000)")
+    ap.add_argument("--warmup", type=int, default=100)
+    args = ap.parse_args()
+    n = max(10, min(args.n, 100_000))
+    with tempfile.TemporaryDirectory(prefix="workcell-bench-") as tmp:
+        proc, base = start_server(tmp)
+        try:
+            with httpx.Client(base_url=base, timeout=10.0) as c:
+                def jog(i: int) -> None:
+                    r = c.post("/api/modules/gripper/jog", json={"dx_mm": 1.0 if i % 2 == 0 else -1.0})
+                    if r.status_code != 200:
+                        raise SystemExit(f"jog failed: {r.status_code} {r.text}")
+                for i in range(args.warmup):
+                    jog(i)
+                lat = []
+                for i in range(n):
+                    t0 = time.perf_counter()
+                    jog(i)
+                    lat.append((time.perf_counter() - t0) * 1e3)
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(10)
+            proc.stdout.close()
+    p50, p90, p99 = (percentile(lat, q) for q in (0.5, 0.9, 0.99))
+    print(f"jog round trip over loopback, instant mode, {n} requests after {args.warmup} warm-up:")
+    print(f"  p50 {p50:.2f} ms   p90 {p90:.2f} ms   p99 {p99:.2f} ms   max {max(lat):.2f} ms   "
+          f"mean {statistics.fmean(lat):.2f} ms")
+    ok = p99 < TARGET_P99_MS
+    print(f"  target p99 < {TARGET_P99_MS:g} ms: {'met' if ok else 'MISSED'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

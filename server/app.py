@@ -1,0 +1,127 @@
+"""The app factory: `create_app(settings)` returns a FastAPI app whose lifespan
+builds the event bus, the hosted cell, the job runner and (if it imports and
+is enabled) the 3D viewer; nothing is built at import time."""
+
+from __future__ import annotations
+
+import inspect
+import logging
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+import twin
+
+from . import problems
+from .bus import EventBus
+from .host import CellHost
+from .jobs import JobRunner
+from .playback import Playback
+from .recorder import Recorder
+from .routers import ROUTERS
+from .scenarios import ScenarioRegistry
+from .settings import Settings
+
+log = logging.getLogger("workcell.server")
+
+DESCRIPTION = """Operate the Workcell Twin: the simulated peg-in-hole cell of Paulos & Canny.
+
+Positions are mm, errors um, times s, angles deg; every field carries its unit in its name.
+Every error is an RFC 9457 `application/problem+json` body. With a server token, POST and
+DELETE need `Authorization: Bearer <token>`. Jobs answer 202 with `Location: /api/jobs/{id}`.
+"""
+
+
+def _start_view(settings: Settings, host: CellHost, bus: EventBus):
+    if not settings.viewer:
+        return None
+    try:
+        from server.view import CellView
+    except ImportError as err:
+        log.warning("3D viewer not available (%s): serving without it", err)
+        return None
+    try:
+        kw = {"time_scale": settings.time_scale} if "time_scale" in inspect.signature(CellView).parameters else {}
+        view = CellView(host.cell, settings.viewer_host or settings.host, settings.viewer_port, **kw)
+    except Exception:
+        log.exception("the 3D viewer did not start: serving without it")
+        return None
+    bus.subscribe(view.handle)
+    host.on_reset.append(view.set_cell)
+    host.on_restore.append(view.set_cell)
+    return view
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI):
+    settings: Settings = app.state.settings
+    bus = EventBus(settings.history)
+    host = CellHost(bus, ScenarioRegistry(settings.scenario_dir),
+                    None if settings.instant else float(settings.time_scale))
+    recorder = Recorder(settings.data_dir / "recordings")
+    recorder.attach(bus, host)  # before the first reset, which starts the first recording
+    host.reset_cell(settings.scenario, settings.seed)
+    runner = JobRunner(host, bus, settings.max_jobs, settings.campaign_workers)
+    runner.start()
+    app.state.bus, app.state.host, app.state.runner = bus, host, runner
+    app.state.view = _start_view(settings, host, bus)
+    app.state.recorder = recorder
+    app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host or settings.host)
+    try:
+        yield
+    finally:
+        bus.close_streams()
+        host.stop_current()
+        runner.stop()
+        app.state.playback.close()
+        recorder.close()
+        if app.state.view is not None:
+            try:
+                app.state.view.close()
+            except Exception:
+                log.exception("closing the 3D viewer failed")
+
+
+def _openapi(app: FastAPI):
+    """Every error response is documented as what it is: a problem+json body."""
+    def build() -> dict:
+        if app.openapi_schema:
+            return app.openapi_schema
+        doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        ref = {"schema": {"$ref": "#/components/schemas/Problem"}}
+        for item in doc.get("paths", {}).values():
+            for op in item.values():
+                rs = op.setdefault("responses", {})
+                if (op.get("parameters") or op.get("requestBody")) and "422" not in rs:
+                    rs["422"] = {"description": "invalid input"}
+                for code, r in rs.items():
+                    if code[0] in "45":
+                        r["content"] = {problems.MEDIA_TYPE: ref}
+        schemas = doc.get("components", {}).get("schemas", {})
+        for unused in ("HTTPValidationError", "ValidationError"):
+            schemas.pop(unused, None)
+        app.openapi_schema = doc
+        return doc
+    return build
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings.from_env()
+    app = FastAPI(title="Workcell Twin", version=twin.__version__, description=DESCRIPTION, lifespan=lifespan)
+    app.state.settings = settings
+    app.state.view = None
+    problems.install(app)
+    app.openapi = _openapi(app)
+    for r in ROUTERS:
+        app.include_router(r)
+    static = settings.static_dir
+    if static is not None and static.is_dir():
+        app.mount("/", StaticFiles(directory=static, html=True), name="console")
+    else:
+        @app.get("/", include_in_schema=False)
+        async def root():
+            return RedirectResponse("/docs")
+    return app

@@ -1,0 +1,116 @@
+"""`workcell serve` / `python -m server`: run the API, console and 3D viewer.
+
+This module imports no web framework until `serve` runs, so the command line
+can build its parser cheaply."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import sys
+from pathlib import Path
+
+from .settings import Settings
+
+PROG = "workcell serve"
+
+
+def _time_scale(text: str) -> float | str:
+    if text.strip().lower() == "instant":
+        return "instant"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number nor 'instant': {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
+    return v
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    d = Settings()
+    p.add_argument("--host", help=f"bind address (default {d.host}; anything but loopback needs a token)")
+    p.add_argument("--port", type=int, help=f"API and console port (default {d.port})")
+    p.add_argument("--viewer-port", type=int, help=f"3D viewer port (default {d.viewer_port}; 0 picks a free one)")
+    p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    p.add_argument("--scenario", help=f"scenario name in scenarios/ (default {d.scenario})")
+    p.add_argument("--seed", type=int, help=f"the cell's seed (default {d.seed})")
+    p.add_argument("--time-scale", type=_time_scale, metavar="X|instant",
+                   help="simulated seconds per wall second while motions play (default 1; 'instant' does not wait)")
+    p.add_argument("--token", help="bearer token for POST/DELETE (default: $WORKCELL_TOKEN)")
+    p.add_argument("--data-dir", type=Path,
+                   help="where recordings go (default: $WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin)")
+    p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    return Settings.from_env(host=args.host, port=args.port, viewer_port=args.viewer_port,
+                             viewer=False if args.no_viewer else None, scenario=args.scenario, seed=args.seed,
+                             time_scale=args.time_scale, token=args.token, data_dir=args.data_dir)
+
+
+def serve(settings: Settings, log_level: str = "info") -> int:
+    why = settings.check_exposure()
+    if why:
+        sys.stderr.write(f"{PROG}: error: {why}\n")
+        return 2
+    from twin.errors import TwinError
+
+    from .scenarios import ScenarioRegistry
+
+    try:  # a wrong scenario is a usage error, not a failed startup
+        ScenarioRegistry(settings.scenario_dir).load(settings.scenario)
+    except TwinError as err:
+        sys.stderr.write(f"{PROG}: error: {err}\n")
+        return 2
+    import uvicorn
+
+    from .app import create_app
+
+    app = create_app(settings)
+
+    class Server(uvicorn.Server):
+        async def startup(self, sockets=None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                port = self.servers[0].sockets[0].getsockname()[1] if self.servers else settings.port
+                host = f"[{settings.host}]" if ":" in settings.host else settings.host
+                view = app.state.view
+                print(f"{PROG}: console and API at http://{host}:{port}/ (API docs: /docs)", flush=True)
+                print(f"{PROG}: 3D viewer at {view.url}" if view is not None and getattr(view, "url", None)
+                      else f"{PROG}: 3D viewer not running", flush=True)
+
+        @contextlib.contextmanager
+        def capture_signals(self):
+            with super().capture_signals():
+                yield
+                self._captured_signals.clear()  # a signal ends a graceful shutdown: exit 0, not re-raised
+
+        async def shutdown(self, sockets=None) -> None:
+            bus = getattr(app.state, "bus", None)
+            if bus is not None:
+                bus.close_streams()  # end the event streams, or they would hold the shutdown
+            await super().shutdown(sockets)
+
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                            timeout_graceful_shutdown=3, lifespan="on")
+    server = Server(config)
+    server.run()
+    return 0 if server.started else 1
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()), format="%(levelname)s %(name)s: %(message)s")
+    try:
+        settings = settings_from_args(args)
+    except ValueError as err:
+        sys.stderr.write(f"{PROG}: error: {err}\n")
+        return 2
+    return serve(settings, args.log_level)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m server", description="The Workcell Twin server.")
+    configure(p)
+    return run_from_args(p.parse_args(argv))

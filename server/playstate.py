@@ -1,0 +1,240 @@
+"""The state at a playhead, derived from a recording's events alone: where each
+module was (the recorded motion profiles, `twin.motion.position_at_event`,
+through the viewer's own `view_timeline.Track`), the beams and the sniffer's
+reading (the recorded switches), what the gripper held, the estimates and
+results as they were, the event log up to that time. No viser, no web.
+
+Events are in the order they were emitted, which is not quite time order (a
+motion's switches follow it, two modules keep their own clocks), so the state
+at t applies every event with `t_s <= t` in time order, as the viewer does.
+"""
+
+from __future__ import annotations
+
+import bisect
+from typing import Any
+
+import numpy as np
+
+from twin.cell import Cell
+from twin.model import BEAMS, MODULES
+from twin.recording import RECORDER_TYPES, Recording, scenario_of
+from twin.truth import true_xy
+
+from .view_timeline import Track, movement_from
+
+EPS = 1e-9
+LOG_LINES = 40
+MARKER_TYPES = frozenset({"command", "estimate", "insertion_result", "insertion", "error", "estop", "estop_stop",
+                          "reset", "calibration", "pick"})
+MAX_MARKERS = 2000
+HOLD = {"take calibration pin": "pin", "grasp peg": "peg", "put back calibration pin": "none",
+        "release into bin": "none", "release peg": "none"}
+
+
+def _f(v: Any, default: float = 0.0) -> float:
+    return float(v) if isinstance(v, (int, float)) else default
+
+
+def describe(ev: dict) -> str:
+    """One line of text for an event (the console's log and `workcell replay`)."""
+    k = ev.get("type", "?")
+    if k == "command":
+        params = ", ".join(f"{a}={b}" for a, b in (ev.get("params") or {}).items() if b is not None)
+        return f"command {ev.get('command')}({params})"
+    if k == "command_result":
+        return f"done {ev.get('command')}"
+    if k == "error":
+        p = ev.get("problem") or {}
+        return f"error {ev.get('command')}: {p.get('detail', '')}"
+    if k == "motion":
+        to = ", ".join(f"{v:.3f}" for v in ev.get("to_mm", []))
+        return f"motion {ev.get('module')} -> ({to}) mm in {_f(ev.get('duration_s')):.3f} s [{ev.get('category')}]"
+    if k == "switch":
+        return f"switch {ev.get('sensor')} {ev.get('state')} ({ev.get('tool')})"
+    if k == "dwell":
+        return f"dwell {ev.get('module')} {ev.get('what')} {_f(ev.get('duration_s')):.2f} s"
+    if k == "path":
+        return f"path {ev.get('module')} {ev.get('what')} ({len(ev.get('points_mm', []))} points)"
+    if k == "estimate":
+        what = ev.get("what")
+        err = ev.get("error_um")
+        if isinstance(err, dict) and "radial" in err:
+            return f"estimate {what}{' ' + str(ev['hole']) if what == 'hole' else ''}: {err['radial']:.2f} um off"
+        return f"estimate {what}"
+    if k == "insertion_result":
+        o = ev.get("outcome") or {}
+        word = "inserted" if o.get("inserted") else "MISSED"
+        return f"insertion into hole {ev.get('hole')}: {word}, {_f(o.get('radial_error_um')):.2f} um radial"
+    if k == "insertion":
+        return f"peg at hole {ev.get('hole')}: {'in' if ev.get('inserted') else 'missed'}"
+    if k == "estop":
+        return f"e-stop {'ENGAGED' if ev.get('engaged') else 'released'}"
+    if k == "estop_stop":
+        return f"{ev.get('module')} stopped by the e-stop"
+    if k == "reset":
+        return f"reset: scenario {ev.get('scenario')}, seed {ev.get('seed')}"
+    if k == "job":
+        return f"job {ev.get('job_id')} {ev.get('status')}"
+    extra = {a: b for a, b in ev.items() if a not in ("type", "t_s", "seq") and isinstance(b, (str, int, float))}
+    return f"{k} " + " ".join(f"{a}={b}" for a, b in list(extra.items())[:4])
+
+
+def _end_time(ev: dict) -> float:
+    t = _f(ev.get("t_s"))
+    k = ev.get("type")
+    if k in ("motion", "dwell"):
+        return t + _f(ev.get("duration_s"))
+    if k == "path" and ev.get("times_s"):
+        return _f(ev["times_s"][-1], t)
+    return t
+
+
+class Timeline:
+    """A recording as a function of simulated time."""
+
+    def __init__(self, rec: Recording):
+        self.rec = rec
+        self.events = [e for e in rec.events if isinstance(e, dict)]
+        self.times = [_f(e.get("t_s")) for e in self.events]
+        n = len(self.events)
+        # feeding a view in file order: event i is due once the playhead reaches the
+        # least time of it and everything after it (so no event is fed late)
+        keys = [0.0] * n
+        low = float("inf")
+        for i in range(n - 1, -1, -1):
+            low = min(low, self.times[i])
+            keys[i] = low
+        self.keys = keys
+        self.order = sorted(range(n), key=lambda i: (self.times[i], i))
+        self.sorted_times = [self.times[i] for i in self.order]
+        # a dwell (take the pin, grasp the peg, release) takes effect at its end, as in the viewer
+        eff = [_end_time(e) if e.get("type") == "dwell" else self.times[i] for i, e in enumerate(self.events)]
+        self.state_order = sorted(range(n), key=lambda i: (eff[i], i))
+        self.state_times = [eff[i] for i in self.state_order]
+        self.duration_s = max([0.0] + [_end_time(e) for e in self.events])
+        self.cell = Cell(scenario_of(rec.header), rec.seed)  # the recorded start: home poses, the hidden truth
+        snap = self.cell.snapshot()
+        self.home = {m: np.array([snap["modules"][m]["reported_mm"][k] for k in "xyz"]) for m in MODULES}
+        self.start = snap
+        self.tracks = {m: Track(self.home[m].copy()) for m in MODULES}
+        for ev in self.events:
+            mod = ev.get("module")
+            if mod not in self.tracks:
+                continue
+            if ev.get("type") in ("motion", "path", "dwell"):
+                mv = movement_from(ev, self.tracks[mod].last_position())
+                if mv is not None:
+                    self.tracks[mod].add(mv)
+            elif ev.get("type") == "estop_stop":
+                self.tracks[mod].stop(_f(ev.get("t_s")), ev.get("at_mm"))
+
+    # ---- navigation ------------------------------------------------------------------------------
+    def clamp(self, t: float) -> float:
+        return min(max(float(t), 0.0), self.duration_s)
+
+    def next_time(self, t: float) -> float | None:
+        """The first event time after t."""
+        i = bisect.bisect_right(self.sorted_times, t + EPS)
+        return self.sorted_times[i] if i < len(self.sorted_times) else None
+
+    def prev_time(self, t: float) -> float | None:
+        i = bisect.bisect_left(self.sorted_times, t - EPS)
+        return self.sorted_times[i - 1] if i > 0 else None
+
+    def happened(self, t: float) -> list[int]:
+        """Indices of the events with t_s <= t, in time order."""
+        return self.order[:bisect.bisect_right(self.sorted_times, t + EPS)]
+
+    def markers(self) -> list[dict]:
+        out = []
+        for i, ev in enumerate(self.events):
+            if ev.get("type") in MARKER_TYPES:
+                out.append({"index": i, "t_s": self.times[i], "type": ev.get("type"), "label": describe(ev)})
+        if len(out) > MAX_MARKERS:  # keep the important ones, then thin the rest
+            key = [m for m in out if m["type"] in ("command", "error", "insertion_result", "estop")]
+            rest = [m for m in out if m not in key]
+            step = max(1, len(rest) // max(1, MAX_MARKERS - len(key)))
+            out = sorted(key + rest[::step], key=lambda m: m["index"])[:MAX_MARKERS]
+        return out
+
+    # ---- the state at t ----------------------------------------------------------------------------------
+    def module_pose(self, module: str, t: float) -> dict:
+        r = self.tracks[module].at(t)
+        p = true_xy(self.cell.truth, MODULES.index(module), np.asarray(r[:2], dtype=float)[None, None])[0, 0]
+        return {"reported_mm": [round(float(v), 6) for v in r],
+                "true_mm": [round(float(p[0]), 6), round(float(p[1]), 6), round(float(r[2]), 6)],
+                "moving": self.tracks[module].moving(t)}
+
+    def _in_range(self, t: float) -> bool:
+        """Is the sniffer's spot at its standoff above the plate (else it reads nothing)?"""
+        m = self.cell.model
+        sn = m.scenario.sniffer
+        tip = self.tracks[MODULES[m.sniffer_module]].at(t)[2] + m.sniffer_dz
+        return abs(tip - (m.scenario.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
+
+    def state_at(self, t: float, log_lines: int = LOG_LINES) -> dict[str, Any]:
+        t = self.clamp(t)
+        snap = self.start
+        blocked = {(tool, b): False for tool in ("gripper", "sniffer") for b in BEAMS}
+        for b in BEAMS:
+            blocked[("gripper", b)] = bool(snap["beams"][b]["broken"])
+        st: dict[str, Any] = {"reading": snap["sniffer_reading"], "holding": snap["parts"]["holding"],
+                              "pegs_left": snap["parts"]["pegs_left"], "estop": False}
+        estimates: dict[str, dict] = {}
+        insertions: list[dict] = []
+        errors: list[dict] = []
+        filled: set[int] = set()
+        open_cmd: dict | None = None
+        done = self.happened(t)
+        for i in self.state_order[:bisect.bisect_right(self.state_times, t + EPS)]:
+            ev = self.events[i]
+            k = ev.get("type")
+            if k == "switch":
+                if ev.get("sensor") == "sniffer":
+                    st["reading"] = "hole" if ev.get("state") == "hole" else "surface"
+                else:
+                    b = str(ev.get("sensor", "")).split(":")[-1]
+                    if b in BEAMS:
+                        blocked[(ev.get("tool", "gripper"), b)] = ev.get("state") == "broken"
+            elif k == "dwell" and ev.get("what") in HOLD:
+                st["holding"] = HOLD[ev["what"]]
+            elif k == "pick":
+                st["holding"], st["pegs_left"] = "peg", int(ev.get("pegs_left", st["pegs_left"]))
+            elif k == "estimate":
+                what = ev.get("what")
+                key = f"hole {ev.get('hole')}" if what == "hole" else str(what)
+                estimates[key] = {a: b for a, b in ev.items() if a not in ("seq",)}
+            elif k == "insertion_result":
+                o = ev.get("outcome") or {}
+                insertions.append({"t_s": self.times[i], "hole": ev.get("hole"), "inserted": o.get("inserted"),
+                                   "radial_error_um": o.get("radial_error_um"), "cycle_s": ev.get("cycle_s")})
+                if o.get("inserted"):
+                    filled.add(int(ev.get("hole", -1)))
+            elif k == "error":
+                errors.append({"t_s": self.times[i], "command": ev.get("command"),
+                               "detail": (ev.get("problem") or {}).get("detail")})
+                if open_cmd and ev.get("command_id") == open_cmd.get("command_id"):
+                    open_cmd = None
+            elif k == "estop":
+                st["estop"] = bool(ev.get("engaged"))
+            elif k == "command":
+                open_cmd = {"command": ev.get("command"), "params": ev.get("params"), "t_s": self.times[i],
+                            "command_id": ev.get("command_id")}
+            elif k == "command_result" and open_cmd and ev.get("command_id") == open_cmd.get("command_id"):
+                open_cmd = None
+        log = [{"index": i, "t_s": self.times[i], "type": self.events[i].get("type"),
+                "text": describe(self.events[i])}
+               for i in sorted(done)[-log_lines:] if self.events[i].get("type") not in RECORDER_TYPES]
+        return {"t_s": round(t, 6), "duration_s": round(self.duration_s, 6), "events_done": len(done),
+                "event_count": len(self.events),
+                "modules": {m: self.module_pose(m, t) for m in MODULES},
+                "beams": {b: blocked[("gripper", b)] or blocked[("sniffer", b)] for b in BEAMS},
+                "sniffer_reading": st["reading"] if self._in_range(t) else "out_of_range",
+                "holding": st["holding"], "pegs_left": st["pegs_left"],
+                "estop_engaged": st["estop"], "filled_holes": sorted(filled), "command": open_cmd,
+                "estimates": estimates, "insertions": insertions,
+                "last_insertion": insertions[-1] if insertions else None,
+                "errors": errors[-10:], "error_count": len(errors), "log": log,
+                "next_event_t_s": self.next_time(t), "prev_event_t_s": self.prev_time(t)}
+

@@ -1,0 +1,186 @@
+"""RFC 9457 problem details (`application/problem+json`) for every error, from
+one table: each twin error class, each server error, request validation and
+plain HTTP errors map to a status, a `type` and a title. An unexpected fault is
+logged with an incident id and answered as a problem, never a traceback."""
+
+from __future__ import annotations
+
+import logging
+import uuid
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from twin.errors import EstopEngaged, InterlockError, ScenarioError, StrategyError, TwinError, UnknownName
+from twin.recording import RecordingError
+
+from .jsonable import jsonable
+
+log = logging.getLogger("workcell.server")
+MEDIA_TYPE = "application/problem+json"
+TYPE_BASE = "/problems/"
+
+
+class ServerError(TwinError):
+    """Errors of the service itself, mapped by `kind` like the twin's."""
+
+
+class CellBusy(ServerError):
+    kind = "cell-busy"
+
+
+class Cancelled(ServerError):
+    kind = "cancelled"
+
+
+class JobFinished(ServerError):
+    kind = "job-finished"
+
+
+class Unauthorized(ServerError):
+    kind = "unauthorized"
+
+
+class InternalFault(ServerError):
+    kind = "internal-fault"
+
+
+class SessionInUse(ServerError):
+    """The recording that is being written now (server.recorder)."""
+
+    kind = "session-in-use"
+
+
+class NoPlayback(ServerError):
+    """A playback control with no recording loaded (server.playback)."""
+
+    kind = "no-playback"
+
+
+#: exception class -> (status, kind, title); the first match in order wins
+TABLE: list[tuple[type[BaseException], int, str, str]] = [
+    (Unauthorized, 401, "unauthorized", "A bearer token is required"),
+    (UnknownName, 404, "not-found", "No such thing"),
+    (EstopEngaged, 409, "estop", "Stopped: the e-stop is engaged"),
+    (CellBusy, 409, "cell-busy", "The cell is busy with another command"),
+    (Cancelled, 409, "cancelled", "Cancelled"),
+    (JobFinished, 409, "job-finished", "The job has already finished"),
+    (SessionInUse, 409, "session-in-use", "The session is still being recorded"),
+    (NoPlayback, 409, "no-playback", "No recording is loaded for playback"),
+    (InterlockError, 409, "interlock", "Refused by an interlock"),
+    # a well-formed request that the cell's situation defeated (e.g. no hole near the guess)
+    (StrategyError, 409, "strategy-failed", "The sensing strategy could not complete"),
+    (ScenarioError, 422, "invalid-scenario", "Invalid scenario"),
+    (RecordingError, 422, "invalid-recording", "Not a readable recording"),
+    (InternalFault, 500, "internal-fault", "Unexpected fault"),
+    (TwinError, 422, "twin-error", "The cell refused the request"),
+    (ValueError, 422, "invalid-request", "Invalid request"),
+]
+
+
+def problem(status: int, kind: str, title: str, detail: str, instance: str | None = None,
+            **extra: Any) -> dict[str, Any]:
+    body = {"type": TYPE_BASE + kind, "title": title, "status": status, "detail": detail}
+    if instance:
+        body["instance"] = instance
+    body.update(jsonable(extra))
+    return body
+
+
+def problem_for(exc: BaseException, instance: str | None = None) -> dict[str, Any]:
+    for cls, status, kind, title in TABLE:
+        if isinstance(exc, cls):
+            extra: dict[str, Any] = {}
+            if isinstance(exc, UnknownName):
+                extra = {"what": exc.what, "name": str(exc.name), "valid": exc.valid}
+            return problem(status, kind, title, str(exc) or title, instance, **extra)
+    return problem(500, "internal-fault", "Unexpected fault", "an unexpected fault; it was logged", instance)
+
+
+def response(body: dict[str, Any], headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse(body, status_code=body["status"], media_type=MEDIA_TYPE, headers=headers)
+
+
+def _headers(exc: BaseException) -> dict[str, str] | None:
+    if isinstance(exc, Unauthorized):
+        return {"WWW-Authenticate": 'Bearer realm="workcell"'}
+    return None
+
+
+async def _twin_error(request: Request, exc: Exception) -> JSONResponse:
+    body = problem_for(exc, request.url.path)
+    if body["status"] >= 500:
+        log.error("%s %s: %s", request.method, request.url.path, body["detail"])
+    return response(body, _headers(exc))
+
+
+async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = [{"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", "")),
+               "type": str(e.get("type", ""))} for e in exc.errors()]
+    detail = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" for e in errors) or "invalid request"
+    return response(problem(422, "validation-error", "The request is not valid", detail,
+                            request.url.path, errors=errors))
+
+
+async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    try:
+        title = HTTPStatus(exc.status_code).phrase
+    except ValueError:
+        title = "HTTP error"
+    body = problem(exc.status_code, "http-" + str(exc.status_code), title, str(exc.detail), request.url.path)
+    body["type"] = "about:blank"
+    return response(body, dict(exc.headers) if exc.headers else None)
+
+
+class ProblemMiddleware:
+    """Outermost safety net (inside Starlette's error middleware): an exception no
+    handler took is logged with an incident id and answered as a problem."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        started = False
+
+        async def _send(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, _send)
+        except Exception:
+            incident = uuid.uuid4().hex[:12]
+            log.exception("unexpected fault (incident %s) in %s %s", incident, scope.get("method"),
+                          scope.get("path"))
+            if started:
+                return
+            body = problem(500, "internal-fault", "Unexpected fault",
+                           f"an unexpected fault; it was logged as incident {incident}", scope.get("path"),
+                           incident=incident)
+            await response(body)(scope, receive, send)
+
+
+def install(app: FastAPI) -> None:
+    app.add_exception_handler(TwinError, _twin_error)
+    app.add_exception_handler(ValueError, _twin_error)
+    app.add_exception_handler(RequestValidationError, _validation)
+    app.add_exception_handler(StarletteHTTPException, _http)
+    app.add_middleware(ProblemMiddleware)
+
+
+#: OpenAPI `responses` entries for the problems a route may answer (the app
+#: rewrites every error response's content to application/problem+json)
+def responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    from .schemas import Problem
+    text = {401: "missing or wrong bearer token", 404: "unknown module, hole, job or scenario",
+            409: "refused: interlock, e-stop, busy cell, or a strategy that could not complete",
+            422: "invalid input: wrong types, unknown fields, non-finite or absurd numbers"}
+    return {s: {"model": Problem, "description": text.get(s, HTTPStatus(s).phrase)} for s in statuses}

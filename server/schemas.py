@@ -1,0 +1,268 @@
+"""Request and response bodies of the API, apart from the twin's own objects.
+
+Requests are strict: unknown fields, wrong types, NaN or infinity, and absurd
+magnitudes are refused (422) before anything reaches the cell. Units are in the
+field names: positions mm, errors um, times s, angles deg."""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Step = Annotated[float, Field(ge=-2000, le=2000, allow_inf_nan=False)]
+Coord = Annotated[float, Field(ge=-5000, le=5000, allow_inf_nan=False)]
+Speed = Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)]
+Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
+Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based")]
+Name = Annotated[str, Field(min_length=1, max_length=128)]
+SET_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*){0,7}")
+
+
+class Request(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class Open(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+# ---- requests --------------------------------------------------------------------
+class ResetRequest(Request):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"scenario": "paper-1993", "seed": 7}, {}]})
+    scenario: Name | None = Field(None, description="a name from GET /api/scenarios (default: the current one)")
+    seed: Seed | None = Field(None, description="the hidden truth's seed (default: the current one)")
+
+
+class JogRequest(Request):
+    """A relative step (dx_mm, dy_mm, dz_mm) or an absolute target (x_mm, y_mm, z_mm;
+    an axis left out stays where it is), never both. A move in both xy and z rises
+    first, or descends last."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0}]})
+    dx_mm: Step | None = None
+    dy_mm: Step | None = None
+    dz_mm: Step | None = None
+    x_mm: Coord | None = None
+    y_mm: Coord | None = None
+    z_mm: Coord | None = None
+    speed_mm_s: Speed | None = Field(None, description="at most the scenario's axis speed limit")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> JogRequest:
+        rel = any(v is not None for v in (self.dx_mm, self.dy_mm, self.dz_mm))
+        ab = any(v is not None for v in (self.x_mm, self.y_mm, self.z_mm))
+        if rel == ab:
+            raise ValueError("give a relative step (dx_mm, dy_mm, dz_mm) or an absolute target "
+                             "(x_mm, y_mm, z_mm), not both and not neither")
+        return self
+
+    def params(self, module: str) -> dict[str, Any]:
+        if any(v is not None for v in (self.dx_mm, self.dy_mm, self.dz_mm)):
+            delta = [v or 0.0 for v in (self.dx_mm, self.dy_mm, self.dz_mm)]
+            return {"module": module, "delta_mm": delta, "target_mm": None, "speed_mm_s": self.speed_mm_s}
+        return {"module": module, "delta_mm": None, "target_mm": [self.x_mm, self.y_mm, self.z_mm],
+                "speed_mm_s": self.speed_mm_s}
+
+
+class CalibrationRequest(Request):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"module": "gripper", "points_per_beam": 4}]})
+    module: Name = Field("gripper", description="the module that crosses the beams (gripper: with the pin)")
+    points_per_beam: Annotated[int, Field(ge=2, le=50)] | None = Field(
+        None, description="crossings per beam (default: the scenario's)")
+
+
+class HoleRequest(Request):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"hole": 1}, {"hole": 0, "guess_mm": [372.0, 1052.0]}]})
+    hole: Hole
+    guess_mm: Annotated[list[Coord], Field(min_length=2, max_length=2)] | None = Field(
+        None, description="[x, y] where to start looking (default: the drawing's position)")
+
+
+class InsertionRequest(Request):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"hole": 1}]})
+    hole: Hole
+    peg: Literal["bin"] = Field("bin", description="where the peg comes from: a fresh one from the parts bin "
+                                                   "(a part already held must be put back first)")
+
+
+class CampaignRequest(Request):
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"scenario": "paper-1993", "trials": 200, "seed": 1993, "set": {"hole.clearance_um": 30}}]})
+    scenario: Name
+    trials: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+        None, description="trials per row (default: the scenario's campaign.trials)")
+    seed: Seed | None = Field(None, description="default: the scenario's campaign.seed")
+    set: dict[str, Any] = Field(default_factory=dict, max_length=64,
+                                description="dotted parameter path -> value, as `workcell run --set`")
+
+    @field_validator("set")
+    @classmethod
+    def _values(cls, v: dict[str, Any]) -> dict[str, Any]:
+        for path, value in v.items():
+            if not SET_PATH.fullmatch(path):
+                raise ValueError(f"set: {path[:80]!r} is not a dotted parameter path")
+            _check_value(path, value, 0)
+        return v
+
+
+def _check_value(path: str, v: Any, depth: int) -> None:
+    if depth > 3:
+        raise ValueError(f"set.{path}: nested too deep")
+    if isinstance(v, bool) or v is None:
+        return
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError(f"set.{path}: not a finite number")
+    if isinstance(v, (int, float)):
+        if abs(v) > 1e12:
+            raise ValueError(f"set.{path}: magnitude above 1e12")
+        return
+    if isinstance(v, str):
+        if len(v) > 1000:
+            raise ValueError(f"set.{path}: string longer than 1000 characters")
+        return
+    if isinstance(v, list):
+        if len(v) > 100:
+            raise ValueError(f"set.{path}: more than 100 items")
+        for x in v:
+            _check_value(path, x, depth + 1)
+        return
+    raise ValueError(f"set.{path}: values are numbers, strings, booleans or lists of them")
+
+
+# ---- responses -------------------------------------------------------------------
+#: the 202 of a job: where to follow it
+LOCATION = {202: {"description": "accepted: follow the job at Location",
+                  "headers": {"Location": {"description": "/api/jobs/{id}", "schema": {"type": "string"}}}}}
+
+class Problem(Open):
+    """RFC 9457 problem details (application/problem+json)."""
+
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "type": "/problems/interlock", "title": "Refused by an interlock", "status": 409,
+        "detail": "gripper: target (10.000, 230.000) mm would put its 120.0 mm footprint off the 800.0 x "
+                  "1300.0 mm platen", "instance": "/api/modules/gripper/jog"}]})
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+
+
+class XYZ(Open):
+    x: float | None
+    y: float | None
+    z: float | None
+
+
+class Pose(Open):
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "module": "gripper", "reported_mm": {"x": 410.0, "y": 230.0, "z": 80.0},
+        "true_mm": {"x": 409.62, "y": 234.31, "z": 80.0}, "t_s": 0.6}]})
+    module: str
+    reported_mm: XYZ
+    true_mm: XYZ
+    t_s: float | None
+
+
+class JogResponse(Pose):
+    sensor_events: list[dict[str, Any]] = Field(description="beam and sniffer switches during the motion")
+
+
+class EstopState(Open):
+    engaged: bool
+    cancelled_jobs: list[str] = Field(default_factory=list)
+
+
+class Health(Open):
+    status: Literal["ok"] = "ok"
+    version: str
+    scenario: str
+    seed: int
+    t_s: float | None
+    time_scale: float | Literal["instant"]
+    estop_engaged: bool
+    busy: str | None
+    viewer_url: str | None
+    event_clients: int
+    last_event_seq: int
+    token_required: bool
+
+
+class CellState(Open):
+    """The whole cell: each module's reported and true pose, the beams, the
+    calibration, parts, holes, the last estimates beside the truth, the e-stop."""
+
+    scenario: str
+    scenario_name: str
+    seed: int
+    t_s: float | None
+    modules: dict[str, dict[str, Any]]
+    beams: dict[str, dict[str, Any]]
+    sniffer_reading: str
+    calibration: dict[str, Any] | None
+    parts: dict[str, Any]
+    holes: list[dict[str, Any]]
+    estimates: dict[str, Any]
+    estop: EstopState
+    busy: str | None
+    viewer_url: str | None
+    time_scale: float | Literal["instant"]
+
+
+class Report(Open):
+    """A command's report: estimates beside the truth, errors in um."""
+
+
+class Calibration(Open):
+    calibrated: bool
+    calibration: dict[str, Any] | None
+
+
+class Job(Open):
+    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
+        "job_id": "3f2c9a1b0d4e5f60", "kind": "insertion", "status": "running", "params": {"hole": 1},
+        "progress": {"events": 12, "t_s": 3.2, "phase": "transport"}, "result": None, "error": None,
+        "location": "/api/jobs/3f2c9a1b0d4e5f60"}]})
+    job_id: str
+    kind: Literal["insertion", "campaign"]
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    params: dict[str, Any]
+    progress: dict[str, Any]
+    result: Any = None
+    error: dict[str, Any] | None = None
+    created_at: str | None = None
+    started_at: str | None = None
+    finished_at: str | None = None
+    elapsed_s: float | None = None
+    location: str
+
+
+class JobList(Open):
+    jobs: list[Job]
+
+
+class ScenarioSummary(Open):
+    name: str
+    valid: bool
+    error: str | None = None
+    title: str | None = None
+    description: str | None = None
+    rows: list[str] = Field(default_factory=list)
+
+
+class ScenarioList(Open):
+    default: str
+    current: str
+    scenarios: list[ScenarioSummary]
+
+
+class ScenarioDetail(Open):
+    name: str
+    title: str
+    description: str
+    parameters: dict[str, Any]
+    toml: str

@@ -1,0 +1,105 @@
+"""Server settings: one frozen object, from defaults, the environment and flags.
+
+Environment: WORKCELL_TOKEN (the bearer token), WORKCELL_DATA_DIR (where
+recordings go). Flags override both (see `server.main`)."""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+import os
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIO_DIR = REPO / "scenarios"
+STATIC_DIR = REPO / "web_static"
+
+
+def user_data_dir() -> Path:
+    """The default data folder: the user's, never the source tree
+    ($XDG_DATA_HOME/workcell-twin, else ~/.local/share/workcell-twin)."""
+    base = os.environ.get("XDG_DATA_HOME", "").strip()
+    return (Path(base) if base else Path.home() / ".local" / "share") / "workcell-twin"
+
+
+DEFAULT_DATA_DIR = user_data_dir()
+
+Port = Annotated[int, Field(ge=0, le=65535)]
+
+
+def is_loopback(host: str) -> bool:
+    """True for addresses that only this machine can reach (127.0.0.0/8, ::1, localhost)."""
+    h = host.strip().strip("[]").lower()
+    if h == "localhost" or h.endswith(".localhost"):
+        return True
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        return False
+
+
+class Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    host: str = "127.0.0.1"
+    port: Port = 8000
+    viewer: bool = Field(True, description="start the 3D viewer (viser) beside the API")
+    viewer_host: str | None = Field(None, description="the viewer's bind address (default: host)")
+    viewer_port: Port = Field(8080, description="0 picks a free port")
+    scenario: str = "paper-1993"
+    scenario_dir: Path = SCENARIO_DIR
+    seed: Annotated[int, Field(ge=0)] = 0
+    time_scale: float | Literal["instant"] = Field(
+        1.0, description="simulated seconds per wall second while pacing motions; 'instant' does not wait")
+    token: str | None = Field(None, description="bearer token required for POST/DELETE (WORKCELL_TOKEN)")
+    data_dir: Path = Field(default_factory=user_data_dir, description="recordings go to data_dir/recordings")
+    static_dir: Path | None = STATIC_DIR
+    history: Annotated[int, Field(ge=1, le=1_000_000)] = 20_000
+    max_jobs: Annotated[int, Field(ge=1, le=100_000)] = 1000
+    campaign_workers: Annotated[int, Field(ge=1, le=16)] = 2
+    max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
+        1_000_000, description="most trials per row a campaign request may ask for")
+
+    @field_validator("time_scale")
+    @classmethod
+    def _scale(cls, v):
+        if v != "instant" and not (math.isfinite(v) and v > 0):
+            raise ValueError("time_scale must be a positive number or 'instant'")
+        return v
+
+    @field_validator("token")
+    @classmethod
+    def _token(cls, v):
+        if v is not None and not v.strip():
+            return None
+        return v
+
+    @property
+    def instant(self) -> bool:
+        return self.time_scale == "instant"
+
+    @property
+    def loopback(self) -> bool:
+        return is_loopback(self.host)
+
+    def check_exposure(self) -> str | None:
+        """Why the server must not start with these settings, or None."""
+        if not self.loopback and not self.token:
+            return (f"refusing to listen on {self.host!r}, which is not a loopback address, without a "
+                    "bearer token: set WORKCELL_TOKEN or pass --token")
+        return None
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None, **overrides) -> Settings:
+        """Defaults, then WORKCELL_TOKEN / WORKCELL_DATA_DIR, then `overrides` (None values ignored)."""
+        env = os.environ if env is None else env
+        values: dict = {}
+        if env.get("WORKCELL_TOKEN"):
+            values["token"] = env["WORKCELL_TOKEN"]
+        if env.get("WORKCELL_DATA_DIR"):
+            values["data_dir"] = Path(env["WORKCELL_DATA_DIR"])
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)

@@ -1,0 +1,182 @@
+"""Jobs: insertions and campaigns (202 + Location), status and progress,
+cancelling queued and running jobs, and one command at a time."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from contextlib import redirect_stdout
+
+import pytest
+
+from server.settings import SCENARIO_DIR
+from twin import cli
+from twin.campaign import run_campaign
+from twin.scenario import load
+
+pytestmark = pytest.mark.anyio
+SLOW = 20.0  # simulated s per wall s: an insertion cycle lasts about a second
+
+
+async def submit(client, path, body):
+    r = await client.post(path, json=body)
+    assert r.status_code == 202, r.text
+    assert r.headers["location"] == f"/api/jobs/{r.json()['job_id']}"
+    return r.headers["location"], r.json()
+
+
+async def test_insertion_job(client, job_done):
+    assert (await client.post("/api/calibration/beams")).status_code == 200
+    loc, job = await submit(client, "/api/insertions", {"hole": 1})
+    assert job["kind"] == "insertion" and job["status"] in ("queued", "running") and job["params"] == {"hole": 1}
+    job = await job_done(client, loc)
+    assert job["status"] == "succeeded" and job["error"] is None and job["progress"]["fraction"] == 1.0
+    res = job["result"]
+    assert res["hole"] == 1 and res["strategy"] == "informed"
+    assert set(res["outcome"]) >= {"inserted", "radial_error_um", "margin_um", "clearance_um"}
+    assert set(res["cycle_s"]) == {"total", "sniffing", "localization", "transport", "wait"}
+    for key in ("hole_estimate", "peg_estimate", "sniffer_estimate", "target"):
+        assert {"estimate", "truth", "error_um"} <= set(res[key]), key
+    cell = (await client.get("/api/cell")).json()
+    assert cell["holes"][1]["filled"] == res["outcome"]["inserted"]
+    listed = (await client.get("/api/jobs")).json()["jobs"]
+    assert [j["job_id"] for j in listed] == [job["job_id"]]
+
+
+async def test_insertion_refusals(client, problem):
+    body = problem(await client.post("/api/insertions", json={"hole": 1}), 409, "interlock")
+    assert "not calibrated" in body["detail"]
+    assert (await client.post("/api/calibration/beams")).status_code == 200
+    problem(await client.post("/api/insertions", json={"hole": 3}), 404, "not-found")
+    problem(await client.post("/api/insertions", json={"hole": 1, "peg": "pocket"}), 422)
+    problem(await client.post("/api/insertions", json={"hole": 1, "speed": 3}), 422)
+    assert (await client.post("/api/modules/gripper/pick")).status_code == 200
+    body = problem(await client.post("/api/insertions", json={"hole": 1}), 409, "interlock")
+    assert "put it back" in body["detail"]
+
+
+async def test_filled_hole_is_refused(client, problem, job_done):
+    assert (await client.post("/api/calibration/beams")).status_code == 200
+    loc, _ = await submit(client, "/api/insertions", {"hole": 0})
+    assert (await job_done(client, loc))["result"]["outcome"]["inserted"]
+    body = problem(await client.post("/api/insertions", json={"hole": 0}), 409, "interlock")
+    assert "already filled" in body["detail"]
+
+
+async def test_baseline_needs_no_calibration(app_with, job_done):
+    async with app_with(scenario="baseline-no-sensing") as c:
+        loc, _ = await submit(c, "/api/insertions", {"hole": 2})
+        job = await job_done(c, loc)
+        assert job["status"] == "succeeded" and job["result"]["strategy"] == "baseline"
+
+
+async def test_one_command_at_a_time(app_with, problem, job_done):
+    async with app_with(time_scale=SLOW) as c:
+        assert (await c.post("/api/calibration/beams")).status_code == 200
+        loc1, j1 = await submit(c, "/api/insertions", {"hole": 0})
+        loc2, j2 = await submit(c, "/api/insertions", {"hole": 1})  # waits in line
+        await job_done(c, loc1, until=lambda j: j["status"] == "running")
+        body = problem(await c.post("/api/modules/gripper/jog", json={"dx_mm": 1}), 409, "cell-busy")
+        assert j1["job_id"] in body["detail"]
+        problem(await c.post("/api/cell/reset"), 409, "cell-busy")
+        assert (await c.get("/api/health")).json()["busy"].startswith(f"job {j1['job_id']}")
+        t0 = time.monotonic()  # the state is readable between motions while the job plays
+        state = (await c.get("/api/cell")).json()
+        assert time.monotonic() - t0 < 1.0 and state["busy"].startswith("job ")
+        # the queued one is cancelled before it starts
+        r = await c.delete(loc2)
+        assert r.status_code == 200 and r.json()["status"] == "cancelled" and r.json()["started_at"] is None
+        assert "before it started" in r.json()["error"]["detail"]
+        problem(await c.delete(loc2), 409, "job-finished")
+        assert (await job_done(c, loc1))["status"] == "succeeded"
+        assert (await c.get(loc2)).json()["status"] == "cancelled"
+        hist = (await c.get("/api/events/history", params={"limit": 100000})).json()["events"]
+        ran = [e["job_id"] for e in hist if e["type"] == "command" and e["command"] == "insert"]
+        assert ran == [j1["job_id"]]  # the cancelled job never ran a command
+
+
+async def test_cancel_a_running_insertion(app_with, problem, job_done):
+    async with app_with(time_scale=SLOW) as c:
+        assert (await c.post("/api/calibration/beams")).status_code == 200
+        loc, job = await submit(c, "/api/insertions", {"hole": 2})
+        await job_done(c, loc, until=lambda j: j["progress"].get("events", 0) >= 5)
+        r = await c.delete(loc)
+        assert r.status_code == 200
+        job = r.json()
+        assert job["status"] == "cancelled" and job["error"]["type"] == "/problems/cancelled"
+        assert "cancelled while running" in job["error"]["detail"]
+        state = (await c.get("/api/cell")).json()
+        assert state["estop"]["engaged"] is False and state["busy"] is None
+        assert (await c.post("/api/modules/sniffer/jog", json={"dz_mm": 0})).status_code == 200
+
+
+async def test_job_not_found(client, problem):
+    problem(await client.get("/api/jobs/nope"), 404, "not-found")
+    problem(await client.delete("/api/jobs/nope"), 404, "not-found")
+
+
+def cli_json(*args: str) -> dict:
+    out = io.StringIO()
+    with redirect_stdout(out):
+        assert cli.main(["run", *args, "--json", "--no-progress"]) == 0
+    return json.loads(out.getvalue())
+
+
+async def test_campaign_result_is_what_workcell_run_prints(client, job_done):
+    loc, job = await submit(client, "/api/campaigns", {"scenario": "paper-1993", "trials": 12, "seed": 5,
+                                                        "set": {"hole.clearance_um": 30}})
+    assert job["kind"] == "campaign" and job["params"]["trials"] == 12
+    # the cell is free while a campaign runs
+    assert (await client.post("/api/modules/gripper/jog", json={"dx_mm": 1})).status_code == 200
+    job = await job_done(client, loc)
+    assert job["status"] == "succeeded" and job["progress"]["fraction"] == 1.0
+    assert job["result"] == cli_json("paper-1993", "--trials", "12", "--seed", "5", "--set", "hole.clearance_um=30")
+    direct = run_campaign(load(SCENARIO_DIR / "paper-1993.toml", {"hole.clearance_um": 30}), trials=12, seed=5)
+    assert job["result"] == json.loads(json.dumps(direct))
+
+
+async def test_campaign_defaults_come_from_the_scenario(client, job_done):
+    loc, job = await submit(client, "/api/campaigns", {"scenario": "baseline-no-sensing", "trials": 5})
+    sc = load(SCENARIO_DIR / "baseline-no-sensing.toml")
+    assert job["params"]["seed"] == sc.campaign.seed
+    assert (await job_done(client, loc))["result"]["seed"] == sc.campaign.seed
+
+
+@pytest.mark.parametrize("body, status, kind", [
+    ({"scenario": "nope"}, 404, "not-found"),
+    ({"scenario": "paper-1993", "set": {"hole.nope": 1}}, 422, "invalid-scenario"),
+    ({"scenario": "paper-1993", "set": {"hole.clearance_um": -1}}, 422, "invalid-scenario"),
+    ({"scenario": "paper-1993", "set": {"not a path": 1}}, 422, "validation-error"),
+    ({"scenario": "paper-1993", "set": {"hole.clearance_um": {"a": 1}}}, 422, "validation-error"),
+    ({"scenario": "paper-1993", "trials": 0}, 422, "validation-error"),
+    ({"scenario": "paper-1993", "trials": 10**9}, 422, "validation-error"),
+    ({"scenario": "paper-1993", "seed": -2}, 422, "validation-error"),
+    ({"trials": 5}, 422, "validation-error"),
+    ({"scenario": "paper-1993", "trials": 5, "extra": 1}, 422, "validation-error"),
+])
+async def test_campaign_errors(client, problem, body, status, kind):
+    problem(await client.post("/api/campaigns", json=body), status, kind)
+
+
+async def test_campaign_above_the_server_limit(app_with, problem):
+    async with app_with(max_campaign_trials=10) as c:
+        body = problem(await c.post("/api/campaigns", json={"scenario": "paper-1993"}), 422, "invalid-request")
+        assert "more than this server runs" in body["detail"]
+
+
+async def test_campaign_nan_override(client, problem):
+    r = await client.post("/api/campaigns", content=b'{"scenario": "paper-1993", "set": {"hole.clearance_um": NaN}}',
+                          headers={"content-type": "application/json"})
+    problem(r, 422, "validation-error")
+
+
+async def test_cancel_a_running_campaign(client, job_done):
+    loc, _ = await submit(client, "/api/campaigns", {"scenario": "paper-1993", "trials": 3000, "seed": 1})
+    await job_done(client, loc, until=lambda j: (j["progress"].get("done_trials") or 0) >= 3000)
+    r = await client.delete(loc)
+    assert r.status_code in (200, 202)
+    job = await job_done(client, loc)
+    assert job["status"] == "cancelled" and job["result"] is None
+    assert job["progress"]["done_trials"] < job["progress"]["total_trials"] == 9000
+    assert "campaign cancelled" in job["error"]["detail"]

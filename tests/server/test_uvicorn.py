@@ -1,0 +1,127 @@
+"""Against a real uvicorn on a free loopback port, in its own process: start,
+drive an insertion over HTTP while reading the SSE stream, shut down cleanly
+(with the stream still connected)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, str, list[str]]:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "WORKCELL_DATA_DIR": str(tmp_path)}
+    env.pop("WORKCELL_TOKEN", None)
+    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", "0", "--no-viewer", "--seed", "7",
+                             "--log-level", "warning", *args],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 20:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.search(r"console and API at (http://\S+?)/ ", line)
+        if m:
+            proc.drain = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+            proc.drain.start()
+            return proc, m.group(1), lines
+    proc.kill()
+    proc.wait()
+    proc.stdout.close()
+    raise AssertionError("the server did not start:\n" + "".join(lines))
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 8.0) -> int:
+    proc.send_signal(signal.SIGTERM)
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise AssertionError("the server did not shut down in time") from None
+    finally:
+        proc.drain.join(5)
+        proc.stdout.close()
+
+
+def read_sse(url: str, out: list[dict], ended: threading.Event) -> None:
+    try:
+        with httpx.stream("GET", url, timeout=httpx.Timeout(30.0, read=60.0)) as r:
+            data = []
+            for line in r.iter_lines():
+                if line.startswith("data:"):
+                    data.append(line[5:].strip())
+                elif line == "" and data:
+                    out.append(json.loads("\n".join(data)))
+                    data = []
+    except httpx.HTTPError:
+        pass
+    finally:
+        ended.set()
+
+
+@pytest.mark.slow
+def test_drive_an_insertion_over_http(tmp_path):
+    proc, base, lines = start(tmp_path, "--time-scale", "50")
+    try:
+        events: list[dict] = []
+        ended = threading.Event()
+        reader = threading.Thread(target=read_sse, args=(f"{base}/api/events?since=0", events, ended), daemon=True)
+        reader.start()
+        with httpx.Client(base_url=base, timeout=30.0) as c:
+            h = c.get("/api/health").json()
+            assert h["status"] == "ok" and h["viewer_url"] is None
+            assert c.post("/api/calibration/beams").status_code == 200
+            r = c.post("/api/insertions", json={"hole": 1})
+            assert r.status_code == 202 and r.headers["location"].startswith("/api/jobs/")
+            job = r.json()
+            while job["status"] in ("queued", "running"):
+                time.sleep(0.05)
+                job = c.get(r.headers["location"]).json()
+            assert job["status"] == "succeeded", job
+            assert job["result"]["outcome"]["inserted"] is True
+            r = c.post("/api/modules/gripper/jog", json={"x_mm": 10})
+            assert r.status_code == 409 and r.headers["content-type"].startswith("application/problem+json")
+            last = c.get("/api/health").json()["last_event_seq"]
+        t0 = time.monotonic()
+        while len(events) < last and time.monotonic() - t0 < 5:
+            time.sleep(0.02)
+        assert [e["seq"] for e in events] == list(range(1, last + 1))  # nothing lost, in order
+        types = {e["type"] for e in events}
+        assert {"reset", "command", "motion", "switch", "estimate", "insertion_result", "command_result",
+                "job", "error"} <= types
+        assert not ended.is_set()  # the stream is still open...
+    finally:
+        rc = stop(proc)
+    assert rc == 0, "".join(lines)
+    assert ended.wait(2)  # ...and the shutdown ended it
+    assert "Traceback" not in "".join(lines)
+
+
+@pytest.mark.slow
+def test_python_m_server_prints_addresses_and_refuses_exposure(tmp_path):
+    proc, base, lines = start(tmp_path, "--time-scale", "instant")
+    try:
+        assert base.startswith("http://127.0.0.1:")
+        assert any("3D viewer" in ln for ln in lines)
+        assert httpx.get(f"{base}/openapi.json").json()["info"]["title"] == "Workcell Twin"
+    finally:
+        assert stop(proc) == 0
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("WORKCELL_TOKEN", None)
+    r = subprocess.run([sys.executable, "-m", "server", "--host", "0.0.0.0", "--no-viewer"], env=env,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "not a loopback address" in r.stderr
