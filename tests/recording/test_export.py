@@ -1,0 +1,93 @@
+"""Exports: MCAP (read back with the mcap reader: topics, schemas, message count)
+and viser's scene recording (a .viser file and a self-contained page)."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+import zstandard
+from mcap.reader import make_reader
+
+from server.export_mcap import to_mcap
+from server.export_viser import to_viser
+from twin.recording import read
+
+SCHEMAS = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/workcell/events": "workcell.Event"}
+
+
+def check(obj, schema, where="message"):
+    """Required keys present, and no key the schema does not name (a small JSON Schema check)."""
+    if schema.get("type") == "object":
+        assert isinstance(obj, dict), where
+        for k in schema.get("required", []):
+            assert k in obj, f"{where}: missing {k}"
+        if not schema.get("additionalProperties", False):
+            extra = set(obj) - set(schema["properties"])
+            assert not extra, f"{where}: {extra} not in {schema['title']}"
+        for k, v in obj.items():
+            if k in schema.get("properties", {}):
+                check(v, schema["properties"][k], f"{where}.{k}")
+    elif schema.get("type") == "array":
+        assert isinstance(obj, list), where
+        for j, v in enumerate(obj):
+            check(v, schema["items"], f"{where}[{j}]")
+    elif schema.get("type") == "number":
+        assert isinstance(obj, (int, float)) and not isinstance(obj, bool), where
+
+
+@pytest.mark.parametrize("name", ["insert", "estop"])
+def test_mcap_reads_back_with_topics_schemas_and_count(golden, name):
+    rec = read(golden(name))
+    data, info = to_mcap(rec, fps=20)
+    reader = make_reader(io.BytesIO(data))
+    summary = reader.get_summary()
+    schemas = {s.id: s for s in summary.schemas.values()}
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert set(channels) == set(SCHEMAS)
+    for topic, ch in channels.items():
+        s = schemas[ch.schema_id]
+        assert s.name == SCHEMAS[topic] and s.encoding == "jsonschema" and ch.message_encoding == "json"
+        assert json.loads(s.data)["title"] == SCHEMAS[topic]
+    stats = summary.statistics
+    assert stats.message_count == info["messages"] == sum(info["topics"].values())
+    by_topic = {c.topic: stats.channel_message_counts[c.id] for c in summary.channels.values()}
+    assert by_topic == info["topics"]
+    assert by_topic["/workcell/events"] == len(rec.events)
+    assert by_topic["/tf"] >= 20 * rec.duration_s
+    meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert meta["workcell.recording"]["seed"] == str(rec.seed)
+    n, last, seen_beam_change = 0, -1, False
+    events = []
+    for schema, channel, msg in reader.iter_messages(log_time_order=False):
+        n += 1
+        assert msg.log_time >= last  # written in simulated-time order
+        last = msg.log_time
+        body = json.loads(msg.data)
+        check(body, json.loads(schema.data), channel.topic)
+        if channel.topic == "/workcell/events":
+            events.append(body)
+            assert msg.log_time == round(body["t_s"] * 1e9)  # log_time from sim time
+        elif channel.topic == "/scene" and msg.log_time == 0 and not seen_beam_change:
+            ids = {e["id"] for e in body["entities"]}
+            assert {"beam/M", "beam/N", "beam/P", "fixture", "gripper", "sniffer", "platen"} <= ids
+            seen_beam_change = True
+        elif channel.topic == "/tf":
+            assert {t["child_frame_id"] for t in body["transforms"]} == {
+                "gripper", "sniffer", "gripper/reported", "sniffer/reported"}
+    assert n == info["messages"]
+    assert sorted(events, key=lambda e: e.get("seq") or 0) == sorted(rec.events, key=lambda e: e.get("seq") or 0)
+
+
+def test_viser_recording_and_a_self_contained_page(golden):
+    rec = read(golden("estop"))
+    raw, info = to_viser(rec, fps=5, html=False)
+    assert info["frames"] >= 5 * rec.duration_s
+    inner_size = int.from_bytes(raw[:8], "little")
+    payload = zstandard.ZstdDecompressor().decompress(raw[8:], max_output_size=inner_size)
+    assert len(payload) == inner_size
+    page, _ = to_viser(rec, fps=5, html=True)
+    text = page.decode()
+    assert text.startswith("<!") and "window.__VISER_EMBED_DATA__=" in text
+    assert "http://" not in text.split("window.__VISER_EMBED_DATA__")[1][:200]  # the scene is inside the page

@@ -1,0 +1,135 @@
+"""twin.recording: the file format, the reader that survives a cut, summaries, the store."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from twin import __version__
+from twin.errors import UnknownName
+from twin.recording import (
+    FORMAT,
+    FORMAT_VERSION,
+    RecordingError,
+    RecordingWriter,
+    SessionStore,
+    dumps,
+    make_header,
+    normalize,
+    read,
+    scenario_of,
+    summary,
+)
+from twin.scenario import Scenario
+
+
+def write(path, events, close=True):
+    w = RecordingWriter(path, make_header(Scenario(), 7, "test", "rec-1"))
+    for e in events:
+        w.append(e)
+    if close:
+        w.close("test")
+    return w
+
+
+EVENTS = [{"type": "reset", "t_s": 0.0, "scenario": "unnamed", "seed": 7, "seq": 1},
+          {"type": "motion", "t_s": 0.5, "module": "gripper", "from_mm": [1.0, 2.0, 3.0], "duration_s": 1.25, "seq": 2},
+          {"type": "switch", "t_s": 1.0, "sensor": "beam:N", "state": "broken", "seq": 3}]
+
+
+def test_header_carries_format_versions_scenario_and_seed(tmp_path):
+    p = tmp_path / "a.jsonl"
+    write(p, EVENTS)
+    header = json.loads(p.read_text().splitlines()[0])
+    assert header["format"] == FORMAT and header["format_version"] == FORMAT_VERSION
+    assert header["twin_version"] == __version__ and header["seed"] == 7 and header["started_at"].endswith("Z")
+    assert header["scenario"]["name"] == "test" and header["scenario"]["title"] == "unnamed"
+    assert scenario_of(header) == Scenario()  # the whole scenario: it re-creates the same cell
+
+
+def test_one_json_object_per_line_flushed_as_written(tmp_path):
+    p = tmp_path / "a.jsonl"
+    w = write(p, [], close=False)
+    for k, ev in enumerate(EVENTS, start=2):
+        w.append(ev)
+        lines = p.read_bytes().split(b"\n")  # another reader sees every line at once
+        assert len(lines) == k + 1 and lines[-1] == b""
+        assert json.loads(lines[k - 1]) == ev
+    w.close("test")
+    rec = read(p)
+    assert rec.events == EVENTS and not rec.cut and rec.end["reason"] == "test" and rec.end["events"] == 3
+
+
+def test_a_kill_mid_line_reads_back_to_the_last_whole_line(tmp_path):
+    p = tmp_path / "a.jsonl"
+    w = write(p, EVENTS, close=False)
+    with open(p, "ab") as f:  # what kill -9 in the middle of a write leaves
+        f.write(dumps({"type": "motion", "t_s": 2.0, "module": "sniffer"}).encode()[:17])
+    w.close(end=False)
+    rec = read(p)
+    assert rec.events == EVENTS
+    assert rec.truncated and rec.cut and rec.end is None
+    s = summary(rec)
+    assert s["cut"] and s["truncated"] and not s["ended"] and s["event_count"] == 3 and s["duration_s"] == 1.0
+
+
+def test_without_its_end_line_a_recording_is_cut_but_not_truncated(tmp_path):
+    p = tmp_path / "a.jsonl"
+    write(p, EVENTS, close=False).close(end=False)
+    rec = read(p)
+    assert rec.events == EVENTS and rec.cut and not rec.truncated
+
+
+def test_a_damaged_line_stops_the_reader_there(tmp_path):
+    p = tmp_path / "a.jsonl"
+    write(p, EVENTS)
+    lines = p.read_text().splitlines()
+    lines[2] = lines[2][:10] + "#garbage"
+    p.write_text("\n".join(lines) + "\n")
+    rec = read(p)
+    assert rec.events == EVENTS[:1] and rec.damaged_line == 3 and rec.cut
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"", "empty"), (b'{"format": "something-else"}\n', "not a workcell recording"),
+    (b"not json\n", "not a workcell recording"),
+    (json.dumps({"format": FORMAT, "format_version": 99, "scenario": {}, "seed": 1}).encode() + b"\n", "version 99"),
+])
+def test_what_is_not_a_recording_is_refused_by_name(tmp_path, content, needle):
+    p = tmp_path / "x.jsonl"
+    p.write_bytes(content)
+    with pytest.raises(RecordingError, match=needle):
+        read(p)
+    with pytest.raises(RecordingError, match="no recording"):
+        read(tmp_path / "missing.jsonl")
+
+
+def test_normalize_rounds_floats_and_plain_json():
+    assert normalize({"a": np.float64(1 / 3), "b": np.arange(2), "c": float("nan"), "d": (1, True)}) == {
+        "a": 0.333333333333, "b": [0, 1], "c": None, "d": [1, True]}
+    assert normalize(123456.78901234567) == 123456.789012
+    assert json.loads(dumps({"t_s": np.float32(0.1)})) == {"t_s": pytest.approx(0.1, rel=1e-7)}
+
+
+def test_a_writer_never_overwrites_a_recording(tmp_path):
+    p = tmp_path / "a.jsonl"
+    write(p, EVENTS)
+    with pytest.raises(FileExistsError):
+        write(p, EVENTS)
+
+
+def test_store_lists_finds_and_deletes_by_id(tmp_path):
+    store = SessionStore(tmp_path)
+    assert store.ids() == []
+    write(tmp_path / "20250101-000000.000-aaaaaa.jsonl", EVENTS)
+    write(tmp_path / "20250102-000000.000-bbbbbb.jsonl", EVENTS[:1])
+    (tmp_path / "notes.txt").write_text("not a recording")
+    assert store.ids() == ["20250101-000000.000-aaaaaa", "20250102-000000.000-bbbbbb"]
+    assert store.read("20250102-000000.000-bbbbbb").id == "20250102-000000.000-bbbbbb"
+    for bad in ("nope", "../etc/passwd", "", "a/b"):
+        with pytest.raises(UnknownName, match="unknown session"):
+            store.path(bad)
+    store.delete("20250101-000000.000-aaaaaa")
+    assert store.ids() == ["20250102-000000.000-bbbbbb"]

@@ -1,0 +1,96 @@
+"""server.recorder on the server's own CellHost (instant): what goes into a recording, when."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from server.problems import SessionInUse
+from twin.recording import TRUTH, SessionStore, read, scenario_of
+
+from .conftest import offline, run
+
+
+def lines(path):
+    return [json.loads(x) for x in path.read_text().splitlines()]
+
+
+def test_every_event_is_on_disk_as_it_happens(tmp_path):
+    host, rec = offline(tmp_path)
+    path = rec.current_path
+    seen = []
+    host.bus.subscribe(lambda ev: seen.append(ev["seq"]))
+    run(host, "jog", module="gripper", delta_mm=[5.0, 0.0, 0.0], target_mm=None, speed_mm_s=None)
+    on_disk = [e.get("seq") for e in lines(path)[1:] if e.get("type") != TRUTH]
+    assert on_disk[0] == 1 and on_disk[-len(seen):] == seen  # the reset, then this command's events, in order
+    types = [e["type"] for e in lines(path)[1:]]
+    assert types[:3] == ["reset", "command", "motion"] and types[-1] == "command_result"  # no grasp yet: no truth
+    rec.close()
+
+
+def test_commands_carry_their_parameters_and_who_sent_them(session):
+    path = session(("localize_hole", {"hole": 1, "guess_mm": None}))
+    cmd = next(e for e in read(path).events if e["type"] == "command")
+    assert cmd["command"] == "localize_hole" and cmd["params"] == {"hole": 1, "guess_mm": None}
+    assert cmd["caller"] == {"host": "test", "authenticated": False}
+
+
+def test_estimates_beside_the_truth_errors_and_results_are_recorded(session):
+    path = session(("calibrate", {"module": "gripper", "points_per_beam": 3}), ("insert", {"hole": 0}),
+                   ("put_back", {}))
+    evs = read(path).events
+    kinds = {e["type"] for e in evs}
+    assert {"motion", "switch", "estimate", "insertion_result", "error", "dwell", "pick"} <= kinds
+    est = next(e for e in evs if e["type"] == "estimate" and e.get("what") == "sniffer")
+    assert {"estimate", "truth", "error_um"} <= set(est)
+    err = next(e for e in evs if e["type"] == "error")
+    assert err["command"] == "put_back" and err["problem"]["status"] == 409
+    grasp = [e for e in evs if e["type"] == TRUTH]
+    assert grasp and all(len(e["grasp_mm"]) == 2 for e in grasp)  # the hidden grasp, at each new one
+
+
+def test_each_reset_starts_a_new_recording_with_its_scenario_and_seed(tmp_path):
+    host, rec = offline(tmp_path, seed=7)
+    first = rec.current_path
+    run(host, "reset", scenario="paper-1993-fig3", seed=11)
+    second = rec.current_path
+    assert second != first
+    old, new = read(first), read(second)
+    assert not old.cut and old.end["reason"] == "reset" and old.seed == 7
+    assert new.seed == 11 and new.scenario_name == "paper-1993-fig3"
+    assert scenario_of(new.header) == host.cell.scenario  # the whole scenario, validated again
+    assert [e["type"] for e in new.events[:2]] == ["command", "reset"]  # the reset's command opens it
+    rec.close()
+    assert [e["type"] for e in read(second).events][-1] == "command_result"
+    assert SessionStore(tmp_path).ids() == sorted([first.stem, second.stem])  # old ones are kept
+
+
+def test_a_failed_reset_stays_in_the_current_recording(tmp_path):
+    host, rec = offline(tmp_path)
+    path = rec.current_path
+    run(host, "reset", scenario="no-such-scenario", seed=1)
+    assert rec.current_path == path
+    evs = read(path).events
+    assert [e["type"] for e in evs[-2:]] == ["command", "error"] and evs[-1]["problem"]["status"] == 404
+    rec.close()
+
+
+def test_the_recording_being_written_cannot_be_deleted(tmp_path):
+    host, rec = offline(tmp_path)
+    live = rec.current_path.stem
+    with pytest.raises(SessionInUse):
+        rec.delete(live)
+    run(host, "reset", scenario="paper-1993", seed=2)
+    rec.delete(live)
+    assert live not in rec.store.ids()
+    rec.close()
+
+
+def test_an_unwritable_folder_never_breaks_the_cell(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the folder should be")
+    host, rec = offline(blocker / "recordings")
+    assert rec.current_path is None and rec.failed
+    r = run(host, "jog", module="gripper", delta_mm=[1.0, 0.0, 0.0], target_mm=None, speed_mm_s=None)
+    assert isinstance(r, dict) and r["module"] == "gripper"
