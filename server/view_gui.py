@@ -104,13 +104,12 @@ def target_svg(shots: list[dict], clearance_um: float, margin_um: float, size: i
         col = "#18a050" if s["inserted"] else "#d02020"
         parts.append(f'<circle cx="{x:.2f}" cy="{y:.2f}" r="5" fill="{col}" stroke="#000" stroke-width="0.8"/>')
         word = "inserted" if s["inserted"] else "MISSED"
-        text = (f'hole {s["hole"]}: {np.hypot(s["x_um"], s["y_um"]):.2f} um radial, {word} '
-                f'(x {s["x_um"]:+.2f}, y {s["y_um"]:+.2f})')
+        text = f'hole {s["hole"]}: {np.hypot(s["x_um"], s["y_um"]):.2f} um radial, {word}'
+        sub = f'peg axis x {s["x_um"]:+.2f}, y {s["y_um"]:+.2f} um ({len(shots)} shown)'
     else:
-        text = "no insertion yet"
+        text, sub = "no insertion yet", f"{2 * reach:.0f} um across"
     parts.append(f'<text x="6" y="{size + 14}">{html.escape(text)}</text>')
-    parts.append(f'<text x="6" y="{size + 28}" fill="#666">scale: {2 * reach:.0f} um across; '
-                 f'{len(shots)} shown</text></svg>')
+    parts.append(f'<text x="6" y="{size + 28}" fill="#666">{html.escape(sub)}</text></svg>')
     return "".join(parts)
 
 

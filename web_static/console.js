@@ -1,0 +1,701 @@
+/* Workcell Twin operator console: plain JS, no build step.
+ *
+ * Talks only to the documented HTTP API (issue 3): GET /api/cell for the whole
+ * state, GET /api/events (SSE) for everything that happens, POST for commands,
+ * jobs polled at their Location. Every API error is an RFC 9457 problem and is
+ * shown as its title and detail. */
+(() => {
+  "use strict";
+
+  const T = (id) => document.querySelector(`[data-testid="${id}"]`);
+  const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  const f3 = (v) => (v == null || Number.isNaN(v) ? "–" : Number(v).toFixed(3));
+  const f2 = (v) => (v == null || Number.isNaN(v) ? "–" : Number(v).toFixed(2));
+  const MODULES = ["gripper", "sniffer"];
+  const BEAMS = ["M", "N", "P"];
+  const STEPS = [0.01, 0.1, 1, 10];
+  const TERMINAL = ["succeeded", "failed", "cancelled"];
+  const QUIET = new Set(["motion", "switch", "path", "dwell", "wait", "job_progress"]);
+
+  const S = {
+    token: sessionStorage.getItem("workcell-token") || "",
+    lastSeq: 0, es: null, reconnecting: false,
+    cell: null, viewerUrl: undefined, holes: -1,
+    blocked: { gripper: {}, sniffer: {} },
+    insertions: [], seenInsertions: new Set(), shots: [],
+    clearance: 25, margin: 12.5,
+    step: { gripper: 1, sniffer: 1 },
+    refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
+  };
+
+  // ---- the API ---------------------------------------------------------------------------
+  class ApiError extends Error {
+    constructor(problem) { super(problem.detail || problem.title); this.problem = problem; }
+  }
+
+  async function api(method, path, body) {
+    const headers = { Accept: "application/json, application/problem+json" };
+    if (body !== undefined) headers["Content-Type"] = "application/json";
+    if (S.token && method !== "GET") headers.Authorization = `Bearer ${S.token}`;
+    let res;
+    try {
+      res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+    } catch (err) {
+      throw new ApiError({ title: "Cannot reach the server", detail: `${method} ${path}: ${err.message || err}`, status: 0 });
+    }
+    const text = await res.text();
+    let data = null;
+    if (text) {
+      try { data = JSON.parse(text); } catch { data = { detail: text.slice(0, 300) }; }
+    }
+    if (!res.ok) {
+      const p = data && data.title ? data : { title: `HTTP ${res.status} ${res.statusText}`, detail: (data && data.detail) || "", status: res.status };
+      if (res.status === 401) T("token-box").hidden = false;
+      throw new ApiError(p);
+    }
+    return { data, res };
+  }
+
+  // ---- messages ----------------------------------------------------------------------------
+  function say(kind, title, detail) {
+    const box = T("messages");
+    const el = document.createElement("div");
+    el.className = `message ${kind}`;
+    el.dataset.testid = "message";
+    el.dataset.kind = kind;
+    const when = new Date().toLocaleTimeString();
+    el.innerHTML = `<b>${esc(title)}</b><span class="detail">${esc(detail || "")}</span><span class="when">${when}</span><button title="dismiss">×</button>`;
+    el.querySelector("button").onclick = () => el.remove();
+    box.prepend(el);
+    while (box.children.length > 3) box.lastChild.remove();
+    if (kind !== "error") setTimeout(() => el.remove(), 6000);
+  }
+
+  function problem(context, p) {
+    const title = p.title || "Error";
+    say("error", context ? `${context}: ${title}` : title, p.detail || "");
+  }
+
+  async function command(label, method, path, body) {
+    setBusy(label);
+    try {
+      const { data } = await api(method, path, body);
+      S.cmdGen += 1; // a snapshot requested before this answer may be older than it
+      return data;
+    } catch (err) {
+      if (err.problem) problem(label, err.problem); else say("error", label, String(err));
+      return null;
+    } finally {
+      setBusy(null);
+      refreshSoon();
+    }
+  }
+
+  async function job(label, path, body, onProgress, onDone) {
+    const j = await command(label, "POST", path, body);
+    if (!j) return null;
+    const loc = j.location || `/api/jobs/${j.job_id}`;
+    say("info", `${label}: job ${j.job_id} queued`, "");
+    for (;;) {
+      let cur;
+      try { cur = (await api("GET", loc)).data; } catch (err) { problem(label, err.problem || { title: String(err) }); return "lost"; }
+      onProgress(cur);
+      showJob(cur);
+      if (TERMINAL.includes(cur.status)) {
+        if (cur.status === "succeeded") onDone(cur.result);
+        else problem(`${label} ${cur.status}`, cur.error || { title: `the job ${cur.status}`, detail: "" });
+        refreshSoon();
+        return cur.status;
+      }
+      await sleep(250);
+    }
+  }
+
+  function setBusy(label) {
+    if (label) T("busy").textContent = `${label}…`;
+  }
+
+  function showBusy(busy) {
+    const moving = S.moving ? `${S.moving.module} moving (${S.moving.category || "motion"})` : "";
+    T("busy").textContent = busy ? (moving ? `${busy}: ${moving}` : busy) : (moving || "idle");
+  }
+
+  function showJob(j) {
+    const pct = j.progress && j.progress.fraction != null ? ` ${(100 * j.progress.fraction).toFixed(0)}%` : "";
+    T("job-status").textContent = `${j.kind} ${String(j.job_id).slice(0, 8)}: ${j.status}${pct}`;
+    const bar = T("job-progress");
+    bar.hidden = TERMINAL.includes(j.status);
+    bar.value = (j.progress && j.progress.fraction) || 0;
+  }
+
+  // ---- the whole state -------------------------------------------------------------------
+  async function refresh() {
+    if (S.refreshing) { S.refreshAgain = true; return; }
+    S.refreshing = true;
+    const gen = S.cmdGen;
+    try {
+      const { data } = await api("GET", "/api/cell");
+      if (gen === S.cmdGen) render(data);
+      else S.refreshAgain = true; // a command answered meanwhile: read again rather than go back
+    } catch (err) {
+      if (err.problem && err.problem.status) problem("Reading the cell", err.problem);
+    } finally {
+      S.refreshing = false;
+      S.lastRefresh = performance.now();
+      if (S.refreshAgain) { S.refreshAgain = false; setTimeout(refresh, 150); }
+    }
+  }
+
+  let refreshTimer = null;
+  function refreshSoon() {
+    if (refreshTimer) return;
+    const wait = Math.max(0, 200 - (performance.now() - S.lastRefresh));
+    refreshTimer = setTimeout(() => { refreshTimer = null; refresh(); }, wait);
+  }
+
+  function render(c) {
+    S.cell = c;
+    T("cell-id").textContent = `${c.scenario_name || c.scenario} · seed ${c.seed}`;
+    if (c.t_s != null) T("sim-time").textContent = c.t_s.toFixed(2);
+    T("time-scale").textContent = c.time_scale === "instant" ? "instant" : `×${c.time_scale}`;
+    for (const m of MODULES) {
+      const p = c.modules[m];
+      if (p) renderPose(m, p);
+    }
+    T("gripper-holding").textContent = `holds: ${c.parts.holding}`;
+    T("sniffer-mount").textContent = c.modules.sniffer && c.modules.sniffer.mount === "gripper" ? "(on the gripper)" : "";
+    for (const b of BEAMS) {
+      S.blocked.gripper[b] = false; S.blocked.sniffer[b] = false;
+      setBeam(b, c.beams[b].broken);
+    }
+    setReading(c.sniffer_reading);
+    T("pegs-left").textContent = c.parts.pegs_left;
+    T("holes-state").textContent = c.holes.map((h) => `${h.hole} ${h.filled ? "filled" : "empty"}`).join(" · ");
+    T("calibrated").textContent = c.calibration ? `yes (${c.calibration.module})` : "no";
+    setEstop(c.estop && c.estop.engaged);
+    if (!c.busy) S.moving = null;
+    showBusy(c.busy);
+    if (c.holes.length !== S.holes) {
+      S.holes = c.holes.length;
+      const sel = T("hole-select");
+      const keep = sel.value;
+      sel.innerHTML = c.holes.map((h) => `<option value="${h.hole}">${h.hole}</option>`).join("");
+      if (keep && Number(keep) < S.holes) sel.value = keep;
+    }
+    if (c.viewer_url !== S.viewerUrl) { // first load, or a restarted server with its viewer elsewhere
+      S.viewerUrl = c.viewer_url;
+      T("viewer-note").hidden = Boolean(c.viewer_url);
+      T("viewer").src = c.viewer_url ? viewerAddress(c.viewer_url) : "about:blank";
+    }
+    renderLocalizations(c.estimates || {});
+    renderCalibration(c.calibration);
+  }
+
+  function viewerAddress(url) {
+    // The app reports the viewer's bind address. A console opened from another machine
+    // reaches the viewer on the host it came from. On this machine, the viewer is loaded
+    // under the other loopback name (localhost <-> 127.0.0.1): another site, so the
+    // browser renders it in a process of its own and a busy 3D view (software WebGL)
+    // cannot slow the console's buttons, e-stop included.
+    try {
+      const u = new URL(url);
+      const loop = (h) => ["127.0.0.1", "localhost", "::1", "[::1]"].includes(h);
+      if (loop(u.hostname)) {
+        if (!loop(location.hostname)) u.hostname = location.hostname;
+        else u.hostname = location.hostname === "localhost" ? "127.0.0.1" : "localhost";
+      }
+      return u.toString();
+    } catch { return url; }
+  }
+
+  function renderPose(m, p) {
+    const r = p.reported_mm, t = p.true_mm;
+    for (const k of ["x", "y", "z"]) {
+      T(`${m}-reported-${k}`).textContent = f3(r[k]);
+      T(`${m}-true-${k}`).textContent = f3(t[k]);
+    }
+    T(`${m}-off-x`).textContent = f3(t.x - r.x);
+    T(`${m}-off-y`).textContent = f3(t.y - r.y);
+    const pos = T(`jog-${m}-pos`);
+    if (pos) pos.textContent = `${f2(r.x)}, ${f2(r.y)}, ${f2(r.z)}`;
+  }
+
+  function setBeam(b, broken) {
+    const el = T(`beam-${b}`);
+    el.dataset.state = broken ? "broken" : "made";
+    el.textContent = `${b} ${broken ? "broken" : "made"}`;
+  }
+
+  function setReading(r) {
+    const el = T("sniffer-reading");
+    el.dataset.state = r;
+    el.textContent = String(r).replace(/_/g, " ");
+  }
+
+  function setEstop(on) {
+    const el = T("estop-state");
+    el.dataset.engaged = on ? "true" : "false";
+    el.textContent = on ? "E-STOP ENGAGED: motion refused" : "e-stop released";
+  }
+
+  function errCell(e) {
+    return e && e.error_um ? `${f2(e.error_um.x)}, ${f2(e.error_um.y)}` : "–";
+  }
+
+  function renderLocalizations(est) {
+    const rows = [];
+    for (const [key, rep] of Object.entries(est)) {
+      if (!rep || !rep.estimate || !rep.error_um || key === "insertion") continue;
+      const label = key.startsWith("hole:") ? `hole ${key.slice(5)}` : key;
+      rows.push(`<tr data-testid="loc-${esc(label.replace(" ", "-"))}"><td>${esc(label)}</td>` +
+        `<td>${f3(rep.estimate.x_mm)}, ${f3(rep.estimate.y_mm)}</td><td>${f3(rep.truth.x_mm)}, ${f3(rep.truth.y_mm)}</td>` +
+        `<td>${f2(rep.error_um.x)}, ${f2(rep.error_um.y)}</td><td>${f2(rep.error_um.radial)}</td>` +
+        `<td>${rep.diameter ? f2(rep.diameter.error_um) : "–"}</td></tr>`);
+    }
+    T("localizations").tBodies[0].innerHTML = rows.join("") || `<tr class="empty"><td colspan="6">nothing localized since the last reset</td></tr>`;
+  }
+
+  function renderCalibration(cal) {
+    const body = T("calibration").tBodies[0];
+    if (!cal) { body.innerHTML = `<tr class="empty"><td colspan="6">beams not calibrated</td></tr>`; return; }
+    body.innerHTML = BEAMS.map((b) => {
+      const x = cal.beams[b];
+      return `<tr><td>${b}</td><td>${x.angle_deg.toFixed(4)}</td><td>${x.true_angle_deg.toFixed(4)}</td>` +
+        `<td>${x.angle_error_mrad.toFixed(3)}</td><td>${f2(x.offset_error_um)}</td><td>${f2(x.residual_rms_um)}</td></tr>`;
+    }).join("");
+  }
+
+  // ---- the event stream ------------------------------------------------------------------
+  function setConn(state, text) {
+    const el = T("sse-status");
+    el.dataset.state = state;
+    el.textContent = text || `events: ${state}`;
+  }
+
+  function connect(since) {
+    const url = since ? `/api/events?since=${since}` : "/api/events";
+    const es = new EventSource(url);
+    S.es = es;
+    es.onopen = () => { setConn("open"); refreshSoon(); };
+    es.onmessage = (m) => {
+      let ev;
+      try { ev = JSON.parse(m.data); } catch { return; }
+      onEvent(ev);
+    };
+    es.onerror = () => {
+      if (S.es !== es) return;
+      es.close();
+      S.es = null;
+      setConn("lost", "events: lost, reconnecting");
+      reconnect();
+    };
+  }
+
+  async function reconnect() {
+    if (S.reconnecting) return;
+    S.reconnecting = true;
+    let wait = 500;
+    for (;;) {
+      await sleep(wait);
+      try {
+        const { data: h } = await api("GET", "/api/health");
+        if (h.last_event_seq < S.lastSeq) { // a new server: its numbering starts again
+          say("info", "The server restarted", "reloading the cell's state");
+          S.lastSeq = 0;
+          connect(0);
+        } else {
+          connect(S.lastSeq);
+        }
+        S.reconnecting = false;
+        refreshSoon();
+        return;
+      } catch {
+        wait = Math.min(5000, wait * 1.6);
+      }
+    }
+  }
+
+  function onEvent(ev) {
+    if (ev.seq) S.lastSeq = Math.max(S.lastSeq, ev.seq);
+    log(ev);
+    if (typeof ev.t_s === "number") T("sim-time").textContent = ev.t_s.toFixed(2);
+    switch (ev.type) {
+      case "switch":
+        if (String(ev.sensor).startsWith("beam:")) {
+          const b = ev.sensor.slice(5);
+          S.blocked[ev.tool || "gripper"][b] = ev.state === "broken";
+          setBeam(b, S.blocked.gripper[b] || S.blocked.sniffer[b]);
+        } else if (ev.sensor === "sniffer") {
+          setReading(ev.state);
+        }
+        break;
+      case "motion":
+        S.moving = { module: ev.module, category: ev.category };
+        showBusy(S.cell && S.cell.busy);
+        refreshSoon();
+        break;
+      case "estop":
+        setEstop(ev.engaged);
+        if (ev.engaged) say("error", "E-stop engaged", "every motion stopped; motion is refused until you release it");
+        else say("ok", "E-stop released", "motion is allowed again");
+        break;
+      case "estop_stop":
+        S.moving = null;
+        say("error", `${ev.module} stopped by the e-stop`, `at ${ev.at_mm.map(f3).join(", ")} mm, t = ${f2(ev.t_s)} s`);
+        refreshSoon();
+        break;
+      case "job":
+        S.jobKind[ev.job_id] = ev.kind;
+        showJob(ev);
+        break;
+      case "job_progress":
+        showJob({ ...ev, kind: S.jobKind[ev.job_id] || "job", status: "running" });
+        break;
+      case "insertion":
+        S.shots.push({ hole: ev.hole, x: ev.miss_um[0], y: ev.miss_um[1], inserted: ev.inserted });
+        if (ev.margin_um) S.margin = ev.margin_um;
+        drawPlots();
+        break;
+      case "insertion_result":
+        addInsertion(ev);
+        break;
+      case "reset":
+        S.blocked = { gripper: {}, sniffer: {} };
+        say("info", "Cell reset", `scenario ${ev.scenario}, seed ${ev.seed}`);
+        refreshSoon();
+        break;
+      case "command_result": case "error":
+        S.moving = null;
+        refreshSoon();
+        break;
+      case "estimate": case "calibration": case "pick":
+        refreshSoon();
+        break;
+      case "history_gap":
+        say("info", "Some events were missed", `events ${ev.from_seq}–${ev.to_seq} are no longer kept; the state was reloaded`);
+        refreshSoon();
+        break;
+      default:
+        break;
+    }
+  }
+
+  function summary(ev) {
+    const parts = [];
+    if (ev.module) parts.push(ev.module);
+    if (ev.command) parts.push(ev.command);
+    if (ev.sensor) parts.push(`${ev.sensor} ${ev.state}`);
+    if (ev.what) parts.push(ev.what);
+    if (ev.type === "motion") parts.push(`→ ${ev.to_mm.map(f2).join(", ")} (${f2(ev.duration_s)} s)`);
+    if (ev.type === "job") parts.push(`${ev.kind} ${ev.status}`);
+    if (ev.hole != null) parts.push(`hole ${ev.hole}`);
+    if (ev.error_um && ev.error_um.radial != null) parts.push(`error ${f2(ev.error_um.radial)} um`);
+    if (ev.outcome) parts.push(ev.outcome.inserted ? "inserted" : "missed");
+    if (ev.type === "insertion") parts.push(`${ev.inserted ? "inserted" : "missed"} ${f2(ev.radial_error_um)} um`);
+    if (ev.problem) parts.push(`${ev.problem.title}: ${ev.problem.detail}`);
+    if (ev.type === "estop") parts.push(ev.engaged ? "engaged" : "released");
+    return parts.join(" · ");
+  }
+
+  function log(ev) {
+    if (QUIET.has(ev.type) && !T("log-motion").checked) return;
+    const ol = T("event-log");
+    const li = document.createElement("li");
+    li.className = `ev-${ev.type}`;
+    li.innerHTML = `<span class="seq">${ev.seq || ""}</span><span class="t">${typeof ev.t_s === "number" ? ev.t_s.toFixed(3) : ""}</span>` +
+      `<span class="ty">${esc(ev.type)}</span>${esc(summary(ev))}`;
+    li.title = JSON.stringify(ev).slice(0, 2000);
+    ol.prepend(li);
+    while (ol.children.length > 400) ol.lastChild.remove();
+  }
+
+  // ---- insertions and plots ----------------------------------------------------------------
+  function addInsertion(rep) {
+    const key = `${rep.hole}|${rep.target && JSON.stringify(rep.target.estimate)}`;
+    if (S.seenInsertions.has(key)) return;
+    S.seenInsertions.add(key);
+    S.insertions.push(rep);
+    const o = rep.outcome;
+    if (o.clearance_um) S.clearance = o.clearance_um;
+    if (o.margin_um) S.margin = o.margin_um;
+    const body = T("insertion-results").tBodies[0];
+    body.querySelectorAll("tr.empty").forEach((e) => e.remove());
+    const tr = document.createElement("tr");
+    tr.dataset.testid = "insertion-row";
+    tr.className = "fresh";
+    const radial = (e) => (e && e.error_um ? f2(e.error_um.radial) : "–");
+    tr.innerHTML = `<td>${S.insertions.length}</td><td>${rep.hole}</td>` +
+      `<td class="${o.inserted ? "ok" : "bad"}" data-testid="insertion-outcome">${o.inserted ? "inserted" : "missed"}</td>` +
+      `<td>${f2(o.radial_error_um)}</td><td>${f2(o.margin_um)}</td><td>${radial(rep.target)}</td>` +
+      `<td>${radial(rep.hole_estimate)}</td><td>${radial(rep.peg_estimate)}</td><td>${radial(rep.sniffer_estimate)}</td>` +
+      `<td>${rep.cycle_s ? f2(rep.cycle_s.total) : "–"}</td>`;
+    body.prepend(tr);
+    say(o.inserted ? "ok" : "error", `Insertion into hole ${rep.hole}: ${o.inserted ? "inserted" : "missed"}`,
+      `peg axis ${f2(o.radial_error_um)} um from the hole's (margin ${f2(o.margin_um)} um)`);
+    drawPlots();
+  }
+
+  function svgOpen(w, h, label, grow = 1.4) {
+    return `<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 ${w} ${h}" width="100%" style="max-width:${w * grow}px" role="img" aria-label="${esc(label)}">`;
+  }
+
+  function scatterSvg() {
+    const W = 260, H = 260, c = W / 2, rcl = S.clearance / 2;
+    let reach = Math.max(rcl * 1.4, S.margin * 1.15);
+    for (const s of S.shots) reach = Math.max(reach, 1.15 * Math.hypot(s.x, s.y));
+    const k = (c - 18) / reach;
+    let out = svgOpen(W, H, "insertion scatter");
+    out += `<rect width="${W}" height="${H}" fill="#fbfcfe"/>`;
+    out += `<line x1="0" y1="${c}" x2="${W}" y2="${c}" stroke="#e1e5ec"/><line x1="${c}" y1="0" x2="${c}" y2="${H}" stroke="#e1e5ec"/>`;
+    out += `<circle cx="${c}" cy="${c}" r="${(rcl * k).toFixed(2)}" fill="#eef6ff" stroke="#1f6fd1" stroke-width="1.5"/>`;
+    if (Math.abs(S.margin - rcl) > 1e-6) out += `<circle cx="${c}" cy="${c}" r="${(S.margin * k).toFixed(2)}" fill="none" stroke="#1f6fd1" stroke-dasharray="4 3"/>`;
+    out += `<text x="6" y="14" fill="#1f6fd1">circle: clearance ${S.clearance} um (radius ${f2(rcl)} um)</text>`;
+    if (Math.abs(S.margin - rcl) > 1e-6) out += `<text x="6" y="28" fill="#1f6fd1">dashed: inserts within ${f2(S.margin)} um</text>`;
+    for (const [i, s] of S.shots.entries()) {
+      const last = i === S.shots.length - 1;
+      out += `<circle data-testid="shot" cx="${(c + s.x * k).toFixed(2)}" cy="${(c - s.y * k).toFixed(2)}" r="${last ? 5 : 3}" ` +
+        `fill="${s.inserted ? "#18a050" : "#d42a2a"}" stroke="${last ? "#000" : "none"}" opacity="${last ? 1 : 0.7}"><title>hole ${s.hole}: x ${f2(s.x)} um, y ${f2(s.y)} um</title></circle>`;
+    }
+    out += `<text x="6" y="${H - 6}" fill="#667085">${S.shots.length} insertion(s); ${(2 * reach).toFixed(0)} um across</text>`;
+    return out + "</svg>";
+  }
+
+  function histSvg(title, values, ref) {
+    const W = 170, H = 110, pad = 20, bins = 8;
+    let out = svgOpen(W, H, `${title} histogram`);
+    out += `<text x="4" y="12" font-weight="600">${esc(title)}</text>`;
+    if (!values.length) return out + `<text x="${W / 2}" y="${H / 2 + 6}" text-anchor="middle" fill="#98a0ad">no data</text></svg>`;
+    const hi = Math.max(...values, ref || 0) * 1.05 || 1;
+    const counts = new Array(bins).fill(0);
+    for (const v of values) counts[Math.min(bins - 1, Math.floor((v / hi) * bins))] += 1;
+    const top = Math.max(...counts), bw = (W - 2 * pad) / bins, ph = H - 20 - pad;
+    counts.forEach((n, i) => {
+      const h = (n / top) * ph;
+      out += `<rect x="${(pad + i * bw + 1).toFixed(1)}" y="${(H - pad - h).toFixed(1)}" width="${(bw - 2).toFixed(1)}" height="${h.toFixed(1)}" fill="#6f9fe0"><title>${n}</title></rect>`;
+    });
+    if (ref) {
+      const x = pad + (ref / hi) * (W - 2 * pad);
+      out += `<line x1="${x.toFixed(1)}" y1="16" x2="${x.toFixed(1)}" y2="${H - pad}" stroke="#d42a2a" stroke-dasharray="3 2"/>`;
+    }
+    out += `<line x1="${pad}" y1="${H - pad}" x2="${W - pad}" y2="${H - pad}" stroke="#888"/>`;
+    out += `<text x="${pad}" y="${H - 6}">0</text><text x="${W - pad}" y="${H - 6}" text-anchor="end">${hi.toFixed(1)} um</text>`;
+    return out + "</svg>";
+  }
+
+  function drawPlots() {
+    T("scatter").innerHTML = scatterSvg();
+    const pick = (f) => S.insertions.map(f).filter((v) => typeof v === "number");
+    const rad = (e) => (e && e.error_um ? e.error_um.radial : undefined);
+    T("histograms").innerHTML = [
+      histSvg("insertion (peg miss)", pick((r) => r.outcome.radial_error_um), S.margin),
+      histSvg("hole estimate", pick((r) => rad(r.hole_estimate))),
+      histSvg("peg estimate", pick((r) => rad(r.peg_estimate))),
+      histSvg("sniffer estimate", pick((r) => rad(r.sniffer_estimate))),
+    ].join("");
+  }
+
+  // ---- campaigns: Table 1 ----------------------------------------------------------------------
+  function parseSet(text) {
+    const out = {};
+    for (const part of text.split(/[,;\n]+/)) {
+      const s = part.trim();
+      if (!s) continue;
+      const i = s.indexOf("=");
+      if (i < 1) throw new Error(`"${s}" is not key=value`);
+      const key = s.slice(0, i).trim(), raw = s.slice(i + 1).trim();
+      let v = raw;
+      if (/^(true|false)$/i.test(raw)) v = raw.toLowerCase() === "true";
+      else if (raw !== "" && !Number.isNaN(Number(raw))) v = Number(raw);
+      else if (/^[[{"]/.test(raw)) { try { v = JSON.parse(raw); } catch { v = raw; } }
+      out[key] = v;
+    }
+    return out;
+  }
+
+  function renderTable1(result) {
+    const rows = result.rows || [];
+    T("table1").tBodies[0].innerHTML = rows.map((r) => {
+      const p = r.paper;
+      const ci = r.success_rate_ci95 ? `${(100 * r.success_rate_ci95[0]).toFixed(1)}–${(100 * r.success_rate_ci95[1]).toFixed(1)}%` : "–";
+      const ins = (r.error_um && r.error_um.insertion) || {};
+      return `<tr data-testid="table1-row"><td>${esc(r.label)}</td><td>${r.clearance_um}</td><td>${r.chamfer ? "yes" : "no"}</td>` +
+        `<td>${r.successful} / ${r.attempted}</td><td>${(100 * r.success_rate).toFixed(1)}%</td><td>${ci}</td>` +
+        `<td>${p ? `${p.successful} / ${p.attempted}` : "–"}</td><td>${p && p.attempted ? `${((100 * p.successful) / p.attempted).toFixed(0)}%` : "–"}</td>` +
+        `<td>${f2(ins.mean)}</td><td>${f2(ins.p95)}</td><td>${f2(ins.max)}</td><td>${r.cycle_s ? f2(r.cycle_s.total) : "–"}</td></tr>`;
+    }).join("") || `<tr class="empty"><td colspan="12">the campaign returned no rows</td></tr>`;
+    T("campaign-errors").innerHTML = campaignSvg(rows);
+  }
+
+  function campaignSvg(rows) {
+    const kinds = ["sniffer", "hole", "peg", "insertion"];
+    const colors = ["#1f6fd1", "#e39a16", "#18a050", "#9b59b6", "#d42a2a"];
+    const W = 900, H = 190, left = 40, bottom = 28, top = 40, gw = (W - left - 10) / kinds.length;
+    let hi = 1;
+    for (const r of rows) for (const k of kinds) { const e = r.error_um && r.error_um[k]; if (e) hi = Math.max(hi, e.max); }
+    hi *= 1.08;
+    const y = (v) => H - bottom - (v / hi) * (H - bottom - top);
+    let out = svgOpen(W, H, "campaign error summary", 1);
+    out += `<text x="4" y="12" font-weight="600">radial errors per row, um: bar = mean, whisker = p95, tick = max</text>`;
+    for (let t = 0; t <= 4; t++) {
+      const v = (hi * t) / 4;
+      out += `<line x1="${left}" y1="${y(v).toFixed(1)}" x2="${W - 10}" y2="${y(v).toFixed(1)}" stroke="#eef0f4"/><text x="${left - 4}" y="${(y(v) + 4).toFixed(1)}" text-anchor="end">${v.toFixed(0)}</text>`;
+    }
+    kinds.forEach((k, g) => {
+      const x0 = left + g * gw, bw = Math.min(26, (gw - 20) / Math.max(1, rows.length));
+      rows.forEach((r, i) => {
+        const e = r.error_um && r.error_um[k];
+        if (!e) return;
+        const x = x0 + 10 + i * (bw + 4), col = colors[i % colors.length];
+        out += `<rect x="${x.toFixed(1)}" y="${y(e.mean).toFixed(1)}" width="${bw.toFixed(1)}" height="${(H - bottom - y(e.mean)).toFixed(1)}" fill="${col}" opacity="0.75"><title>${esc(r.label)} ${k}: mean ${e.mean}, p95 ${e.p95}, max ${e.max} um</title></rect>`;
+        const cx = x + bw / 2;
+        out += `<line x1="${cx.toFixed(1)}" y1="${y(e.mean).toFixed(1)}" x2="${cx.toFixed(1)}" y2="${y(e.p95).toFixed(1)}" stroke="#222"/>`;
+        out += `<line x1="${(cx - 4).toFixed(1)}" y1="${y(e.max).toFixed(1)}" x2="${(cx + 4).toFixed(1)}" y2="${y(e.max).toFixed(1)}" stroke="#222" stroke-width="2"/>`;
+      });
+      out += `<text x="${(x0 + gw / 2).toFixed(1)}" y="${H - 10}" text-anchor="middle">${k}</text>`;
+    });
+    rows.forEach((r, i) => {
+      const x = left + i * 190;
+      out += `<rect x="${x}" y="19" width="10" height="10" fill="${colors[i % colors.length]}" opacity="0.75"/><text x="${x + 14}" y="28">${esc(r.label)}</text>`;
+    });
+    return out + "</svg>";
+  }
+
+  // ---- controls ------------------------------------------------------------------------------
+  function buildPad(pad) {
+    const m = pad.dataset.module;
+    const key = (axis, sign, label, col, row) =>
+      `<button data-testid="jog-${m}-${axis}${sign}" data-axis="${axis}" data-sign="${sign}" style="grid-column:${col};grid-row:${row}" title="${axis} ${sign} one step">${label}</button>`;
+    pad.innerHTML = `<h4>${m} <span data-testid="jog-${m}-pos">–</span></h4>` +
+      `<div class="keys">${key("y", "+", "+Y", 2, 1)}${key("x", "-", "−X", 1, 2)}${key("x", "+", "+X", 3, 2)}${key("y", "-", "−Y", 2, 3)}` +
+      `${key("z", "+", "+Z", 5, 1)}${key("z", "-", "−Z", 5, 3)}</div>` +
+      `<div class="opts"><span class="steps" role="group" aria-label="step">${STEPS.map((s) =>
+        `<button data-testid="jog-${m}-step-${s}" data-step="${s}" aria-pressed="${s === S.step[m]}">${s}</button>`).join("")}</span>` +
+      `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
+      `<div class="goto"><label>go to</label>${["x", "y", "z"].map((k) =>
+        `<input type="number" step="any" data-testid="jog-${m}-goto-${k}" placeholder="${k} mm">`).join("")}` +
+      `<button data-testid="jog-${m}-go">Go</button></div>`;
+    pad.querySelectorAll("[data-step]").forEach((b) => {
+      b.onclick = () => {
+        S.step[m] = Number(b.dataset.step);
+        pad.querySelectorAll("[data-step]").forEach((o) => o.setAttribute("aria-pressed", String(o === b)));
+      };
+    });
+    pad.querySelectorAll("[data-axis]").forEach((b) => {
+      b.onclick = () => {
+        const body = { [`d${b.dataset.axis}_mm`]: (b.dataset.sign === "+" ? 1 : -1) * S.step[m] };
+        jog(m, body, `Jog ${m} ${b.dataset.axis}${b.dataset.sign}${S.step[m]} mm`);
+      };
+    });
+    T(`jog-${m}-go`).onclick = () => {
+      const body = {};
+      for (const k of ["x", "y", "z"]) {
+        const v = T(`jog-${m}-goto-${k}`).value;
+        if (v !== "") body[`${k}_mm`] = Number(v);
+      }
+      if (!Object.keys(body).length) { say("error", `Go to (${m})`, "type at least one coordinate (x, y or z in mm)"); return; }
+      jog(m, body, `Move ${m} to ${Object.entries(body).map(([k, v]) => `${k[0]} ${v}`).join(", ")}`);
+    };
+  }
+
+  async function jog(m, body, label) {
+    const speed = T(`jog-${m}-speed`).value;
+    if (speed !== "") body.speed_mm_s = Number(speed);
+    const pose = await command(label, "POST", `/api/modules/${m}/jog`, body);
+    if (pose && pose.reported_mm) renderPose(m, pose);
+  }
+
+  function localizationSaid(label, rep) {
+    if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} um (radial ${f2(rep.error_um.radial)} um)`);
+  }
+
+  function wire() {
+    document.querySelectorAll(".pad").forEach(buildPad);
+    T("estop").onclick = async () => {
+      const r = await command("E-stop", "POST", "/api/estop");
+      if (r) setEstop(true);
+    };
+    T("estop-release").onclick = async () => {
+      const r = await command("Release the e-stop", "POST", "/api/estop/release");
+      if (r) setEstop(false);
+    };
+    document.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") T("estop").click();
+    });
+    T("calibrate").onclick = async () => {
+      const pts = T("calibrate-points").value;
+      const body = { module: T("calibrate-module").value };
+      if (pts !== "") body.points_per_beam = Number(pts);
+      const rep = await command("Calibrate beams", "POST", "/api/calibration/beams", body);
+      if (rep) say("ok", "Beams calibrated", BEAMS.map((b) => `${b}: ${rep.beams[b].angle_error_mrad.toFixed(3)} mrad, ${f2(rep.beams[b].offset_error_um)} um`).join(" · "));
+    };
+    T("localize-sniffer").onclick = async () => localizationSaid("Localize sniffer", await command("Localize sniffer", "POST", "/api/localize/sniffer"));
+    T("localize-peg").onclick = async () => localizationSaid("Localize peg", await command("Localize peg", "POST", "/api/localize/peg"));
+    T("localize-hole").onclick = async () => {
+      const hole = Number(T("hole-select").value);
+      localizationSaid(`Localize hole ${hole}`, await command(`Localize hole ${hole}`, "POST", "/api/localize/hole", { hole }));
+    };
+    T("put-back").onclick = () => command("Put back", "POST", "/api/modules/gripper/put-back");
+    T("insert").onclick = () => {
+      const hole = Number(T("hole-select").value);
+      job(`Insert into hole ${hole}`, "/api/insertions", { hole }, () => {}, (res) => res && addInsertion(res));
+    };
+    T("campaign-run").onclick = () => {
+      let set;
+      try { set = parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message); return; }
+      const body = { scenario: T("campaign-scenario").value, set };
+      if (T("campaign-trials").value !== "") body.trials = Number(T("campaign-trials").value);
+      if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
+      T("campaign-progress").value = 0;
+      T("campaign-status").textContent = "starting…";
+      job(`Campaign ${body.scenario}`, "/api/campaigns", body, (j) => {
+        const p = j.progress || {};
+        T("campaign-progress").value = p.fraction || 0;
+        T("campaign-status").textContent = `${j.status}: ${p.done_trials ?? 0} / ${p.total_trials ?? "?"} trials` + (j.elapsed_s != null ? ` · ${f2(j.elapsed_s)} s` : "");
+      }, (res) => { renderTable1(res); say("ok", "Campaign done", `${(res.rows || []).length} row(s)`); })
+        .then((status) => { if (status === null) T("campaign-status").textContent = "refused (see the message above)"; });
+    };
+    T("reset").onclick = async () => {
+      const seed = T("reset-seed").value;
+      const r = await command("Reset", "POST", "/api/cell/reset", seed === "" ? {} : { seed: Number(seed) });
+      if (r) render(r);
+    };
+    T("log-clear").onclick = () => { T("event-log").innerHTML = ""; };
+    T("token-save").onclick = () => {
+      S.token = T("token").value.trim();
+      sessionStorage.setItem("workcell-token", S.token);
+      T("token-box").hidden = true;
+      say("info", "Token set", "commands will carry it");
+    };
+  }
+
+  async function loadScenarios() {
+    try {
+      const { data } = await api("GET", "/api/scenarios");
+      const sel = T("campaign-scenario");
+      sel.innerHTML = data.scenarios.filter((s) => s.valid).map((s) => `<option>${esc(s.name)}</option>`).join("");
+      sel.value = data.current || data.default;
+    } catch (err) {
+      if (err.problem) problem("Listing scenarios", err.problem);
+    }
+  }
+
+  async function start() {
+    wire();
+    drawPlots();
+    try {
+      const { data: h } = await api("GET", "/api/health");
+      if (h.token_required && !S.token) T("token-box").hidden = false;
+      S.lastSeq = h.last_event_seq || 0;
+    } catch (err) {
+      problem("Connecting", err.problem || { title: String(err) });
+    }
+    connect(S.lastSeq);
+    await refresh();
+    loadScenarios();
+    setInterval(() => { if (!S.es) refreshSoon(); }, 3000);
+  }
+
+  window.workcell = { state: S, refresh };
+  start();
+})();
