@@ -95,7 +95,9 @@ def tool_tip_z(model: CellModel, state: CellState, tool: int, z_module: np.ndarr
 
 def tool_section(model: CellModel, state: CellState, tool: int) -> tuple[np.ndarray, np.ndarray]:
     """(radius, tip chamfer width) of a tool, (B,) each, mm. The empty gripper's
-    fingertips are modelled as a peg-sized cylinder (their tip is `tool_tip_z`)."""
+    fingertips are modelled as a peg-sized cylinder whose lowest point is
+    `peg.protrusion_mm` above the gripper's tool height (`tool_tip_z`): an empty
+    gripper at pass height (28 mm) has its fingertips at 43 mm, above the beams."""
     b = state.batch
     if tool == TOOL_SNIFFER:
         return np.full(b, model.sniffer_radius), np.zeros(b)
