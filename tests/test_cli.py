@@ -227,8 +227,7 @@ def test_version():
 
 def test_console_script_is_installed():
     script = Path(sys.executable).parent / "workcell"
-    if not script.exists():
-        pytest.skip("the package is not installed in this interpreter's environment (pip install -e .)")
+    assert script.exists(), "the package is not installed in this environment (pip install -e .)"
     proc = subprocess.run([str(script), "run", "paper-1993", "--trials", "2", "--json"], check=False,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -108,8 +108,7 @@ async def test_openapi_and_docs(client, problem):
 
 async def test_the_console_is_served_at_root(app_with, problem):
     from server.settings import STATIC_DIR
-    if not (STATIC_DIR / "index.html").is_file():
-        pytest.skip("web_static/ has no console yet")
+    assert (STATIC_DIR / "index.html").is_file()
     async with app_with(static_dir=STATIC_DIR) as c:
         r = await c.get("/")
         assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
