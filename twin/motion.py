@@ -137,21 +137,6 @@ def point_at_t(seg: Segment, t: np.ndarray) -> np.ndarray:
     return point_at_s(seg, s_at(seg, t))
 
 
-def truncate(seg: Segment, s_end: np.ndarray) -> Segment:
-    """The same motion cut at path coordinate s_end where the module stops at once
-    (an e-stop): the profile up to s_end is unchanged, then speed drops to zero."""
-    s_end = np.clip(np.asarray(s_end, dtype=float), 0.0, seg.length)
-    r1 = point_at_s(seg, s_end)
-    t_end = t_at(seg, s_end)
-    # keep the original timing up to s_end (an instant stop, no decel ramp); cut inside
-    # the first ramp, the profile never got past the speed it had there
-    vp = np.where(s_end < seg.s1, speed_at_s(seg, s_end), seg.vp)
-    return Segment(seg.r0, r1, s_end, seg.u, seg.v0, np.zeros_like(seg.v1), vp, seg.a,
-                   seg.a_up, seg.a_dn,
-                   np.minimum(seg.s1, s_end), np.minimum(seg.s2, s_end),
-                   np.minimum(seg.t1, t_end), np.minimum(seg.t2, t_end), t_end)
-
-
 def position_at_event(event: dict, t_s: float) -> np.ndarray:
     """Reported position (3,) at simulated time t_s during a `motion` event of
     the event stream (before it: its start; after it: where it ended). The

@@ -218,48 +218,6 @@ def test_batch_rows_are_independent():
     np.testing.assert_array_equal(motion.point_at_s(seg, s[:, 2]), motion.point_at_s(seg, s)[:, 2])
 
 
-# ---- truncate (an e-stop) --------------------------------------------------------------
-@pytest.mark.parametrize("frac", [0.05, 0.3, 0.5, 0.9, 0.999])
-def test_truncate_keeps_profile_then_stops(frac):
-    seg = seg1(200.0)  # ramp 0..22.5, cruise, ramp 177.5..200
-    s_end = np.array([frac * 200.0])
-    cut = motion.truncate(seg, s_end)
-    t_end = motion.t_at(seg, s_end)[0]
-    assert cut.length[0] == pytest.approx(s_end[0])
-    assert cut.duration[0] == pytest.approx(t_end)
-    np.testing.assert_allclose(cut.r1, motion.point_at_s(seg, s_end), atol=1e-12)
-    t = np.linspace(0, t_end, 501)[None]
-    np.testing.assert_allclose(motion.s_at(cut, t), motion.s_at(seg, t), atol=1e-9)
-    s = np.linspace(0, s_end[0], 501)[None]
-    np.testing.assert_allclose(motion.t_at(cut, s), motion.t_at(seg, s), atol=1e-12)
-    # after the stop it stays put
-    later = motion.s_at(cut, np.array([[t_end + 0.1, t_end + 5.0]]))[0]
-    np.testing.assert_allclose(later, s_end[0], atol=1e-12)
-    assert cut.v1[0] == 0.0
-
-
-def test_truncate_speed_just_before_the_cut_is_the_profile_speed():
-    """Inside the truncated segment the speed is the original profile's."""
-    seg = seg1(200.0)
-    for s_end in (10.0, 100.0, 190.0):
-        cut = motion.truncate(seg, np.array([s_end]))
-        s = np.linspace(0, s_end, 257)[None, :-1]
-        np.testing.assert_allclose(motion.speed_at_s(cut, s), motion.speed_at_s(seg, s), atol=1e-9)
-
-
-@pytest.mark.parametrize("s_end", [10.0, 100.0, 190.0])
-def test_truncate_speed_at_the_cut_point(s_end):
-    """truncate keeps "the profile up to s_end unchanged": that includes s_end, where
-    the module is still at the profile's speed when it stops. Cut inside the
-    acceleration ramp (s_end < 22.5 mm) the truncated segment keeps the planned
-    cruise speed vp as its peak and reports vp (300 mm/s) there instead of the
-    200 mm/s the module actually reached."""
-    seg = seg1(200.0)
-    cut = motion.truncate(seg, np.array([s_end]))
-    here = np.array([s_end])
-    assert motion.speed_at_s(cut, here)[0] == pytest.approx(motion.speed_at_s(seg, here)[0], abs=1e-9)
-
-
 # ---- hypothesis laws -------------------------------------------------------------------
 profiles = st.tuples(
     st.floats(0.01, 500.0),  # length
