@@ -14,9 +14,10 @@ import pytest
 from twin import cli
 
 REPO = Path(__file__).resolve().parents[1]
-# the keys, plus sensing_failed (trials whose sniffing or pass lost a switch)
+# the keys, plus sensing_failed (trials whose sniffing or pass lost a switch) and
+# passes_flagged (least-squares passes whose residual says the beams moved; null for the paper's fit)
 ROW_KEYS = {"label", "clearance_um", "chamfer", "attempted", "successful", "success_rate", "success_rate_ci95",
-            "paper", "error_um", "cycle_s", "sensing_failed"}
+            "paper", "error_um", "cycle_s", "sensing_failed", "passes_flagged"}
 ERROR_KEYS = {"sniffer", "hole", "peg", "insertion"}
 CYCLE_KEYS = {"total", "sniffing", "localization", "transport", "wait"}
 LABELS = ["25 um, no chamfer", "26 um, chamfer", "26 um, no chamfer"]

@@ -69,7 +69,11 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.
         out["peg"] = np.hypot(peg["x"] - t_g[:, 0], peg["y"] - t_g[:, 1])
         # a trial whose sniffing lost an edge point has no hole estimate to compare
         out["hole"] = np.where(hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
-        out["sensing_failed"] = ~(hole_est["ok"] & peg["ok"])
+        out["sensing_failed"] = ~(hole_est["ok"] & peg["ok"] & c_s["ok"])
+        # the strategy knew these failed: they are not insertion errors, and count as failures
+        out["insertion"] = np.where(out["sensing_failed"], np.nan, out["insertion"])
+        if "consistent" in peg:  # least-squares passes check themselves
+            out["pass_flagged"] = ~(peg["consistent"] & c_s["consistent"])
     return out
 
 
@@ -112,6 +116,7 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "success_rate_ci95": [round(lo, 6), round(hi, 6)],
         "paper": row.paper.model_dump() if (row is not None and row.paper is not None) else None,
         "sensing_failed": int(cat["sensing_failed"].sum()) if "sensing_failed" in cat else 0,
+        "passes_flagged": int(cat["pass_flagged"].sum()) if "pass_flagged" in cat else None,
         "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
         "cycle_s": {name: round(float(cat[f"t_{name}"].mean()), 4)
                     for name in ("total", "sniffing", "localization", "transport", "wait")},

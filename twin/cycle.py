@@ -73,12 +73,17 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     ex.spent["localization"] += overhead
     shared["peg"] = peg
     st.estimates["peg"] = peg
+    slip = sc.faults.peg_slip_um * 1e-3
+    if slip > 0:  # an injected fault: the peg moves in the fingers after it was measured
+        a = ex.rng.uniform(0, 2 * np.pi, st.batch)
+        st.grasp = st.grasp + slip * np.stack([np.cos(a), np.sin(a)], axis=-1)
+        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "peg slipped", "um": sc.faults.peg_slip_um})
     if not m.fig3:
         yield WAIT  # the sniffer must have sniffed and parked
     h, c_s = shared["hole"], st.estimates["sniffer"]
     delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
     target = np.stack([peg["x"], peg["y"]], axis=-1) + delta
-    ok = h["ok"] & peg["ok"]  # a trial whose sensing failed is not trusted: it goes to the drawing
+    ok = h["ok"] & peg["ok"] & c_s["ok"]  # a trial whose sensing failed is not trusted: it goes to the drawing
     target = np.where(ok[:, None], target, m.holes_nom[hole])
     shared["target"] = target
     out = yield from insert(ex, hole, target)

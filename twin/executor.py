@@ -82,6 +82,7 @@ class Executor:
         self.lat = (sc.crossbeam.latency_min_us * 1e-6, sc.crossbeam.latency_max_us * 1e-6)
         self.spent: dict[str, np.ndarray] = defaultdict(lambda: np.zeros(state.batch))
         self.sig_beam, self.sig_sniff = level_sigmas(model)
+        self.inject = True  # injected faults on (off while a supervised calibration runs)
         if sink is not None and state.batch != 1:
             raise ValueError("events are emitted for a batch of one only")
 
@@ -140,6 +141,9 @@ class Executor:
         raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {t_s:.3f} s")
 
     def _latch(self, seg, s, valid) -> Latched:
+        p = self.sc.faults.drop_reading_p if self.inject else 0.0
+        if p > 0:  # an injected fault: the switch happens, the controller never hears of it
+            valid = valid & (self.rng.random(valid.shape) >= p)
         return latch(seg, s, valid, self.lat, self.rng)
 
     def _pace(self, t_end: np.ndarray) -> None:
@@ -267,14 +271,15 @@ class Executor:
         for tool, (h, lat) in sense.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
                 h, st.blocked[:, tool], st.beam_noise[:, tool], s_cut)
-            seen = v & ~other[..., None]  # another tool already holds the beam broken
+            seen = v & lat.valid & ~other[..., None]  # (lost readings; another tool holds the beam broken)
             beams[tool] = replace(lat, valid=seen, t=lat.t + t0[:, None, None],
                                   t_latch=lat.t_latch + t0[:, None, None])
         sniff = None
         if sense.sniff is not None:
             h, lat = sense.sniff
             v, st.sniff, st.sniff_noise = sniff_state_at(h, st.sniff, st.sniff_noise, s_cut)
-            sniff = replace(lat, valid=v, t=lat.t + t0[:, None, None], t_latch=lat.t_latch + t0[:, None, None])
+            sniff = replace(lat, valid=v & lat.valid, t=lat.t + t0[:, None, None],
+                            t_latch=lat.t_latch + t0[:, None, None])
         elif any(t == TOOL_SNIFFER for t in tools_on(self.model, module)):
             self._static_sniff(module)
         if self.sink is not None:

@@ -195,6 +195,17 @@ class StrategyCfg(Strict):
                              "second crossing through the centre found (beyond the paper)")
 
 
+class FaultsCfg(Strict):
+    """Faults to inject (beyond the paper); all off by default."""
+
+    drop_reading_p: Annotated[float, Field(ge=0.0, le=1.0)] = Field(
+        0.0, description="each latched switch is lost on its way to the controller with this probability")
+    beam_bump_mrad: Real = Field(0.0, description="after the calibration, beam N is knocked by this angle "
+                                                  "about its true point: the calibration is stale")
+    peg_slip_um: NonNeg = Field(0.0, description="after its pass, the peg slips in the gripper by this "
+                                                 "much, in a random direction")
+
+
 class CampaignCfg(Strict):
     trials: Annotated[int, Field(ge=1, le=10_000_000)] = 100
     seed: Annotated[int, Field(ge=0)] = 1993
@@ -233,6 +244,7 @@ class Scenario(Strict):
     insertion: InsertionCfg = InsertionCfg()
     calibration: CalibrationCfg = CalibrationCfg()
     strategy: StrategyCfg = StrategyCfg()
+    faults: FaultsCfg = FaultsCfg()
     campaign: CampaignCfg = CampaignCfg()
     rows: list[RowCfg] = Field(default_factory=list)
 

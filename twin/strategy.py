@@ -88,7 +88,16 @@ def latency_shift(ex: Executor, speed: float) -> float:
 def calibrate(ex: Executor, module: int = GRIPPER, points: int | None = None) -> Op:
     """Cross each beam perpendicularly at K points along the aperture with a
     known cylinder (the gripper holds the calibration pin; the sniffer uses its
-    tip); each break/make midpoint is a point on the beam line; fit a line."""
+    tip); each break/make midpoint is a point on the beam line; fit a line.
+    The off-line step is supervised: injected reading drops are off while it runs."""
+    ex.inject = False
+    try:
+        return (yield from _calibrate(ex, module, points))
+    finally:
+        ex.inject = True
+
+
+def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     st, sc = ex.st, ex.sc
     cal = sc.calibration
     k = points or cal.points_per_beam
@@ -143,6 +152,10 @@ def calibrate(ex: Executor, module: int = GRIPPER, points: int | None = None) ->
         angle[:, j], point[:, j], rms[:, j] = fit_line(pts[:, j])
     result = BeamCalibration(angle, point, rms)
     st.estimates["calibration"] = result
+    bump = sc.faults.beam_bump_mrad
+    if bump:  # an injected fault: beam N knocked after it was measured (the world changes)
+        ex.truth.beam_angle[:, 1] += bump * 1e-3
+        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "beam N knocked", "mrad": bump})
     st.hidden["calibration"] = (module, st.grasp.copy() if module == GRIPPER else ex.truth.sniffer_offset)
     if module == GRIPPER:
         yield from grip(ex, False, "setup", "put back calibration pin")
@@ -195,6 +208,9 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
         r = lat.r_latch.copy()
         r[..., 1] -= latency_shift(ex, vp)
         est = cylinder_lsq(r, cal, sigma)
+        # three lines, two unknowns: a residual far above the readings' noise means
+        # the lines are not where the calibration put them (a knocked beam) or a bad reading
+        est["consistent"] = est["residual_rms"] < 5.0 * float(np.max(sigma))
     else:
         y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
         est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
@@ -223,10 +239,10 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     if guess is None:
         guess = ex.model.holes_nom[hole]
     c_s = st.estimates.get("sniffer")
+    centre = guess - nominal_offset(ex, TOOL_SNIFFER)
     if c_s is not None:  # relative to the cross-beam: removes the module's and the tip's unknown offsets
-        centre = np.stack([c_s["x"], c_s["y"]], axis=-1) + (guess - ex.model.crossing_nom)
-    else:
-        centre = guess - nominal_offset(ex, TOOL_SNIFFER)
+        rel = np.stack([c_s["x"], c_s["y"]], axis=-1) + (guess - ex.model.crossing_nom)
+        centre = np.where(c_s["ok"][:, None], rel, centre)
     yield from rise(ex, module, "sniffer_travel")
     ex.move(module, xy=centre, cat="sniffer_travel")
     yield
@@ -242,8 +258,9 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     yield
     f1, p1 = ex.move_until(module, [1.0, 0.0], span, v, LEAVE, "sniffing")
     yield
-    ex.move(module, xy=np.stack([0.5 * (p0[:, 0] + p1[:, 0]), st.r[:, module, 1]], axis=-1),
-            speed=v, cat="sniffing")
+    here = st.r[:, module, :2]
+    mid_x = np.where(f0 & f1, 0.5 * (p0[:, 0] + p1[:, 0]), here[:, 0])  # no chord: stay (flagged below)
+    ex.move(module, xy=np.stack([mid_x, here[:, 1]], axis=-1), speed=v, cat="sniffing")
     yield
     f2, p2 = ex.move_until(module, [0.0, 1.0], span, v, LEAVE, "sniffing")
     yield
@@ -255,7 +272,7 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     if sc.strategy.hole_pattern == "two_diameters":
         # beyond the paper: x from a second diameter through the centre found, not
         # from the first chord (short when the search enters near the top or bottom)
-        ex.move(module, xy=est["centre"], speed=v, cat="sniffing")
+        ex.move(module, xy=np.where(ok[:, None], est["centre"], st.r[:, module, :2]), speed=v, cat="sniffing")
         yield
         f4, p4 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
         yield
