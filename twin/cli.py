@@ -2,10 +2,12 @@
 
     workcell schema                       print the scenario JSON Schema
     workcell run SCENARIO [options]       run a Monte Carlo campaign (Table 1)
+    workcell budget SCENARIO              which error term dominates
+    workcell serve | replay | export      the server, recorded sessions (server/, imported when used)
 
 Subcommands are entries of the `COMMANDS` table below (name, help, argument
-setup, handler); `workcell serve` is to be registered there. Every error the
-twin raises on purpose (`twin.errors.TwinError`) ends the command with
+setup, handler). Every error the twin raises on purpose
+(`twin.errors.TwinError`) ends the command with
 "workcell: error: <message>" on stderr and exit status 2, as argparse does for
 usage errors; a traceback means a bug.
 """
@@ -293,45 +295,33 @@ class Command:
     handler: Callable[[argparse.Namespace], int]
 
 
-def _recorded(name: str) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
-    """configure/handler of a recorded-session subcommand (server/replay_cli.py, imported when used)."""
-    def configure(p: argparse.ArgumentParser) -> None:
-        from server import replay_cli
-        getattr(replay_cli, f"configure_{name}")(p)
+def _lazy(module: str, configure: str, handler: str) -> tuple[Callable[[argparse.ArgumentParser], None],
+                                                                Callable[[argparse.Namespace], int]]:
+    """configure/handler of a subcommand that lives in server/, imported only when
+    used (the twin never needs the web stack to run a campaign)."""
+    import importlib
 
-    def handler(args: argparse.Namespace) -> int:
-        from server import replay_cli
-        return getattr(replay_cli, f"cmd_{name}")(args)
-    return configure, handler
+    def conf(p: argparse.ArgumentParser) -> None:
+        getattr(importlib.import_module(module), configure)(p)
 
-
-def _serve() -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
-    """configure/handler of `workcell serve` (server/main.py, imported when used)."""
-    def configure(p: argparse.ArgumentParser) -> None:
-        from server import main as server_main
-        server_main.configure(p)
-
-    def handler(args: argparse.Namespace) -> int:
-        from server import main as server_main
-        return server_main.run_from_args(args)
-    return configure, handler
+    def run(args: argparse.Namespace) -> int:
+        return getattr(importlib.import_module(module), handler)(args)
+    return conf, run
 
 
 #: The subcommand table; `workcell NAME` runs `handler(args)`, whose return is the exit status.
 COMMANDS: list[Command] = [
     Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
     Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
-    Command("replay", "play a recorded session's event log, or --verify it against a re-run", *_recorded("replay")),
-    Command("export", "export a recorded session to MCAP (Foxglove) or a viser recording", *_recorded("export")),
+    Command("replay", "play a recorded session's event log, or --verify it against a re-run",
+            *_lazy("server.replay_cli", "configure_replay", "cmd_replay")),
+    Command("export", "export a recorded session to MCAP (Foxglove) or a viser recording",
+            *_lazy("server.replay_cli", "configure_export", "cmd_export")),
     Command("budget", "which error term dominates the insertion error (each term off, and alone)",
             configure_budget, cmd_budget),
-    Command("serve", "serve the cell: REST API and console, with the 3D viewer beside it", *_serve()),
+    Command("serve", "serve the cell: REST API and console, with the 3D viewer beside it",
+            *_lazy("server.main", "configure", "run_from_args")),
 ]
-
-
-def register(command: Command) -> None:
-    """Add (or replace) a subcommand."""
-    COMMANDS[:] = [c for c in COMMANDS if c.name != command.name] + [command]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -77,6 +77,7 @@ def initial_state(model: CellModel, truth: CellTruth, rng: np.random.Generator) 
 
 
 def tool_module(model: CellModel, tool: int) -> int:
+    """The module that carries a tool."""
     return GRIPPER if tool == TOOL_HELD else model.sniffer_module
 
 

@@ -15,7 +15,7 @@ from .executor import LEAVE, Executor
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, fit_line, hole_from_edges
 from .model import GRIPPER, MODULES
 from .search import spiral
-from .state import HELD_NONE, HELD_PEG, HELD_PIN, TOOL_HELD, TOOL_SNIFFER
+from .state import HELD_NONE, HELD_PEG, HELD_PIN, TOOL_HELD, TOOL_SNIFFER, tool_module
 from .truth import true_xy
 
 Op = Generator[object, None, object]
@@ -179,7 +179,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     speed from wherever it is and leaves towards `then_xy` (default: just past)."""
     sc = ex.sc
     cal = _calibration(ex)
-    module = GRIPPER if tool == TOOL_HELD else ex.model.sniffer_module
+    module = tool_module(ex.model, tool)
     x, y0, y1 = pass_zone(ex, tool)
     vp = sc.motion.pass_speed_mm_s
     if tool == TOOL_HELD and sc.motion.peg_pass_speed_mm_s is not None:
