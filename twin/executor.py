@@ -17,7 +17,7 @@ from .events import Interrupted, Pacer, Sink, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
-from .sensors import BeamHits, after_switch, beam_events, chord, sniff_events
+from .sensors import BeamHits, beam_events, chord, sniff_events
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
@@ -220,8 +220,7 @@ class Executor:
         s = np.clip(s, 0, seg.length[:, None, None])
         valid = np.stack([vb, vm], axis=-1)
         # at most one switch in a vertical move
-        after = np.stack([after_switch(fresh[..., 0], pend, m.beam_half_hyst, entered=True),
-                          after_switch(fresh[..., 1], pend, m.beam_half_hyst, entered=False)], axis=-1)
+        after = fresh  # each switch draws the next level's noise afresh
         end_noise = np.where(vm, after[..., 1], np.where(vb, after[..., 0], pend))
         hits = BeamHits(s[:, None], valid[:, None], ((blocked0 | vb) & ~vm)[:, None], end_noise[:, None],
                         after[:, None])
@@ -258,10 +257,14 @@ class Executor:
         extra = self.sc.motion.settle_s if (settle and (stopped or interrupted)) else 0.0
         st.clock[:, module] = t0 + dur + extra
         self.spent[cat] += dur + extra
+        # repeatability: only a settled xy stop draws a new eps; a z-only move leaves the xy
+        # forcer, and its eps, where they were; in motion the forcer has none (jitter instead)
+        moved_xy = np.any(seg.u[:, :2] != 0, axis=1) & (s_cut > 0)
         if stopped or interrupted:
-            st.eps[:, module] = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
+            fresh = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
+            st.eps[:, module] = np.where(moved_xy[:, None], fresh, st.eps[:, module])
         else:
-            st.eps[:, module] = 0.0
+            st.eps[:, module] = np.where(moved_xy[:, None], 0.0, st.eps[:, module])
         mine = tools_on(self.model, module)
         other = np.zeros((st.batch, 3), dtype=bool)
         for t in range(2):
@@ -300,10 +303,7 @@ class Executor:
         now_in = ok[:, None] & np.where(inside0, d < level, d <= level)
         hole = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
         fresh = self.rng.standard_normal(now_in.shape) * self.sig_sniff
-        st.sniff_noise = np.where(now_in & ~inside0, after_switch(fresh, st.sniff_noise, m.sniff_half_hyst, True),
-                                  np.where(inside0 & ~now_in,
-                                           after_switch(fresh, st.sniff_noise, m.sniff_half_hyst, False),
-                                           st.sniff_noise))
+        st.sniff_noise = np.where(now_in != inside0, fresh, st.sniff_noise)  # a switch draws the next level
         st.sniff = hole
 
     def _emit_switches(self, module, beams, sniff) -> None:

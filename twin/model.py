@@ -26,7 +26,7 @@ class CellModel:
     # fixture and parts
     holes_nom: np.ndarray  # (H, 2) mm, designed hole centres
     hole_radius: float  # mm, true (unknown to the strategy)
-    hole_r_eff: float  # mm, radius the sniffer sees (hole + chamfer)
+    hole_r_eff: float  # mm, where the sniffer's reading flips: half its spot over the hole (+ chamfer)
     peg_radius: float
     peg_chamfer: float
     sniffer_radius: float
@@ -61,6 +61,33 @@ class CellModel:
         return self.beam_point_nom[1]
 
 
+def _lens_area(d: float, rho: float, big_r: float) -> float:
+    """Area of a disc of radius rho centred at distance d from the centre of a
+    disc of radius big_r (rho < big_r) that lies inside it, mm^2."""
+    if d <= big_r - rho:
+        return np.pi * rho**2
+    if d >= big_r + rho:
+        return 0.0
+    a = rho**2 * np.arccos(np.clip((d * d + rho * rho - big_r * big_r) / (2 * d * rho), -1, 1))
+    b = big_r**2 * np.arccos(np.clip((d * d + big_r * big_r - rho * rho) / (2 * d * big_r), -1, 1))
+    c = 0.5 * np.sqrt(max(0.0, (-d + rho + big_r) * (d + rho - big_r) * (d - rho + big_r) * (d + rho + big_r)))
+    return float(a + b - c)
+
+
+def half_spot_radius(big_r: float, spot_diameter: float) -> float:
+    """Distance from a hole's axis at which half the sniffer's spot (a disc of
+    `spot_diameter`) lies over the hole (radius big_r): where the reading flips
+    (twin-physics section 3). The edge curves away from the spot, so this is a
+    little inside big_r (0.2 mm spot, 3.2 mm hole: 0.52 um). Bisection, mm."""
+    rho = 0.5 * spot_diameter
+    lo, hi = big_r - rho, big_r + rho
+    half = 0.5 * np.pi * rho**2
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _lens_area(mid, rho, big_r) > half else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def compile_model(sc: Scenario) -> CellModel:
     cb = sc.crossbeam
     beams = [cb.m, cb.n, cb.p]
@@ -74,7 +101,7 @@ def compile_model(sc: Scenario) -> CellModel:
         beam_z=cb.height_mm,
         holes_nom=np.array(sc.fixture.holes_mm, dtype=float),
         hole_radius=hole_radius,
-        hole_r_eff=hole_radius + sc.hole.chamfer_mm,
+        hole_r_eff=half_spot_radius(hole_radius + sc.hole.chamfer_mm, sc.sniffer.spot_mm),
         peg_radius=0.5 * sc.peg.diameter_mm,
         peg_chamfer=sc.peg.chamfer_mm,
         sniffer_radius=0.5 * sc.sniffer.tip_diameter_mm,

@@ -131,7 +131,8 @@ class SnifferCfg(Strict):
     standoff_tol_mm: NonNeg = 1.0
     hysteresis_um: NonNeg = 4.0
     edge_noise_um: NonNeg = 2.0
-    spot_mm: Pos = 0.2
+    spot_mm: Pos = Field(0.2, description="spot diameter: the reading flips when half the spot is over the "
+                                          "hole (must be below the hole diameter)")
 
 
 class BinCfg(Strict):
@@ -261,6 +262,9 @@ class Scenario(Strict):
             raise ValueError("modules.safe_z_mm must lie in (z_min_mm, z_max_mm]")
         if self.peg.protrusion_mm > self.peg.length_mm:
             raise ValueError("peg.protrusion_mm cannot exceed peg.length_mm")
+        if self.sniffer.spot_mm >= self.peg.diameter_mm:
+            raise ValueError(f"sniffer.spot_mm = {self.sniffer.spot_mm} must be below the hole diameter "
+                             f"(peg.diameter_mm = {self.peg.diameter_mm} plus the clearance)")
         if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
             raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
         labels = [r.label for r in self.rows]

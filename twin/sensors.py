@@ -8,6 +8,13 @@ a few Newton steps on the exact (tooth- and field-bent) path then take it to
 well below 0.001 um. Hysteresis sets the switching level, edge noise and the
 module's pass jitter perturb it, and the trapezoidal profile maps s to time.
 
+Hysteresis is the comparator's, in the direction of the signal: a beam breaks
+only while the penetration rises through its break level and remakes only
+while it falls through its make level (the sniffer: enters only while the
+spot nears the hole axis, leaves only while it recedes). So a sensor never
+switches back at the edge where it just switched, and every switch's level
+noise is an independent draw: nothing is clamped, shrunk or correlated.
+
 Shapes: B trials, K segments per trial (K = 1 for an ordinary move), E events.
 Distances in mm.
 """
@@ -54,15 +61,6 @@ def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
     return rng.standard_normal(shape) * sigma
 
 
-def after_switch(fresh: np.ndarray, used: np.ndarray, half_hyst: float, entered: bool) -> np.ndarray:
-    """Noise of the next (opposite) switching level, drawn at a switch whose level
-    carried noise `used`. A comparator never switches back before the signal has
-    retreated by at least half its hysteresis from where it switched, so the
-    fresh draw is clamped to keep the two levels that far apart (without this a
-    sensor would chatter whenever the noise exceeds the hysteresis)."""
-    return np.maximum(fresh, used - half_hyst) if entered else np.minimum(fresh, used + half_hyst)
-
-
 @dataclass(frozen=True)
 class BeamHits:
     """Events of one tool against the three beams over (B, K) segments.
@@ -104,18 +102,16 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
         for j in range(k):  # consecutive segments carry state and pending noise along
             g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
             lb = rad3 - half_hyst + pend  # |g| at which a made beam breaks
-            # already past a level at s = 0 switches at once, unless it is only by
-            # rounding while moving back across it (a stop exactly on the level)
-            at_once = (np.abs(g) <= lb) & ((g * v <= 0) | (np.abs(g) < lb - TOUCH))
-            s_b = np.where(at_once, 0.0, np.where((g * v < 0) & (np.abs(g) > lb), (np.sign(g) * lb - g) / v,
-                                                  np.inf))
+            # a break: |g| falling through lb (moving towards the line); at once if already past it
+            toward = g * v < 0
+            s_b = np.where(toward, np.where(np.abs(g) > lb, (np.sign(g) * lb - g) / v, 0.0), np.inf)
             vb = reach & ~state & (s_b >= 0) & (s_b <= L)
-            # the make level: pending if broken at the start, drawn at the break otherwise
-            n_b = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
-            n_m_used = np.where(vb, n_b, pend)
+            # the make level: pending if broken at the start, drawn afresh at the break otherwise
+            n_m_used = np.where(vb, fresh[:, j, :, 0], pend)
             lm = rad3 + half_hyst + n_m_used
+            # a make: |g| rising through lm, on the far side of the line (after any break here)
             s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
-            s_m = np.where(state & (np.abs(g) >= lm) & ((g * v >= 0) | (np.abs(g) > lm + TOUCH)), 0.0, s_m)
+            s_m = np.where(state & (g * v > 0) & (np.abs(g) >= lm), 0.0, s_m)
             vm = reach & (state | vb) & (s_m >= np.where(vb, s_b, 0.0)) & (s_m <= L)
             lifted = ~reach & state  # tool lifted out of the beam plane
             vm |= lifted
@@ -123,9 +119,8 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
             out_s[:, j, :, 0], out_s[:, j, :, 1] = s_b, s_m
             out_v[:, j, :, 0], out_v[:, j, :, 1] = vb, vm
             target[:, j, :, 0], target[:, j, :, 1] = np.sign(g) * lb, np.sign(v) * lm
-            n_m = after_switch(fresh[:, j, :, 1], n_m_used, half_hyst, entered=False)
-            after[:, j, :, 0], after[:, j, :, 1] = n_b, n_m
-            pend = np.where(vm, n_m, np.where(vb, n_b, pend))
+            after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
+            pend = np.where(vm, fresh[:, j, :, 1], np.where(vb, fresh[:, j, :, 0], pend))
             state = (state | vb) & ~vm
             ends[:, j], noise_end[:, j] = state, pend
     s = np.where(out_v, out_s, 0.0)
@@ -171,12 +166,28 @@ class SniffHits:
 
 def _enter_at(A, beta, C, r_in):
     """Path coordinate at which a chord first comes within r_in of a hole axis
-    (0 if it starts inside, inf if never): the smaller root of a quadratic."""
+    while nearing it (beta < 0): 0 if it starts within r_in and nearing, inf if
+    never. A spot within r_in but receding does not enter (the comparator
+    switches with the signal's direction)."""
     disc = beta**2 - A * (C - r_in**2)
-    inside = (C <= r_in**2) & ((beta <= 0) | (C < (r_in - TOUCH) ** 2))
+    nearing = beta < 0
     first = np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf)
-    outside = C > r_in**2  # (a spot just touching the level and moving out never enters)
-    return np.where(inside, 0.0, np.where(outside & (first >= 0), first, np.inf))
+    outside = C > r_in**2
+    return np.where(nearing & ~outside, 0.0, np.where(nearing & outside & (first >= 0), first, np.inf))
+
+
+def _leave_at(A, beta, C, r_out):
+    """(s, turned): the path coordinate at which a chord first recedes through
+    r_out from a hole axis (0 if it starts beyond r_out and receding). A chord
+    that never comes within r_out (levels crossed by noise) leaves where it
+    turns away (`turned`: no level crossing to refine)."""
+    disc = beta**2 - A * (C - r_out**2)
+    turned = (disc <= 0) & (A > 0)
+    s_out = np.where(disc > 0, (-beta + np.sqrt(np.maximum(disc, 0))) / A,
+                     np.maximum(-beta / np.where(A > 0, A, 1.0), 0.0))
+    s_out = np.where(A > 0, s_out, np.inf)
+    at_once = (beta > 0) & (C >= r_out**2)
+    return np.where(at_once, 0.0, s_out), turned & ~at_once
 
 
 def _chord_to_holes(ch: Chord, holes: np.ndarray):
@@ -214,7 +225,7 @@ def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_
     mask &= sfull > 0
     if mask.any():
         sfull = _refine_sniff(truth, module, offset, ch, holes, sfull, rho, mask)
-    after = after_switch(rng.standard_normal(b) * sigma, noise0[rows, hh], half_hyst, entered=True)
+    after = _level_noise(rng, b, sigma)  # the leave level, drawn afresh at the enter
     return found, kk, hh, sfull[rows, kk, hh, 0], after
 
 
@@ -236,6 +247,7 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     out_v = np.zeros((b, k, h, 2), dtype=bool)
     rho = np.zeros((b, k, h, 2))
     after = np.zeros((b, k, h, 2))
+    turned = np.zeros((b, k, h), dtype=bool)
     ends = np.empty((b, k), dtype=int)
     noise_end = np.empty((b, k, h))
     state, pend = np.where(in_range, hole0, -1), noise0.copy()
@@ -247,24 +259,21 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
             r_in = r_eff - half_hyst + pend
             s_in = _enter_at(a_, be, c_, r_in)
             ve = ok & ~inside & (s_in >= 0) & (s_in <= L)
-            n_e = after_switch(fresh[:, j, :, 0], pend, half_hyst, entered=True)
-            n_l_used = np.where(ve, n_e, pend)
+            n_l_used = np.where(ve, fresh[:, j, :, 0], pend)
             r_out = r_eff + half_hyst + n_l_used
-            disc = be**2 - a_ * (c_ - r_out**2)
-            s_out = np.where(disc > 0, (-be + np.sqrt(np.maximum(disc, 0))) / a_, np.inf)
-            s_out = np.where(inside & (c_ >= r_out**2) & ((be >= 0) | (c_ > (r_out + TOUCH) ** 2)), 0.0, s_out)
+            s_out, turned[:, j] = _leave_at(a_, be, c_, r_out)
             vl = ok & (inside | ve) & (s_out >= np.where(ve, s_in, 0.0)) & (s_out <= L)
             out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
             out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl
             rho[:, j, :, 0], rho[:, j, :, 1] = r_in, r_out
-            n_l = after_switch(fresh[:, j, :, 1], n_l_used, half_hyst, entered=False)
-            after[:, j, :, 0], after[:, j, :, 1] = n_e, n_l
-            pend = np.where(vl, n_l, np.where(ve, n_e, pend))
+            after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
+            pend = np.where(vl, fresh[:, j, :, 1], np.where(ve, fresh[:, j, :, 0], pend))
             now_in = (inside | ve) & ~vl
             state = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
             ends[:, j], noise_end[:, j] = state, pend
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
+    refine[..., 1] &= ~turned
     if refine.any():
         s = _refine_sniff(truth, module, offset, ch, holes, s, rho, refine)
     return SniffHits(s, out_v, ends, noise_end, after)

@@ -31,8 +31,8 @@ import pytest
 from twin import sensors
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
-from twin.sensors import after_switch, beam_events, chord, first_entry, sniff_events
-from twin.state import HELD_PEG, TOOL_HELD, initial_state, tool_radius_at
+from twin.sensors import beam_events, chord, first_entry, sniff_events
+from twin.state import HELD_PEG, TOOL_HELD, initial_state, level_sigmas, tool_radius_at
 from twin.truth import draw, true_xy
 
 STEP = 1e-4  # 0.1 um of reported path between reference samples
@@ -244,8 +244,10 @@ def test_passes_at_angles(cell, phi_deg):
 
 
 def test_segment_parallel_to_a_beam(cell):
-    """Along beam N, 1 mm from it: the 1.5 mm tip blocks N from s = 0 and never
-    remakes; 2.5 mm away it never breaks. M and P are crossed normally."""
+    """Along beam N, 1 mm from it, blocking it from the start: the 1.5 mm tip
+    never remakes N; 2.5 mm away it never breaks. M and P are crossed normally.
+    (The comparator switches with the signal's direction, so a tool already
+    inside a beam whose sensor says made, a state no motion leads to, stays so.)"""
     model, truth = cell
     off = truth.sniffer_offset
     th = truth.beam_angle[:, 1]
@@ -253,11 +255,11 @@ def test_segment_parallel_to_a_beam(cell):
     n = np.stack([-np.sin(th), np.cos(th)], -1)
     for dist, inside in ((1.0, True), (2.5, False)):
         p = truth.beam_point[:, 1] + dist * n
-        verts = reported_line(truth, SNIFFER, off, p - 20 * d, p + 20 * d)
-        hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius))
-        assert (hits.valid[:, 0, 1, 0] == inside).all() and not hits.valid[:, 0, 1, 1].any()
-        if inside:
-            np.testing.assert_array_equal(hits.s[:, 0, 1, 0], 0.0)
+        verts = reported_line(truth, SNIFFER, off, p - 25 * d, p + 20 * d)  # M crossed, not started in
+        blocked0 = np.zeros((B, 3), bool)
+        blocked0[:, 1] = inside
+        hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius), blocked0)
+        assert not hits.valid[:, 0, 1].any()
         assert (hits.blocked_end[:, 0, 1] == inside).all()
 
 
@@ -374,18 +376,81 @@ def test_newton_is_what_gets_below_a_nanometre(cell, monkeypatch):
         run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius))
 
 
-def test_level_noise_never_lets_the_levels_cross():
-    """after_switch keeps the next level at least half the hysteresis behind the
-    one just used, whatever the fresh draw."""
-    rng = np.random.default_rng(3)
-    used = rng.normal(0, 5e-3, 10000)
-    fresh = rng.normal(0, 5e-3, 10000)
-    hh = 1.5e-3
-    # break used at |g| = rad - hh + used; make at rad + hh + next: next + hh >= used - hh + hh ...
-    nxt = after_switch(fresh, used, hh, entered=True)
-    assert np.all((hh + nxt) - (-hh + used) >= hh - 1e-15)
-    nxt = after_switch(fresh, used, hh, entered=False)
-    assert np.all((hh + used) - (-hh + nxt) >= hh - 1e-15)
+def _corr(a, b):
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def test_beam_level_noise_is_as_specified():
+    """Over 480,000 switches (40,000 trials, each through the three beams along
+    +y and back): every switch's level noise has the stated sigma (edge noise
+    and pass jitter in quadrature) and zero mean, consecutive switches of a
+    beam and the switches of different beams are uncorrelated, and no beam
+    chatters: exactly one break then one make per beam and crossing."""
+    n = 40_000
+    model = compile_model(scenario())
+    truth = draw(model, np.random.default_rng(5), n)
+    sigma = level_sigmas(model)[0]
+    hh = model.beam_half_hyst
+    off = truth.sniffer_offset
+    rad = np.full(n, model.sniffer_radius)
+    from twin.truth import reported_for_true
+    tn, tp = truth.beam_angle[:, 1], truth.beam_angle[:, 2]
+    pn, pp = truth.beam_point[:, 1], truth.beam_point[:, 2]
+    x = (pp[:, 1] - pn[:, 1] + np.tan(tn) * pn[:, 0] - np.tan(tp) * pp[:, 0]) / (np.tan(tn) - np.tan(tp))
+    c = np.stack([x, pn[:, 1] + np.tan(tn) * (x - pn[:, 0])], -1)  # the true N/P crossing
+    a = reported_for_true(truth, SNIFFER, c + [0.0, -35.0], off)
+    b = reported_for_true(truth, SNIFFER, c + [0.0, 35.0], off)
+    verts = np.stack([a, b, a], axis=1)
+    rng = np.random.default_rng(11)
+    noise0 = rng.standard_normal((n, 3)) * sigma
+    ch = kernel_chord(truth, SNIFFER, off, verts)
+    hits = beam_events(truth, SNIFFER, off, ch, rad, np.zeros((n, 3), bool), noise0, hh, sigma, rng)
+    assert hits.valid.all(), "every beam breaks and remakes once per crossing"
+    assert (hits.s[..., 1] > hits.s[..., 0]).all() and not hits.blocked_end.any()
+    # the level each switch happened at, from the exact true path
+    r = ch.r0[:, :, None, None] + ch.u[:, :, None, None] * hits.s[..., None]  # (n, 2, 3, 2, 2)
+    p = true_xy(truth, SNIFFER, r.reshape(n, -1, 2)).reshape(r.shape) + off[:, None, None, None]
+    nrm = np.stack([-np.sin(truth.beam_angle), np.cos(truth.beam_angle)], -1)[:, None, :, None]
+    g = np.abs(np.sum(nrm * (p - truth.beam_point[:, None, :, None]), axis=-1))  # (n, 2, 3, 2)
+    noise = g - (rad[:, None, None, None] + np.array([-hh, hh]))
+    np.testing.assert_allclose(noise[:, 0, :, 0], noise0, atol=1e-7)  # the first break used the pending level
+    assert abs(noise.std() / sigma - 1) < 0.02 and abs(noise.mean()) < 0.02 * sigma
+    for kind in (0, 1):
+        assert abs(noise[..., kind].std() / sigma - 1) < 0.02, kind
+    seq = noise.transpose(0, 2, 1, 3).reshape(n, 3, 4)  # per beam: break, make, break, make
+    worst = max(abs(_corr(seq[:, j, i], seq[:, j, i + 1])) for j in range(3) for i in range(3))
+    worst = max(worst, *(abs(_corr(seq[:, j, i], seq[:, k, i])) for j in range(3) for k in range(j) for i in range(4)))
+    assert worst < 0.02, worst
+
+
+def test_sniffer_level_noise_is_as_specified():
+    """The sniffer's twin: 200,000 enter/leave switches across hole 1 and back,
+    at random chord offsets; sigma, zero mean, no correlation, no chatter."""
+    n = 50_000
+    model = compile_model(scenario())
+    truth = draw(model, np.random.default_rng(6), n)
+    sigma = level_sigmas(model)[1]
+    hh = model.sniff_half_hyst
+    off = truth.sniffer_offset
+    rng = np.random.default_rng(12)
+    dy = rng.uniform(-2.0, 2.0, n)[:, None] * [0.0, 1.0]
+    from twin.truth import reported_for_true
+    c = truth.holes[:, 1]
+    a = reported_for_true(truth, SNIFFER, c + dy - [6.0, 0.0], off)
+    b = reported_for_true(truth, SNIFFER, c + dy + [6.0, 0.0], off)
+    verts = np.stack([a, b, a], axis=1)
+    noise0 = rng.standard_normal((n, model.n_holes)) * sigma
+    ch = kernel_chord(truth, SNIFFER, off, verts)
+    hits = sniff_events(truth, SNIFFER, off, ch, model.hole_r_eff, np.full(n, -1), noise0, np.ones(n, bool),
+                        hh, sigma, rng)
+    assert hits.valid[:, :, 1].all() and not hits.valid[:, :, [0, 2]].any()
+    assert (hits.s[:, :, 1, 1] > hits.s[:, :, 1, 0]).all() and (hits.hole_end == -1).all()
+    r = ch.r0[:, :, None] + ch.u[:, :, None] * hits.s[:, :, 1, :, None]  # (n, 2, 2, 2)
+    p = true_xy(truth, SNIFFER, r.reshape(n, -1, 2)).reshape(r.shape) + off[:, None, None]
+    d = np.linalg.norm(p - c[:, None, None], axis=-1)
+    noise = (d - (model.hole_r_eff + np.array([-hh, hh]))).reshape(n, 4)
+    assert abs(noise.std() / sigma - 1) < 0.02 and abs(noise.mean()) < 0.02 * sigma
+    assert max(abs(_corr(noise[:, i], noise[:, i + 1])) for i in range(3)) < 0.02
 
 
 # ---- sniffer ---------------------------------------------------------------------------
