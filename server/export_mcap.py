@@ -216,7 +216,7 @@ def to_mcap(rec: Recording, fps: float = 20.0) -> tuple[bytes, dict[str, Any]]:
                 if now != was:
                     msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.beam(t, BEAMS.index(b), now)]}))
         elif (kind == "dwell" and ev.get("what") in HOLD) or kind == "pick":
-            new = "peg" if kind == "pick" else HOLD[ev["what"]]
+            new = ("peg" if ev.get("captured", True) else "none") if kind == "pick" else HOLD[ev["what"]]
             if new != holding:
                 holding = new
                 msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.held(t, holding)]}))

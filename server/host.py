@@ -104,7 +104,7 @@ class CellHost:
         if cell.scenario.strategy.kind == "informed" and "calibration" not in cell.state.estimates:
             raise InterlockError("insert: the beams are not calibrated: POST /api/calibration/beams first")
         if idle:
-            held = HELD_NAMES[int(cell.state.held[0])]
+            held = HELD_NAMES[int(cell.state.gripped[0])]
             if held != "none":
                 raise InterlockError(f"insert: the gripper already holds a {held}; put it back first "
                                      "(POST /api/modules/gripper/put-back)")

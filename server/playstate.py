@@ -200,7 +200,8 @@ class Timeline:
             elif k == "dwell" and ev.get("what") in HOLD:
                 st["holding"] = HOLD[ev["what"]]
             elif k == "pick":
-                st["holding"], st["pegs_left"] = "peg", int(ev.get("pegs_left", st["pegs_left"]))
+                st["holding"] = "peg" if ev.get("captured", True) else "none"
+                st["pegs_left"] = int(ev.get("pegs_left", st["pegs_left"]))
             elif k == "estimate":
                 what = ev.get("what")
                 key = f"hole {ev.get('hole')}" if what == "hole" else str(what)

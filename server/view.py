@@ -288,7 +288,7 @@ class CellView:
                 if self._last_insert is not None:
                     self._fill(self._last_insert)
         elif kind == "pick":
-            self.holding = "peg"
+            self.holding = "peg" if ev.get("captured", True) else "none"
             self.pegs_left = int(ev.get("pegs_left", self.pegs_left))
         elif kind == "insertion":
             self._last_insert = ev

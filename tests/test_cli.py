@@ -14,10 +14,14 @@ import pytest
 from twin import cli
 
 REPO = Path(__file__).resolve().parents[1]
-# the keys, plus sensing_failed (trials whose sniffing or pass lost a switch) and
+# the keys, plus sensing_failed (trials whose sniffing or pass lost a switch, so the strategy
+# declined to insert) with its `failures` by reason, `refused` (trials an interlock or a failed step
+# stopped part way, by reason), picks_missed (the truth: picks that did not capture the peg),
+# spiral_searches (trials whose hole guess missed the hole, so the spiral ran) and
 # passes_flagged (least-squares passes whose residual says the beams moved; null for the paper's fit)
 ROW_KEYS = {"label", "clearance_um", "chamfer", "attempted", "successful", "success_rate", "success_rate_ci95",
-            "paper", "error_um", "cycle_s", "sensing_failed", "passes_flagged"}
+            "paper", "error_um", "cycle_s", "sensing_failed", "failures", "refused", "picks_missed",
+            "spiral_searches", "passes_flagged"}
 ERROR_KEYS = {"sniffer", "hole", "peg", "insertion"}
 CYCLE_KEYS = {"total", "sniffing", "localization", "transport", "wait"}
 LABELS = ["25 um, no chamfer", "26 um, chamfer", "26 um, no chamfer"]
@@ -158,7 +162,8 @@ def test_text_table_has_one_line_per_row():
 def test_baseline_table_has_no_localization_errors():
     proc = workcell("run", "baseline-no-sensing", "--trials", "5")
     assert proc.returncode == 0, proc.stderr
-    body = proc.stdout.splitlines()[-3:]
+    body = [ln for ln in proc.stdout.splitlines() if ln.startswith(tuple(LABELS))]
+    assert len(body) == 3
     for line in body:
         assert line.count(" - ") >= 3  # sniffer, hole, peg: nothing was localized
 

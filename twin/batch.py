@@ -1,6 +1,7 @@
 """Growing a batch: every trial of a cell shares that cell's hidden truth and
 setup (calibration, the sniffer's localization); each trial then draws its own
-fixture and bin displacement, as the paper displaced them between runs."""
+fixture and bin displacement, as the paper displaced them between runs, and the
+operator's rough guesses of them."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import dataclasses
 
 import numpy as np
 
+from .guesses import draw_guesses
 from .model import CellModel
 from .state import CellState
 from .truth import CellTruth
@@ -38,4 +40,6 @@ def trials_of_cells(model: CellModel, truth: CellTruth, state: CellState, per_ce
     u = rng.uniform
     holes = model.holes_nom[None] + (u(-1, 1, (total, 2)) * sc.fixture.displacement_mm)[:, None]
     pick = model.bin_pick_nom[None] + u(-1, 1, (total, 2)) * sc.bin.displacement_mm
-    return dataclasses.replace(t, holes=holes, bin_pick=pick), s
+    t = dataclasses.replace(t, holes=holes, bin_pick=pick)
+    s.guess_holes_c, s.guess_pick_c = draw_guesses(model, t, rng)  # the operator's guesses of the new setup
+    return t, s

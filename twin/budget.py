@@ -36,6 +36,7 @@ def _with(sc: Scenario, overrides: dict[str, object]) -> Scenario:
 
 def _summary(out: dict[str, np.ndarray]) -> dict[str, float]:
     e = out["insertion"] * 1e3
+    e = e[np.isfinite(e)]  # over the insertions attempted (a declined or refused trial has no miss)
     return {"success_rate": round(float(out["inserted"].mean()), 6),
             "rms_um": round(float(np.sqrt(np.mean(e**2))), 4),
             "p95_um": round(float(np.percentile(e, 95)), 4)}

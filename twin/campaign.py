@@ -14,6 +14,7 @@ import numpy as np
 from . import oracle
 from .batch import trials_of_cells
 from .cycle import insertion_cycle, setup
+from .errors import TwinError
 from .executor import Executor
 from .model import GRIPPER, compile_model
 from .scenario import RowCfg, Scenario, row_scenario
@@ -43,18 +44,28 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.
     cells = -(-n // per_cell)
     truth = draw(model, rng, cells)
     st = initial_state(model, truth, rng)
-    ex = Executor(model, truth, st, rng)
+    ex = Executor(model, truth, st, rng, per_trial=True)
     informed = sc.strategy.kind == "informed"
     if informed:  # once per cell: calibrate the beams, localize the sniffer
         run(calibrate(ex))
         setup(ex)
     if per_cell > 1 or cells != n:
         truth, st = trials_of_cells(model, truth, st, per_cell, n, rng)
-        ex = Executor(model, truth, st, rng)
+        ex = Executor(model, truth, st, rng, per_trial=True)
     hole = np.arange(n) % model.n_holes
     res = insertion_cycle(ex, hole)
-    out = {"inserted": res["outcome"]["inserted"], "insertion": res["outcome"]["radial_error"]}
-    out.update({f"t_{k}": v for k, v in res["cycle_s"].items()})
+    refused = st.refused.copy()
+    running = refused == ""
+    declined = running & (res["reason"] != "")
+    out = {"inserted": res["outcome"]["inserted"] & running,
+           # the true miss of each insertion made with a peg in the fingers
+           "insertion": np.where(running & ~declined & res["outcome"]["holding"], res["outcome"]["radial_error"],
+                                 np.nan),
+           "refused": refused, "declined": np.where(running, res["reason"], ""),
+           "sensing_failed": running & declined,
+           "pick_missed": running & ~st.hidden.get("caught", np.ones(n, bool))}
+    # a refused trial stopped somewhere: its cycle time means nothing
+    out.update({f"t_{k}": np.where(running, v, np.nan) for k, v in res["cycle_s"].items()})
     if informed:
         cal = st.estimates["calibration"]
         c_world = oracle.c_origin_world(truth, cal, *st.hidden["calibration"])
@@ -67,11 +78,11 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.
         t_h = oracle.hole_at(truth, sm, hole, truth.sniffer_offset)
         out["sniffer"] = np.hypot(c_s["x"] - t_s[:, 0], c_s["y"] - t_s[:, 1])
         out["peg"] = np.hypot(peg["x"] - t_g[:, 0], peg["y"] - t_g[:, 1])
-        # a trial whose sniffing lost an edge point has no hole estimate to compare
-        out["hole"] = np.where(hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
-        out["sensing_failed"] = ~(hole_est["ok"] & peg["ok"] & c_s["ok"])
-        # the strategy knew these failed: they are not insertion errors, and count as failures
-        out["insertion"] = np.where(out["sensing_failed"], np.nan, out["insertion"])
+        # a trial whose sensing failed (or that was refused) has nothing to compare
+        out["sniffer"] = np.where(running & c_s["ok"], out["sniffer"], np.nan)
+        out["peg"] = np.where(running & peg["ok"], out["peg"], np.nan)
+        out["searched"] = running & hole_est["searched"]
+        out["hole"] = np.where(running & hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
         if "consistent" in peg:  # least-squares passes check themselves
             out["pass_flagged"] = ~(peg["consistent"] & c_s["consistent"])
     return out
@@ -86,6 +97,17 @@ def _stats_um(x: np.ndarray | None) -> dict | None:
         return None
     return {"mean": round(float(x.mean()), 3), "p95": round(float(np.percentile(x, 95)), 3),
             "max": round(float(x.max()), 3)}
+
+
+def _counts(reasons: np.ndarray) -> dict[str, int]:
+    """{reason: count} of the non-empty reasons, most frequent first."""
+    names, counts = np.unique(reasons[reasons != ""].astype(str), return_counts=True)
+    return {str(w): int(c) for c, w in sorted(zip(counts, names), key=lambda p: (-p[0], p[1]))}
+
+
+def _mean(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return round(float(x.mean()), 4) if x.size else None
 
 
 def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed: int,
@@ -103,6 +125,10 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         if progress is not None:
             progress(done_before + done, grand_total or trials)
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    refused = _counts(cat["refused"])
+    if sum(refused.values()) == trials:
+        raise TwinError(f"{rsc.scenario.name}: every trial was refused ("
+                        + "; ".join(f"{why}: {c}" for why, c in refused.items()) + ")")
     k = int(cat["inserted"].sum())
     lo, hi = wilson(k, trials)
     chamfer = rsc.peg.chamfer_mm > 0 or rsc.hole.chamfer_mm > 0
@@ -115,11 +141,17 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "success_rate": round(k / trials, 6),
         "success_rate_ci95": [round(lo, 6), round(hi, 6)],
         "paper": row.paper.model_dump() if (row is not None and row.paper is not None) else None,
-        "sensing_failed": int(cat["sensing_failed"].sum()) if "sensing_failed" in cat else 0,
+        # failures the strategy saw (it declined to insert), and trials an interlock or a
+        # failed step refused part way: all counted as failed insertions, by reason
+        "sensing_failed": int((cat["declined"] != "").sum()),
+        "failures": _counts(cat["declined"]),
+        "refused": refused,
+        "picks_missed": int(cat["pick_missed"].sum()),
+        "spiral_searches": int(cat["searched"].sum()) if "searched" in cat else 0,
         "passes_flagged": int(cat["pass_flagged"].sum()) if "pass_flagged" in cat else None,
         "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
-        "cycle_s": {name: round(float(cat[f"t_{name}"].mean()), 4)
-                    for name in ("total", "sniffing", "localization", "transport", "wait")},
+        "cycle_s": {name: _mean(cat[f"t_{name}"]) for name in ("total", "sniffing", "localization", "transport",
+                                                               "wait")},
     }
 
 

@@ -20,13 +20,13 @@ import numpy as np
 
 from . import oracle
 from .cycle import insertion_cycle, setup
-from .errors import EstopEngaged, InterlockError, UnknownName
+from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
 from .events import Event, Pacer, Sink
 from .executor import Executor
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
-from .strategy import calibrate, home, localize_sniffer, pass_beams, pick, rise, run, sniff_hole
+from .strategy import calibrate, home, localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
 
 DEG = 180.0 / np.pi
@@ -218,17 +218,26 @@ class Cell:
         self.ex.sync()
         run(pick(self.ex))
         run(rise(self.ex, GRIPPER, "transport"))
-        return self.module_pose(GRIPPER)
+        st = self.state
+        return {**self.module_pose(GRIPPER), "holding": HELD_NAMES[int(st.gripped[0])],
+                "holding_true": HELD_NAMES[int(st.held[0])]}
 
     def localize_peg(self) -> dict:
         """Pass the held peg (picking one first if the gripper is empty) through the beams."""
         self._need_calibration()
         self.ex.sync()
-        if self.state.held[0] == HELD_NONE:
+        if self.state.gripped[0] == HELD_NONE:
             run(pick(self.ex))
-        if self.state.held[0] != HELD_PEG:
+        if self.state.gripped[0] != HELD_PEG:
             raise InterlockError("localize peg: the gripper holds no peg")
-        est = run(pass_beams(self.ex, TOOL_HELD, "localization"))
+        est = run(pass_beams(self.ex, TOOL_HELD, "localization", strict=False))
+        if not est["seen"][0]:
+            run(rise(self.ex, GRIPPER, "transport"))
+            raise StrategyError("localize peg: the pass saw no peg: the pick missed it (the gripper is empty)")
+        if not est["ok"][0]:
+            run(rise(self.ex, GRIPPER, "transport"))
+            raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
+                                "and does the aperture see it?")
         run(rise(self.ex, GRIPPER, "transport"))
         self.state.estimates["peg"] = est
         return self._report_peg(est)
@@ -270,7 +279,7 @@ class Cell:
             self._need_calibration()
         if self.state.filled[0, h]:
             raise InterlockError(f"insert: hole {h} is already filled")
-        if self.state.held[0] != HELD_NONE:
+        if self.state.gripped[0] != HELD_NONE:
             raise InterlockError("insert: the gripper already holds a part; put it back first")
         if self.state.pegs_left[0] <= 0:
             raise InterlockError("insert: the parts bin is empty")
@@ -285,6 +294,8 @@ class Cell:
             "hole": h,
             "strategy": kind,
             "outcome": {"inserted": bool(out["inserted"][0]),
+                        "attempted": bool(out["attempted"][0]),
+                        "declined": res["reason"][0] or None,
                         "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
                         "margin_um": round(self.model.insert_margin * 1e3, 4),
                         "clearance_um": self.scenario.hole.clearance_um},
@@ -301,15 +312,8 @@ class Cell:
 
     def put_back(self) -> dict:
         """Return whatever the gripper holds to the parts bin."""
-        if self.state.held[0] == HELD_NONE:
-            raise InterlockError("put back: the gripper holds nothing")
         self.ex.sync()
-        run(rise(self.ex, GRIPPER, "transport"))
-        self.ex.move(GRIPPER, xy=self.truth.bin_pick, cat="transport")
-        self.ex.dwell(GRIPPER, self.scenario.motion.gripper_s, "transport", "release into bin")
-        if self.state.held[0] == HELD_PEG:
-            self.state.pegs_left += 1
-        self.state.held[:] = HELD_NONE
+        run(put_back(self.ex))
         return self.module_pose(GRIPPER)
 
     def _need_calibration(self) -> None:
@@ -332,7 +336,8 @@ class Cell:
         in_range = bool(self.ex.in_range(st.r[:, sniff_mod, 2])[0])
         reading = "out_of_range" if not in_range else ("hole" if st.sniff[0] >= 0 else "surface")
         modules = {MODULES[i]: self.module_pose(i) for i in (GRIPPER, SNIFFER)}
-        modules["gripper"]["holding"] = HELD_NAMES[int(st.held[0])]
+        modules["gripper"]["holding"] = HELD_NAMES[int(st.gripped[0])]  # what the controller believes
+        modules["gripper"]["holding_true"] = HELD_NAMES[int(st.held[0])]
         tip = st.p_true[0, sniff_mod] + st.eps[0, sniff_mod] + tr.sniffer_offset[0]
         modules["sniffer"]["tip_true_mm"] = _xy(tip)
         modules["sniffer"]["mount"] = self.scenario.sniffer.mount
@@ -344,9 +349,12 @@ class Cell:
                              "true_point_mm": _xy(tr.beam_point[0, j])} for j, name in enumerate(BEAMS)},
             "sniffer_reading": reading,
             "calibration": self.calibration_report(),
-            "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.held[0])],
-                      "bin_pick_true_mm": _xy(tr.bin_pick[0])},
+            "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.gripped[0])],
+                      "holding_true": HELD_NAMES[int(st.held[0])],
+                      "bin_pick_true_mm": _xy(tr.bin_pick[0]),
+                      "bin_pick_guess_mm": _xy(m.crossing_nom + st.guess_pick_c[0])},
             "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom[i]), "true_mm": _xy(tr.holes[0, i]),
+                       "guess_mm": _xy(m.crossing_nom + st.guess_holes_c[0, i]),
                        "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius, 6)}
                       for i in range(m.n_holes)],
             "estimates": self.last,

@@ -19,6 +19,7 @@ import numpy as np
 from . import motion
 from .errors import TwinError
 from .executor import Executor
+from .faults import slip_peg
 from .model import GRIPPER, SNIFFER
 from .state import TOOL_HELD
 from .strategy import home, insert, localize_sniffer, pass_beams, pass_z, pick, rise, run, sniff_hole
@@ -63,7 +64,7 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     stage = m.holes_nom[hole] - [0.0, sc.strategy.stage_before_hole_mm]
     t_a = st.clock[:, GRIPPER].copy()
     r_a = st.r[:, GRIPPER].copy()
-    peg = yield from pass_beams(ex, TOOL_HELD, "transport", then_xy=stage)
+    peg = yield from pass_beams(ex, TOOL_HELD, "transport", then_xy=stage, strict=False)
     # what the pass cost: the route through the zone against going straight at full speed
     r_s = r_a.copy()
     r_s[:, :2] = stage
@@ -72,24 +73,32 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     ex.spent["transport"] -= overhead
     ex.spent["localization"] += overhead
     shared["peg"] = peg
-    st.estimates["peg"] = peg
-    slip = sc.faults.peg_slip_um * 1e-3
-    if slip > 0:  # an injected fault: the peg moves in the fingers after it was measured
-        a = ex.rng.uniform(0, 2 * np.pi, st.batch)
-        st.grasp = st.grasp + slip * np.stack([np.cos(a), np.sin(a)], axis=-1)
-        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "peg slipped", "um": sc.faults.peg_slip_um})
+    if st.batch > 1 or peg["ok"][0]:  # (an interactive pass that saw no peg measured nothing)
+        st.estimates["peg"] = peg
+    slip_peg(ex)  # an injected fault, if any: the peg moves in the fingers after it was measured
     if not m.fig3:
         yield WAIT  # the sniffer must have sniffed and parked
     h, c_s = shared["hole"], st.estimates["sniffer"]
     delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
     target = np.stack([peg["x"], peg["y"]], axis=-1) + delta
-    ok = h["ok"] & peg["ok"] & c_s["ok"]  # a trial whose sensing failed is not trusted: it goes to the drawing
+    # a trial whose sensing failed is not trusted: nothing is inserted blind
+    ok = h["ok"] & peg["ok"] & c_s["ok"]
+    shared["reason"] = sensing_failures(c_s, h, peg)
     target = np.where(ok[:, None], target, m.holes_nom[hole])
     shared["target"] = target
-    out = yield from insert(ex, hole, target)
-    out["inserted"] = out["inserted"] & ok
-    shared["outcome"] = out
+    shared["outcome"] = yield from insert(ex, hole, target, attempt=ok)
     yield from home(ex, GRIPPER, "transport")
+
+
+def sensing_failures(c_s: dict, hole: dict, peg: dict) -> np.ndarray:
+    """(B,) object: why the controller would not insert, as it sees it ("" = it does)."""
+    reason = np.full(peg["ok"].shape, "", dtype=object)
+    for mask, why in ((~peg["ok"] & peg["seen"], "peg pass incomplete"),
+                      (~peg["seen"], "no peg in the pass (pick missed)"),
+                      (~hole["ok"], "hole sniffing failed"),
+                      (~c_s["ok"], "sniffer localization failed")):
+        reason[mask] = why  # the last that applies wins: the earliest step that failed
+    return reason
 
 
 def _sniffer_side(ex: Executor, hole: np.ndarray, shared: dict):
@@ -102,6 +111,7 @@ def _baseline(ex: Executor, hole: np.ndarray, shared: dict):
     yield from rise(ex, GRIPPER, "transport")
     target = ex.model.holes_nom[hole].copy()  # the drawing's hole position, taken as reported
     shared["target"] = target
+    shared["reason"] = np.full(ex.st.batch, "", dtype=object)  # it senses nothing, so it never declines
     shared["outcome"] = yield from insert(ex, hole, target)
     yield from home(ex, GRIPPER, "transport")
 

@@ -74,8 +74,12 @@ def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
 
 class Executor:
     def __init__(self, model: CellModel, truth: CellTruth, state: CellState, rng: np.random.Generator,
-                 sink: Sink | None = None, pacer: Pacer | None = None):
+                 sink: Sink | None = None, pacer: Pacer | None = None, per_trial: bool = False):
+        """`per_trial` (campaigns): a trial that an interlock or a failed step refuses
+        stops where it is, with its reason in `state.refused`, and the others go
+        on; otherwise (the interactive cell) the refusal is raised and nothing moves."""
         self.model, self.truth, self.st, self.rng = model, truth, state, rng
+        self.per_trial = per_trial
         self.sink, self.pacer = sink, pacer
         sc = model.scenario
         self.sc = sc
@@ -85,6 +89,34 @@ class Executor:
         self.inject = True  # injected faults on (off while a supervised calibration runs)
         if sink is not None and state.batch != 1:
             raise ValueError("events are emitted for a batch of one only")
+
+    # ---- refusals -------------------------------------------------------
+    @property
+    def live(self) -> np.ndarray:
+        """(B,) bool: trials still running (not refused)."""
+        return self.st.refused == ""
+
+    def refuse(self, mask: np.ndarray, reason: str) -> None:
+        """Stop the running trials in `mask` for `reason`: from now on they stand still."""
+        new = mask & self.live
+        self.st.refused[new] = reason
+
+    def fail(self, mask: np.ndarray, reason: str, error: type[Exception], message: str) -> None:
+        """A step that failed in the trials of `mask`: in a campaign they are refused
+        and the rest go on; in the interactive cell the error is raised."""
+        mask = mask & self.live
+        if not mask.any():
+            return
+        if not self.per_trial:
+            raise error(message)
+        self.refuse(mask, reason)
+
+    def _refuser(self):
+        return self.refuse if self.per_trial else None
+
+    def _hold(self, r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
+        """Refused trials stand still."""
+        return np.where(self.live[:, None], r1, r0)
 
     # ---- helpers -------------------------------------------------------
     def check_moves(self, module: int, steps: list[tuple[str, object]]) -> None:
@@ -340,8 +372,11 @@ class Executor:
         else:
             r1[:, 2] = z
             vmax, a = speed or mo.z_speed_mm_s, mo.z_accel_mm_s2
+        r1 = self._hold(r0, r1)
         p1 = true_xy(self.truth, module, r1[:, :2]) if xy is not None else self.st.p_true[:, module]
-        check_move(self.model, self.truth, self.st, module, r0, r1, p1, skip)
+        check_move(self.model, self.truth, self.st, module, r0, r1, p1, skip, self._refuser())
+        r1 = self._hold(r0, r1)
+        p1 = np.where(self.live[:, None], p1, self.st.p_true[:, module])
         seg = motion.plan(r0, r1, vmax, a, v0, v1)
         return self._finish(module, seg, self._sense(module, seg, p1), p1, cat, settle=settle)
 
@@ -355,8 +390,11 @@ class Executor:
         u = np.broadcast_to(np.asarray(direction, dtype=float), (self.st.batch, 2))
         r1 = r0.copy()
         r1[:, :2] = r0[:, :2] + u * max_len
+        r1 = self._hold(r0, r1)
         p1 = true_xy(self.truth, module, r1[:, :2])
-        check_move(self.model, self.truth, self.st, module, r0, r1, p1)
+        check_move(self.model, self.truth, self.st, module, r0, r1, p1, refuse=self._refuser())
+        r1 = self._hold(r0, r1)
+        p1 = np.where(self.live[:, None], p1, self.st.p_true[:, module])
         seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
         sense = self._sense(module, seg, p1)
         _, lat = sense.sniff

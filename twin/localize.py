@@ -21,6 +21,8 @@ class BeamCalibration:
     angle: np.ndarray  # (B, 3) rad
     point: np.ndarray  # (B, 3, 2) a point on each fitted line, mm
     residual_rms: np.ndarray  # (B, 3) mm
+    module: int = 0  # the module whose reported frame the lines are in (0: the gripper)
+    span_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # spread of each beam's crossings along x
 
     @property
     def crossing(self) -> np.ndarray:

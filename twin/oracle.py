@@ -38,3 +38,4 @@ def calibration_errors(truth: CellTruth, cal: BeamCalibration, cal_module: int,
     n = np.stack([-np.sin(truth.beam_angle), np.cos(truth.beam_angle)], axis=-1)
     off_err = np.sum(n * (p - truth.beam_point), axis=-1)
     return {"angle_rad": ang_err, "offset_mm": off_err}
+

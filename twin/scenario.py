@@ -25,6 +25,11 @@ Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Real = Annotated[float, Field(allow_inf_nan=False)]
 
 
+Guess = Literal["rough", "nominal"]
+GUESS_HELP = ("the controller's initial guess of each {what}, in the cross-beam frame: 'rough' = the true "
+              "position plus guess_error_mm; 'nominal' = the drawing's (no knowledge of the displacement)")
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
@@ -140,6 +145,11 @@ class BinCfg(Strict):
     tray_top_mm: NonNeg = 10.0
     pick_tip_z_mm: NonNeg = Field(5.0, description="peg tip height when standing in the tray")
     displacement_mm: NonNeg = 10.0
+    guess: Guess = Field("rough", description=GUESS_HELP.format(what="pick point"))
+    guess_error_mm: NonNeg = Field(2.0, description="a rough guess is the truth plus uniform +- this per axis")
+    capture_radius_mm: Pos = Field(3.0, description="the three-finger gripper captures a peg whose axis is "
+                                                    "within this of its own, and centres it; farther, the "
+                                                    "pick fails")
     pegs: Annotated[int, Field(ge=1, le=10000)] = 50
 
 
@@ -149,6 +159,8 @@ class FixtureCfg(Strict):
     plate_top_mm: Pos = 10.0
     plate_half_size_mm: Pos2 = [80.0, 40.0]
     displacement_mm: NonNeg = 10.0
+    guess: Guess = Field("rough", description=GUESS_HELP.format(what="hole"))
+    guess_error_mm: NonNeg = Field(2.0, description="a rough guess is the truth plus uniform +- this per axis")
 
 
 class PegCfg(Strict):
@@ -175,7 +187,8 @@ class InsertionCfg(Strict):
 class CalibrationCfg(Strict):
     pin_diameter_mm: Pos = 4.0
     points_per_beam: Annotated[int, Field(ge=2, le=50)] = 4
-    span_mm: Pos = Field(10.0, description="crossings spread over this length of x in the aperture")
+    span_mm: Pos = Field(10.0, description="crossings spread over this length of x, centred on the cross-beam "
+                                          "found by a coarse pass; cut per beam to what the aperture allows")
 
 
 class StrategyCfg(Strict):
@@ -267,6 +280,10 @@ class Scenario(Strict):
                              f"(peg.diameter_mm = {self.peg.diameter_mm} plus the clearance)")
         if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
             raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
+        ap = 2 * self.crossbeam.aperture_half_width_mm
+        if self.calibration.span_mm > ap:
+            raise ValueError(f"calibration.span_mm = {self.calibration.span_mm} exceeds the aperture "
+                             f"(2 x crossbeam.aperture_half_width_mm = {ap} mm)")
         labels = [r.label for r in self.rows]
         if len(set(labels)) != len(labels):
             raise ValueError("rows: labels must be unique")
@@ -317,7 +334,10 @@ def apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str
             if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
                 raise ScenarioError(f"unknown parameter {path!r}: {'.'.join(parts[:depth + 1])} is a value")
             model = ann
-            node = node.setdefault(key, {})
+            if key not in node:  # start from the field's default, so its other (required) keys stay set
+                default = fields[key].default
+                node[key] = default.model_dump() if isinstance(default, BaseModel) else {}
+            node = node[key]
             if not isinstance(node, dict):
                 raise ScenarioError(f"parameter {'.'.join(parts[:depth + 1])} is not a table")
     return out

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .guesses import draw_guesses
 from .model import GRIPPER, SNIFFER, CellModel
 from .truth import CellTruth, true_xy
 
@@ -28,10 +29,14 @@ class CellState:
     beam_noise: np.ndarray  # (B, 2, 3) noise of the level at which each tool/beam next switches, mm
     sniff: np.ndarray  # (B,) hole index under the sniffer spot, -1 surface
     sniff_noise: np.ndarray  # (B, H) noise of the level at which the spot next switches per hole, mm
-    held: np.ndarray  # (B,) HELD_*
+    held: np.ndarray  # (B,) HELD_*: what the gripper truly holds (a pick can miss)
+    gripped: np.ndarray  # (B,) HELD_*: what the controller believes it holds (its fingers closed on one)
     grasp: np.ndarray  # (B, 2) true offset of the held object's axis from the gripper axis, mm
     filled: np.ndarray  # (B, H) bool
     pegs_left: np.ndarray  # (B,) int
+    guess_holes_c: np.ndarray  # (B, H, 2) the controller's initial guess of each hole, from C's origin, mm
+    guess_pick_c: np.ndarray  # (B, 2) its guess of the bin's pick point, from C's origin, mm
+    refused: np.ndarray  # (B,) object: why the controller stopped this trial ("" = running; campaigns only)
     estimates: dict = field(default_factory=dict)  # controller beliefs: name -> result
     hidden: dict = field(default_factory=dict)  # oracle-only bookkeeping (e.g. the calibration tool's offset)
 
@@ -57,6 +62,7 @@ def initial_state(model: CellModel, truth: CellTruth, rng: np.random.Generator) 
     sc = model.scenario
     b = truth.batch
     sb, ss = level_sigmas(model)
+    holes_c, pick_c = draw_guesses(model, truth, rng)
     r = np.zeros((b, 2, 3))
     r[:, GRIPPER] = sc.modules.gripper.home_mm + [sc.modules.gripper.home_z_mm]
     r[:, SNIFFER] = sc.modules.sniffer.home_mm + [sc.modules.sniffer.home_z_mm]
@@ -70,9 +76,13 @@ def initial_state(model: CellModel, truth: CellTruth, rng: np.random.Generator) 
         sniff=np.full(b, -1),
         sniff_noise=rng.standard_normal((b, model.n_holes)) * ss,
         held=np.full(b, HELD_NONE),
+        gripped=np.full(b, HELD_NONE),
         grasp=np.zeros((b, 2)),
         filled=np.zeros((b, model.n_holes), dtype=bool),
         pegs_left=np.full(b, sc.bin.pegs),
+        guess_holes_c=holes_c,
+        guess_pick_c=pick_c,
+        refused=np.full(b, "", dtype=object),
     )
 
 

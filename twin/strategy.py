@@ -12,11 +12,13 @@ import numpy as np
 
 from .errors import InterlockError, StrategyError
 from .executor import LEAVE, Executor
+from .faults import knock_beam
+from .gripper import close_on_peg, note_calibration_tool, open_fingers, release_where, take_pin
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, fit_line, hole_from_edges
 from .model import GRIPPER, MODULES
-from .search import spiral
-from .state import HELD_NONE, HELD_PEG, HELD_PIN, TOOL_HELD, TOOL_SNIFFER, tool_module
-from .truth import true_xy
+from .outcome import insertion_outcome
+from .search import search_hole
+from .state import HELD_NONE, HELD_PEG, TOOL_HELD, TOOL_SNIFFER, tool_module, tools_on
 
 Op = Generator[object, None, object]
 
@@ -50,11 +52,14 @@ def pass_z(ex: Executor, tool: int) -> float:
 
 
 def pass_zone(ex: Executor, tool: int) -> tuple[float, float, float]:
-    """(module x, zone start y, zone end y) of a +y pass through the aperture."""
+    """(module x, zone start y, zone end y) of a +y pass through the aperture. The
+    zone ends where every tool of the module has left the beam heads' keepout (in
+    Fig. 3 the sniffer trails the peg by 40 mm and must clear it too)."""
     cb, sg = ex.sc.crossbeam, ex.sc.strategy
     off = nominal_offset(ex, tool)
     x = cb.aperture_center_x_mm - off[0]
-    return x, cb.m.through_mm[1] - sg.pass_approach_mm - off[1], cb.keepout_y_mm[1] - off[1]
+    trailing = min(nominal_offset(ex, t)[1] for t in tools_on(ex.model, tool_module(ex.model, tool)))
+    return x, cb.m.through_mm[1] - sg.pass_approach_mm - off[1], cb.keepout_y_mm[1] - trailing
 
 
 def rise(ex: Executor, module: int, cat: str) -> Op:
@@ -66,14 +71,6 @@ def rise(ex: Executor, module: int, cat: str) -> Op:
 def grip(ex: Executor, close: bool, cat: str, what: str) -> Op:
     ex.dwell(GRIPPER, ex.sc.motion.gripper_s, cat, what)
     yield
-
-
-def draw_grasp(ex: Executor) -> np.ndarray:
-    """A three-finger grasp centres the part to within grasp_offset_mm (uniform in a disc)."""
-    b = ex.st.batch
-    r = ex.sc.peg.grasp_offset_mm * np.sqrt(ex.rng.uniform(0, 1, b))
-    a = ex.rng.uniform(0, 2 * np.pi, b)
-    return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
 
 def latency_shift(ex: Executor, speed: float) -> float:
@@ -97,20 +94,43 @@ def calibrate(ex: Executor, module: int = GRIPPER, points: int | None = None) ->
         ex.inject = True
 
 
+#: the calibration's crossings keep this far inside the aperture (the cross-beam's
+#: own x is off the aperture's centre by its install error, about 1 mm at most), mm
+APERTURE_MARGIN_MM = 1.5
+#: each crossing runs this far either side of the beam line: the tool's radius, the
+#: speed ramp (2.5 mm at the defaults) and the line's uncertainty at the crossing, mm
+CROSSING_HALF_MM = 6.0
+
+
+def crossing_spans(ex: Executor) -> tuple[float, float, float]:
+    """Spread along x of each beam's crossings: `calibration.span_mm`, cut so that a
+    perpendicular crossing of a beam at its angle stays inside the aperture."""
+    cb, span = ex.sc.crossbeam, ex.sc.calibration.span_mm
+    out = []
+    for j, th in enumerate(ex.model.beam_angle_nom):
+        room = cb.aperture_half_width_mm - APERTURE_MARGIN_MM - CROSSING_HALF_MM * abs(np.sin(th))
+        if room <= 0:
+            raise StrategyError(f"calibration: a perpendicular crossing of beam {'MNP'[j]} at "
+                                f"{np.degrees(th):.1f} deg does not fit the {2 * cb.aperture_half_width_mm} mm "
+                                f"aperture")
+        out.append(min(span, 2 * room))
+    return (out[0], out[1], out[2])
+
+
 def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     st, sc = ex.st, ex.sc
     cal = sc.calibration
     k = points or cal.points_per_beam
     tool = TOOL_HELD if module == GRIPPER else TOOL_SNIFFER
-    if module == GRIPPER and np.any(st.held != HELD_NONE):
+    if module == GRIPPER and np.any(st.gripped[ex.live] != HELD_NONE):
         raise InterlockError("calibration: the gripper must be empty to take the calibration pin")
     if module != GRIPPER and ex.model.fig3:
         raise InterlockError("calibration: with the sniffer on the gripper, calibrate with the gripper")
+    spans = crossing_spans(ex)
     yield from rise(ex, module, "setup")
     if module == GRIPPER:
         yield from grip(ex, True, "setup", "take calibration pin")
-        st.held[:] = HELD_PIN
-        st.grasp = draw_grasp(ex)
+        take_pin(ex)
     z = pass_z(ex, tool)
     vp = sc.motion.pass_speed_mm_s
     # a coarse +y pass first: the unknown start offsets (+-5 mm) are larger than a
@@ -123,26 +143,29 @@ def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     mv = ex.move(module, xy=_full(ex, [x_c, y1]), speed=vp, cat="setup")
     yield
     coarse = mv.beams[tool]
-    if not coarse.valid.all():
-        raise StrategyError("calibration: the coarse pass did not see all three beams")
+    ex.fail(~coarse.valid.all(axis=(1, 2)), "calibration: coarse pass", StrategyError,
+            "calibration: the coarse pass did not see all three beams")
     y_on = coarse.r_latch[..., 1].mean(axis=-1)  # (B, 3) reported y of each beam at x_c
-    half = 6.0  # mm each side of the beam: clears the tool radius and the speed ramp
-    xs = x_c + np.linspace(-0.5, 0.5, k) * cal.span_mm
+    # re-centre on the cross-beam the coarse pass found (eq. 3 with the nominal angles):
+    # the crossings then stay in the aperture whatever the module's start offset
+    th_n, th_p = ex.model.beam_angle_nom[1], ex.model.beam_angle_nom[2]
+    k_x = (y_on[:, 1] - y_on[:, 2]) / (np.tan(th_n) - np.tan(th_p))
+    x_mid = np.where(ex.live, x_c - k_x, x_c)
     pts = np.zeros((st.batch, 3, k, 2))
     for j in range(3):
         th = ex.model.beam_angle_nom[j]
         n = np.array([-np.sin(th), np.cos(th)])
-        for i, x in enumerate(xs):
-            on = np.stack([np.full(st.batch, x), y_on[:, j] + np.tan(th) * (x - x_c)], axis=-1)
-            ex.move(module, xy=on - half * n, cat="setup")
+        for i, f in enumerate(np.linspace(-0.5, 0.5, k)):
+            x = x_mid + f * spans[j]
+            on = np.stack([x, y_on[:, j] + np.tan(th) * (x - x_c)], axis=-1)
+            ex.move(module, xy=on - CROSSING_HALF_MM * n, cat="setup")
             yield
-            mv = ex.move(module, xy=on + half * n, speed=vp, cat="setup")
+            mv = ex.move(module, xy=on + CROSSING_HALF_MM * n, speed=vp, cat="setup")
             yield
             lat = mv.beams[tool]
             ok = lat.valid[:, j].all(axis=-1)
-            if not ok.all():
-                raise StrategyError(f"calibration: beam {'MNP'[j]} gave no break/make at x = {x:.1f} mm "
-                                    f"in {int((~ok).sum())} trial(s)")
+            ex.fail(~ok, f"calibration: beam {'MNP'[j]} crossing", StrategyError,
+                    f"calibration: beam {'MNP'[j]} gave no break/make at crossing {i + 1} of {k}")
             pts[:, j, i] = lat.r_latch[:, j].mean(axis=1) - latency_shift(ex, vp) * n
     yield from rise(ex, module, "setup")
     angle = np.zeros((st.batch, 3))
@@ -150,16 +173,13 @@ def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     rms = np.zeros((st.batch, 3))
     for j in range(3):
         angle[:, j], point[:, j], rms[:, j] = fit_line(pts[:, j])
-    result = BeamCalibration(angle, point, rms)
+    result = BeamCalibration(angle, point, rms, module=module, span_mm=spans)
     st.estimates["calibration"] = result
-    bump = sc.faults.beam_bump_mrad
-    if bump:  # an injected fault: beam N knocked after it was measured (the world changes)
-        ex.truth.beam_angle[:, 1] += bump * 1e-3
-        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "beam N knocked", "mrad": bump})
-    st.hidden["calibration"] = (module, st.grasp.copy() if module == GRIPPER else ex.truth.sniffer_offset)
+    knock_beam(ex)  # an injected fault, if any: beam N knocked after it was measured
+    note_calibration_tool(ex, module)
     if module == GRIPPER:
         yield from grip(ex, False, "setup", "put back calibration pin")
-        st.held[:] = HELD_NONE
+        open_fingers(ex, into_bin=False)
     yield from home(ex, module, "setup")
     ex.emit({"type": "calibration", "t_s": float(ex.now()[0]), "module": MODULES[module], "points": k})
     return result
@@ -173,10 +193,13 @@ def _calibration(ex: Executor) -> BeamCalibration:
 
 
 # ---- Algorithm 1: localize a cylinder ----------------------------------------
-def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0) -> Op:
+def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0, strict: bool = True) -> Op:
     """Pass `tool` through the beams along +y at pass height and speed without
-    stopping; returns the Algorithm 1 estimate. The module enters the zone at
-    speed from wherever it is and leaves towards `then_xy` (default: just past)."""
+    stopping; returns the Algorithm 1 estimate, with `ok` (all six switches) and
+    `seen` (any switch: a part was there). A gripper pass that sees nothing tells
+    the controller its fingers are empty. The module enters the zone at speed
+    from wherever it is and leaves towards `then_xy` (default: just past).
+    `strict`: a batch of one raises StrategyError when the pass is incomplete."""
     sc = ex.sc
     cal = _calibration(ex)
     module = tool_module(ex.model, tool)
@@ -198,7 +221,10 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     yield
     lat = mv.beams[tool]
     ok = lat.valid.all(axis=(1, 2))
-    if ex.st.batch == 1 and not ok[0]:
+    seen = lat.valid.any(axis=(1, 2))
+    if tool == TOOL_HELD:  # the fingers closed on nothing: the pass shows it
+        ex.st.gripped = np.where(ex.live & ~seen, HELD_NONE, ex.st.gripped)
+    if strict and ex.st.batch == 1 and not ok[0]:
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
     if sc.strategy.cylinder_fit == "lsq":
@@ -214,7 +240,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     else:
         y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
         est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
-    est["ok"] = ok
+    est["ok"], est["seen"] = ok, seen
     target = _full(ex, [x, y1 + 20.0]) if then_xy is None else then_xy
     ex.move(module, xy=target, speed=None, v0=vp, v1=v_out, cat="transport" if then_xy is not None else cat)
     yield
@@ -233,15 +259,20 @@ def localize_sniffer(ex: Executor) -> Op:
 def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) -> Op:
     """Go to the assumed hole location at standoff; spiral if the spot does not
     read HOLE; then Fig. 6: P0 (leave along -x), P1 (leave along +x), the chord's
-    midpoint, P2 (leave along +y), P3 (leave along -y); equations 5-6."""
+    midpoint, P2 (leave along +y), P3 (leave along -y); equations 5-6.
+
+    The assumed location is the controller's guess of the hole, relative to the
+    cross-beam frame C (`state.guess_holes_c`), or `guess` (B, 2): a position on
+    the drawing, taken relative to the drawing's C."""
     sc, st = ex.sc, ex.st
     module = ex.model.sniffer_module
-    if guess is None:
-        guess = ex.model.holes_nom[hole]
+    rows = np.arange(st.batch)
+    from_c = st.guess_holes_c[rows, hole] if guess is None else guess - ex.model.crossing_nom
     c_s = st.estimates.get("sniffer")
-    centre = guess - nominal_offset(ex, TOOL_SNIFFER)
+    # before the sniffer knows C, only the drawing says where C is
+    centre = ex.model.crossing_nom + from_c - nominal_offset(ex, TOOL_SNIFFER)
     if c_s is not None:  # relative to the cross-beam: removes the module's and the tip's unknown offsets
-        rel = np.stack([c_s["x"], c_s["y"]], axis=-1) + (guess - ex.model.crossing_nom)
+        rel = np.stack([c_s["x"], c_s["y"]], axis=-1) + from_c
         centre = np.where(c_s["ok"][:, None], rel, centre)
     yield from rise(ex, module, "sniffer_travel")
     ex.move(module, xy=centre, cat="sniffer_travel")
@@ -249,9 +280,8 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     ex.move(module, z=tool_z(ex, TOOL_SNIFFER, sc.fixture.plate_top_mm + sc.sniffer.standoff_mm),
             cat="sniffer_travel")
     yield
-    found, hit = spiral(ex, module, centre, "sniffing")
-    if np.any(hit & ~found):  # grazed the edge: search again from where it stopped
-        found, _ = spiral(ex, module, st.r[:, module, :2].copy(), "sniffing", active=hit & ~found)
+    searched = st.sniff < 0  # the guess did not land in a hole: the spiral runs
+    found = search_hole(ex, module, centre, "sniffing")
     yield
     v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
     f0, p0 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
@@ -285,61 +315,107 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     yield from rise(ex, module, "sniffer_travel")
     if st.batch == 1 and not ok[0]:
         raise StrategyError("hole sniffing lost the edge: an edge point was not found")
-    est.update(ok=ok, hole=hole, edges=np.stack(edges, axis=1))
+    est.update(ok=ok, hole=hole, edges=np.stack(edges, axis=1), searched=searched)
     return est
 
 
 # ---- pick, transport, insert -------------------------------------------------------
+def gripper_at_c(ex: Executor) -> np.ndarray | None:
+    """(B, 2) the gripper's reported position at which its axis is at C's origin, as
+    the controller knows it (to within the grasp offset of the tool it measured
+    with), or None before the gripper has been localized against C: by the
+    calibration pin's crossings, the Fig. 3 sniffer's tip pass, or a peg pass."""
+    est = ex.st.estimates
+    cal = est.get("calibration")
+    if cal is not None and cal.module == GRIPPER:
+        return cal.crossing
+    sn = est.get("sniffer")
+    if ex.model.fig3 and sn is not None:  # the tip at C means the axis at C plus the tip's nominal offset
+        return np.stack([sn["x"], sn["y"]], axis=-1) + nominal_offset(ex, TOOL_SNIFFER)
+    peg = est.get("peg")
+    if peg is not None:
+        return np.stack([peg["x"], peg["y"]], axis=-1)
+    return None
+
+
+def pick_point(ex: Executor) -> tuple[np.ndarray, str]:
+    """Where the gripper goes to pick (reported xy, (B, 2)), and how it knows: from
+    C and the guess of the pick point, or, before it knows C, the drawing's pick point."""
+    c_g = gripper_at_c(ex)
+    if c_g is None:
+        return np.broadcast_to(ex.model.bin_pick_nom, (ex.st.batch, 2)).copy(), "drawing"
+    return c_g + ex.st.guess_pick_c, "cross-beam"
+
+
 def pick(ex: Executor) -> Op:
+    """Go to the guessed pick point, down into the tray, close the fingers. Whether
+    a peg was caught the controller learns only from the next pass."""
     sc, st = ex.sc, ex.st
-    if np.any(st.held != HELD_NONE):
+    if np.any(st.gripped[ex.live] != HELD_NONE):
         raise InterlockError("pick: the gripper already holds something")
-    if np.any(st.pegs_left <= 0):
+    if np.any(st.pegs_left[ex.live] <= 0):
         raise InterlockError("pick: the parts bin is empty")
+    target, aimed = pick_point(ex)
     yield from rise(ex, GRIPPER, "transport")
-    ex.move(GRIPPER, xy=ex.truth.bin_pick, cat="transport")  # the operator-taught pick point
+    ex.move(GRIPPER, xy=target, cat="transport")
     yield
     ex.move(GRIPPER, z=sc.bin.pick_tip_z_mm, cat="transport", skip=frozenset({"tray"}))
     yield
     yield from grip(ex, True, "transport", "grasp peg")
-    st.held[:] = HELD_PEG
-    st.grasp = draw_grasp(ex)
-    st.pegs_left -= 1
-    ex.emit({"type": "pick", "t_s": float(ex.now()[0]), "pegs_left": int(st.pegs_left[0])})
+    caught = close_on_peg(ex)
+    ex.emit({"type": "pick", "t_s": float(ex.now()[0]), "pegs_left": int(st.pegs_left[0]), "aimed": aimed,
+             "captured": bool(caught[0])})
 
 
-def insert(ex: Executor, hole: np.ndarray, target: np.ndarray) -> Op:
+def put_back(ex: Executor) -> Op:
+    """Return what the gripper holds to the bin, at the guessed pick point."""
+    if np.any(ex.st.gripped[ex.live] == HELD_NONE):
+        raise InterlockError("put back: the gripper holds nothing")
+    target, _ = pick_point(ex)
+    yield from rise(ex, GRIPPER, "transport")
+    ex.move(GRIPPER, xy=target, cat="transport")
+    yield
+    ex.dwell(GRIPPER, ex.sc.motion.gripper_s, "transport", "release into bin")
+    open_fingers(ex, into_bin=True)
+    yield
+
+
+def insert(ex: Executor, hole: np.ndarray, target: np.ndarray, attempt: np.ndarray | None = None) -> Op:
     """Dead-reckoning insertion at `target` (B, 2) reported gripper xy; the outcome
-    rule of twin-physics section 6; a failed descent stops on the plate."""
-    sc, st, m = ex.sc, ex.st, ex.model
+    rule of twin-physics section 6; a failed descent stops on the plate. Trials
+    not in `attempt` (their sensing failed: nothing is inserted blind) stay put."""
+    sc, st = ex.sc, ex.st
     rows = np.arange(st.batch)
-    if np.any(st.held != HELD_PEG):
+    attempt = ex.live.copy() if attempt is None else attempt & ex.live
+    if np.any(st.gripped[attempt] != HELD_PEG):
         raise InterlockError("insert: the gripper holds no peg")
-    if np.any(st.filled[rows, hole]):
+    if np.any(st.filled[rows, hole] & attempt):
         raise InterlockError(f"insert: hole {int(hole[0])} is already filled")
     top = sc.fixture.plate_top_mm
     if np.any(st.r[:, GRIPPER, 2] < top + 1.0):
         yield from rise(ex, GRIPPER, "transport")
-    ex.move(GRIPPER, xy=target, cat="transport")
+    here = st.r[:, GRIPPER].copy()
+    ex.move(GRIPPER, xy=np.where(attempt[:, None], target, here[:, :2]), cat="transport")
     yield
-    ex.move(GRIPPER, z=top + 1.0, cat="transport")
+    ex.move(GRIPPER, z=np.where(attempt, top + 1.0, here[:, 2]), cat="transport")
     yield
-    peg = true_xy(ex.truth, GRIPPER, st.r[:, GRIPPER, :2]) + st.eps[:, GRIPPER] + st.grasp
-    miss = peg - ex.truth.holes[rows, hole]
-    e = np.linalg.norm(miss, axis=-1)
-    ok = e <= m.insert_margin
-    z_end = np.where(ok, top - sc.insertion.depth_mm, top)
+    out = insertion_outcome(ex, hole)
+    ok = out["inserted"] & attempt
+    z_end = np.where(ok, top - sc.insertion.depth_mm, np.where(attempt, top, here[:, 2]))
     ex.move(GRIPPER, z=z_end, cat="transport", skip=frozenset({"plate"}))
     yield
     st.filled[rows, hole] |= ok
-    ex.emit({"type": "insertion", "t_s": float(ex.now()[0]), "hole": int(hole[0]), "inserted": bool(ok[0]),
-             "radial_error_um": float(e[0] * 1e3), "margin_um": m.insert_margin * 1e3,
-             "miss_um": [float(v * 1e3) for v in miss[0]]})
+    if attempt[0]:
+        e, miss = out["radial_error"], out["miss"]
+        ex.emit({"type": "insertion", "t_s": float(ex.now()[0]), "hole": int(hole[0]), "inserted": bool(ok[0]),
+                 "radial_error_um": float(e[0] * 1e3), "margin_um": ex.model.insert_margin * 1e3,
+                 "miss_um": [float(v * 1e3) for v in miss[0]]})
     if np.any(ok):
         yield from grip(ex, False, "transport", "release peg")
-        st.held = np.where(ok, HELD_NONE, st.held)
+        release_where(ex, ok)
     yield from rise(ex, GRIPPER, "transport")
-    return {"inserted": ok, "radial_error": e, "miss": miss}
+    return {"inserted": ok, "radial_error": out["radial_error"], "miss": out["miss"], "attempted": attempt,
+            "holding": out["holding"]}
 
 
 def home(ex: Executor, module: int, cat: str) -> Op:

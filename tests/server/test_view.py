@@ -152,12 +152,12 @@ def test_a_hole_localization_draws_edges_fit_and_path(rig):
     centre = hole.fit.points.reshape(-1, 3)[:, :2].mean(axis=0) / M  # the fitted centre, local
     # drawn where the estimate puts it: off the true axis by the estimate's error (um)
     assert np.hypot(*centre) * 1e3 == pytest.approx(rep["error_um"]["radial"], abs=0.5)
-    # the sniffer's path: the spiral and the Fig. 6 crossings, drawn near the hole
+    # the sniffer's path: the Fig. 6 crossings (the rough guess lands in the hole: no spiral), near the hole
     trail = view.trails["sniffer"]
     assert trail.n > 0 or len(trail.corners) > 2
     pts = np.concatenate([h.points.reshape(-1, 3) for h in trail.frozen] + [trail.live.points.reshape(-1, 3)])
     near = np.hypot(*(pts[:, :2] / M - true_c).T) < 20.0
-    assert near.sum() > 20
+    assert near.sum() >= 8
 
 
 def test_an_insertion_fills_the_hole_and_updates_the_inset(rig):

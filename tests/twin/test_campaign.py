@@ -51,14 +51,16 @@ def test_trials_of_a_cell_share_its_truth_and_setup():
 def test_baseline_without_sensing_fails():
     out = trial_batch(scenario(**{"strategy.kind": "baseline"}), np.random.default_rng(1), 200)
     assert out["inserted"].mean() < 0.05
-    assert np.median(out["insertion"]) > 1.0  # mm: the unknown offsets and displacements
+    # it picks at the drawing's bin point: most picks miss the displaced peg (it cannot tell)
+    assert out["pick_missed"].mean() > 0.8
+    assert np.nanmedian(out["insertion"]) > 1.0  # mm: the unknown offsets and displacements
 
 
 def test_sensing_beats_baseline_and_errors_are_micrometres():
     out = trial_batch(scenario(), np.random.default_rng(2), 400)
     assert out["inserted"].mean() > 0.85
     for k in ("sniffer", "hole", "peg", "insertion"):
-        assert np.median(out[k]) < 0.01, k  # mm
+        assert np.nanmedian(out[k]) < 0.01, k  # mm (nan: a trial that declined, e.g. a missed pick)
 
 
 def test_error_budget_shares():

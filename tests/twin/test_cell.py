@@ -81,7 +81,8 @@ def test_filled_hole_is_refused():
 def test_jog_through_beam_breaks_and_makes_it():
     events = []
     cell = Cell(scenario(**QUIET), seed=4, sink=events.append)
-    cell.pick()
+    cell.calibrate()  # the gripper then knows the cross-beam frame, and so the pick point's guess
+    assert cell.pick()["holding_true"] == "peg"
     cell.jog("gripper", target_mm=[400.0, 600.0, None])
     cell.jog("gripper", target_mm=[None, None, 20.0])  # peg tip 10 mm below the beams
     events.clear()

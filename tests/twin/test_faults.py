@@ -9,7 +9,10 @@ from twin.scenario import Scenario, apply_overrides, validate
 
 
 def run(n=200, seed=4, **over):
-    sc = validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), {"strategy.cylinder_fit": "lsq", **over}))
+    # the pick point's guess is exact here, so no pick misses its peg: every sensing
+    # failure below is the fault's (tests/twin/test_picks.py covers missed picks)
+    sc = validate(apply_overrides(Scenario().model_dump(exclude={"rows"}),
+                                  {"strategy.cylinder_fit": "lsq", "bin.guess_error_mm": 0.0, **over}))
     return trial_batch(sc, np.random.default_rng(seed), n)
 
 

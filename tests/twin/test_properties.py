@@ -23,7 +23,8 @@ from twin.executor import Executor
 from twin.localize import cylinder_from_pass
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
-from twin.search import spiral
+from twin.search import spiral_vertices
+from twin.spiral import spiral
 from twin.state import TOOL_HELD, TOOL_SNIFFER, initial_state
 from twin.strategy import calibrate, pass_beams, pass_z, pass_zone, pick, rise, run, sniff_hole
 from twin.truth import draw, true_xy
@@ -44,8 +45,14 @@ SYSTEMATIC_ZERO = {
 NOISELESS = {**RANDOM_ZERO, **SYSTEMATIC_ZERO}
 
 
+#: the pick point's guess is exact in these tests: a pick that misses its peg (beyond the
+#: capture radius) leaves nothing to localize; tests/twin/test_picks.py covers that
+EXACT_PICK = {"bin.guess_error_mm": 0.0}
+
+
 def scenario(overrides: dict | None = None, **more) -> Scenario:
-    return validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), {**(overrides or {}), **more}))
+    return validate(apply_overrides(Scenario().model_dump(exclude={"rows"}),
+                                    {**EXACT_PICK, **(overrides or {}), **more}))
 
 
 def with_latency(base: dict, us: float, **more) -> Scenario:
@@ -388,6 +395,8 @@ def test_calibration_spread_with_default_noise():
 
 # ---- the spiral search -----------------------------------------------------------------------------------
 def sniff(sc: Scenario, seed: int, n: int, displacement: np.ndarray | None = None):
+    """Sniff from the drawing's hole position (a blind guess), so the spiral searches."""
+    sc = validate(apply_overrides(sc.model_dump(exclude={"rows"}), {"fixture.guess": "nominal"}))
     model, truth, st, ex = start(sc, seed, n)
     if displacement is not None:  # a deterministic fixture displacement instead of the drawn one
         truth = dataclasses.replace(truth, holes=model.holes_nom[None] + displacement[:, None, :])
@@ -443,7 +452,8 @@ def test_a_noiseless_sniffer_at_rest_reads_the_truth_after_the_spiral(hyst_um):
     run(rise(ex, module, "sniffer_travel"))
     ex.move(module, xy=centre)
     ex.move(module, z=sc.fixture.plate_top_mm + sc.sniffer.standoff_mm)
-    spiral(ex, module, centre, "sniffing")
+    spiral(ex, module, centre, spiral_vertices(sc.strategy.spiral_pitch_mm, sc.strategy.spiral_max_radius_mm,
+                                               sc.strategy.spiral_step_mm), "sniffing")
     p = true_xy(truth, module, st.r[:, module, :2]) + st.eps[:, module] + truth.sniffer_offset
     d = np.linalg.norm(p[:, None] - truth.holes, axis=-1).min(axis=1)
     truly_in = d < model.hole_r_eff - model.sniff_half_hyst  # inside the leave level by the brake distance

@@ -105,7 +105,17 @@ def test_sniffer_mount_is_one_of_two():
 # ---- --set overrides -----------------------------------------------------------------------------
 def test_override_sets_a_nested_value():
     out = scn.apply_overrides({"hole": {"depth_mm": 12.0}}, {"hole.clearance_um": 30.0, "sniffer.mount": "gripper"})
-    assert out == {"hole": {"depth_mm": 12.0, "clearance_um": 30.0}, "sniffer": {"mount": "gripper"}}
+    # a table the data lacks starts from its defaults (so its required keys stay set)
+    assert out == {"hole": {"depth_mm": 12.0, "clearance_um": 30.0},
+                   "sniffer": {**scn.SnifferCfg().model_dump(), "mount": "gripper"}}
+
+
+def test_override_of_one_key_of_a_table_with_required_keys():
+    """`--set crossbeam.n.angle_deg=30` on a file that does not write beam n out:
+    the beam keeps its default line (through_mm is required)."""
+    sc = scn.validate(scn.apply_overrides({}, {"crossbeam.n.angle_deg": 30.0, "crossbeam.p.angle_deg": -50.0}))
+    assert sc.crossbeam.n.angle_deg == 30.0 and sc.crossbeam.n.through_mm == [400.0, 662.0]
+    assert sc.crossbeam.p.angle_deg == -50.0
 
 
 def test_override_does_not_touch_its_input():
@@ -287,11 +297,11 @@ def test_scenario_files_state_only_the_physics_defaults(path):
     """The shipped files write some parameters out for the reader; each must be
     the schema's default (the twin-physics value), never a value tuned to a result.
     Only the experiment's own choices (name, campaign, the strategy's kind and
-    fits, sniffer mount, rows) may differ."""
+    fits, sniffer mount, what the controller is told of the parts, rows) may differ."""
     raw = tomllib.loads(path.read_text(encoding="utf-8"))
     defaults = scn.Scenario().model_dump()
     own = {"scenario", "campaign", "rows", "strategy.kind", "strategy.cylinder_fit", "strategy.hole_pattern",
-           "sniffer.mount"}
+           "sniffer.mount", "fixture.guess", "bin.guess"}  # (the guesses: what the controller is told)
     for key, value in _leaves({k: v for k, v in raw.items() if k not in own}):
         if key in own:
             continue

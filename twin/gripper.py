@@ -1,0 +1,78 @@
+"""The three-finger gripper's physics (twin-physics sections 1 and 2): what
+its fingers truly catch when they close, and where the part then sits.
+
+The controller commands the fingers; what they hold is the world's business.
+A peg is captured when its axis lies within `bin.capture_radius_mm` of the
+gripper's axis as the fingers close, and is then centred to within
+`peg.grasp_offset_mm`; farther off, the fingers close on nothing while the
+controller believes it holds a peg (`state.gripped`), until a pass through the
+beams shows otherwise. Everything here may read the hidden truth.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .model import GRIPPER
+from .state import HELD_NONE, HELD_PEG, HELD_PIN
+
+if TYPE_CHECKING:  # the executor imports nothing from here
+    from .executor import Executor
+
+
+def _centred(ex: Executor) -> np.ndarray:
+    """A three-finger grasp centres the part to within grasp_offset_mm (uniform in a disc), (B, 2)."""
+    b = ex.st.batch
+    r = ex.sc.peg.grasp_offset_mm * np.sqrt(ex.rng.uniform(0, 1, b))
+    a = ex.rng.uniform(0, 2 * np.pi, b)
+    return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+
+
+def take_pin(ex: Executor) -> None:
+    """Close on the calibration pin (it sits in a fixed holder: always captured)."""
+    st = ex.st
+    live = ex.live
+    st.held[live] = HELD_PIN
+    st.gripped[live] = HELD_PIN
+    st.grasp = np.where(live[:, None], _centred(ex), st.grasp)
+
+
+def close_on_peg(ex: Executor) -> np.ndarray:
+    """Close the fingers at the pick point, the gripper down in the tray. Returns
+    (B,) bool: a peg was captured (the truth; the controller assumes so)."""
+    st, tr = ex.st, ex.truth
+    axis = st.p_true[:, GRIPPER] + st.eps[:, GRIPPER]
+    caught = ex.live & (np.linalg.norm(axis - tr.bin_pick, axis=-1) <= ex.sc.bin.capture_radius_mm)
+    caught &= st.pegs_left > 0
+    st.held = np.where(caught, HELD_PEG, st.held)
+    st.grasp = np.where(caught[:, None], _centred(ex), st.grasp)
+    st.pegs_left = st.pegs_left - caught
+    st.gripped = np.where(ex.live, HELD_PEG, st.gripped)
+    st.hidden["caught"] = caught  # for reports: the controller learns it only from a pass
+    return caught
+
+
+def open_fingers(ex: Executor, into_bin: bool) -> None:
+    """Open the fingers: the part is released (into the bin: a peg goes back in)."""
+    st = ex.st
+    live = ex.live
+    if into_bin:
+        st.pegs_left = st.pegs_left + (live & (st.held == HELD_PEG))
+    st.held = np.where(live, HELD_NONE, st.held)
+    st.gripped = np.where(live, HELD_NONE, st.gripped)
+
+
+def release_where(ex: Executor, mask: np.ndarray) -> None:
+    """Open the fingers in the trials of `mask` only (a peg left in its hole)."""
+    st = ex.st
+    st.held = np.where(mask, HELD_NONE, st.held)
+    st.gripped = np.where(mask, HELD_NONE, st.gripped)
+
+
+def note_calibration_tool(ex: Executor, module: int) -> None:
+    """Keep, for reports only (the oracle), whose true offset the calibration's lines
+    carry: the pin's grasp, or the sniffer tip's offset."""
+    st = ex.st
+    st.hidden["calibration"] = (module, st.grasp.copy() if module == GRIPPER else ex.truth.sniffer_offset)
