@@ -25,10 +25,11 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from twin.model import BEAMS, MODULES
+from twin.observe import Look
 from twin.recording import Recording
 from twin.truth import true_xy
 
-from .playstate import HOLD, Timeline
+from .playstate import Timeline
 from .view_scene import BROKEN, COLOR, MADE, PLATEN_Z_MM, beam_ends
 
 M = 1e-3
@@ -197,30 +198,24 @@ def to_mcap(rec: Recording, fps: float = 20.0) -> tuple[bytes, dict[str, Any]]:
     tl = Timeline(rec)
     scene = _Scene(tl)
     msgs: list[tuple[float, int, str, dict]] = []  # (t, order, topic, message)
-    msgs.append((0.0, 0, "/scene", {"deletions": [], "entities": scene.static() + [scene.held(0.0, "none")]}))
+    msgs.append((0.0, 0, "/scene", {"deletions": [], "entities": scene.static()
+                                    + [scene.held(0.0, tl.start["parts"].get("holding_true", "none"))]}))
     sample = set(np.round(np.arange(0.0, tl.duration_s, 1.0 / fps), 9).tolist()) | {tl.duration_s}
-    blocked = {(tool, b): False for tool in ("gripper", "sniffer") for b in BEAMS}
-    holding = tl.start["parts"]["holding"]
+    look = Look.from_snapshot(tl.start)  # the one fold of the stream (`twin.observe`), as the views use
     for i in tl.order:  # state changes in time order
         ev, t = tl.events[i], tl.times[i]
         kind = ev.get("type")
+        beams_before, holding_before, filled_before = look.beams(), look.holding, set(look.filled)
+        look.apply(ev)
         if kind in ("motion", "dwell", "path"):
             sample.add(round(t, 9))
             sample.add(round(min(tl.duration_s, max(t, _end(ev))), 9))
-        elif kind == "switch" and str(ev.get("sensor", "")).startswith("beam:"):
-            b = ev["sensor"].split(":")[-1]
-            if b in BEAMS:
-                was = blocked[("gripper", b)] or blocked[("sniffer", b)]
-                blocked[(ev.get("tool", "gripper"), b)] = ev.get("state") == "broken"
-                now = blocked[("gripper", b)] or blocked[("sniffer", b)]
-                if now != was:
-                    msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.beam(t, BEAMS.index(b), now)]}))
-        elif (kind == "dwell" and ev.get("what") in HOLD) or kind == "pick":
-            new = ("peg" if ev.get("captured", True) else "none") if kind == "pick" else HOLD[ev["what"]]
-            if new != holding:
-                holding = new
-                msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.held(t, holding)]}))
-        elif kind == "insertion" and ev.get("inserted"):
+        for j, b in enumerate(BEAMS):
+            if look.beams()[b] != beams_before[b]:
+                msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.beam(t, j, look.beams()[b])]}))
+        if look.holding != holding_before:
+            msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.held(t, look.holding)]}))
+        if kind == "insertion" and look.filled != filled_before:
             msgs.append((t, 1, "/scene", {"deletions": [], "entities": [scene.peg_in_hole(t, ev)]}))
     for t in sorted(sample):
         msgs.append((t, 0, "/tf", _transforms(tl, t)))

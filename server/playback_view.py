@@ -8,10 +8,9 @@ Its clock is replaced by a `PlayheadClock`, so the time it shows is the
 playhead. Going back in time rebuilds the view and feeds it again from the
 start (a view only moves forward); going forward feeds what is due.
 
-The stream lacks the grasp offset of the held part; the live view reads it
-from the live cell at each gripper motion. Here the recorder's `truth` lines
-carry it, and it is put on the fresh cell before the motion is fed, where
-`CellView.handle` reads it.
+The stream carries all the view needs (the grasp offset comes in `grasp`
+events); recordings of format 1 are upgraded as they are read
+(`twin.recording.upgrade`).
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ import logging
 import numpy as np
 
 from twin.cell import Cell
-from twin.recording import RECORDER_TYPES, TRUTH, scenario_of
+from twin.recording import RECORDER_TYPES, scenario_of
 
 from .playstate import Timeline
 from .view_timeline import INSTANT, SimClock
@@ -86,14 +85,11 @@ class PlaybackScene:
         if self.view is None or t < self.shown - 1e-9:
             self.rebuild()
         jump = (abs(t - self.shown) > JUMP_S) if jump is None else jump
-        tl, cell = self.tl, self.cell
+        tl = self.tl
         while self.fed < len(tl.events) and tl.keys[self.fed] <= t + 1e-9:
             ev = tl.events[self.fed]
             self.fed += 1
-            kind = ev.get("type")
-            if kind == TRUTH and "grasp_mm" in ev:
-                cell.state.grasp[0] = np.asarray(ev["grasp_mm"], dtype=float)
-            elif kind not in RECORDER_TYPES:
+            if ev.get("type") not in RECORDER_TYPES:
                 self.view.handle(ev)
         clock = self.view.clock
         clock.playhead = t

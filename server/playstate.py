@@ -1,12 +1,13 @@
 """The state at a playhead, derived from a recording's events alone: where each
 module was (the recorded motion profiles, `twin.motion.position_at_event`,
 through the viewer's own `view_timeline.Track`), the beams and the sniffer's
-reading (the recorded switches), what the gripper held, the estimates and
-results as they were, the event log up to that time. No viser, no web.
+reading, what the gripper held, the estimates and results as they were (the
+one fold of the stream, `twin.observe.Look`), the event log up to that time.
+No viser, no web.
 
 Events are in the order they were emitted, which is not quite time order (a
 motion's switches follow it, two modules keep their own clocks), so the state
-at t applies every event with `t_s <= t` in time order, as the viewer does.
+at t folds every event with `t_s <= t` in time order, as the viewer does.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from twin.cell import Cell
-from twin.model import BEAMS, MODULES
+from twin.model import MODULES
+from twin.observe import Look
 from twin.recording import RECORDER_TYPES, Recording, scenario_of
 from twin.truth import true_xy
 
@@ -28,8 +30,6 @@ LOG_LINES = 40
 MARKER_TYPES = frozenset({"command", "estimate", "insertion_result", "insertion", "error", "estop", "estop_stop",
                           "reset", "calibration", "pick"})
 MAX_MARKERS = 2000
-HOLD = {"take calibration pin": "pin", "grasp peg": "peg", "put back calibration pin": "none",
-        "release into bin": "none", "release peg": "none"}
 
 
 def _f(v: Any, default: float = 0.0) -> float:
@@ -51,7 +51,8 @@ def describe(ev: dict) -> str:
         to = ", ".join(f"{v:.3f}" for v in ev.get("to_mm", []))
         return f"motion {ev.get('module')} -> ({to}) mm in {_f(ev.get('duration_s')):.3f} s [{ev.get('category')}]"
     if k == "switch":
-        return f"switch {ev.get('sensor')} {ev.get('state')} ({ev.get('tool')})"
+        what = f"beam {ev.get('beam')}" if ev.get("sensor") == "beam" else f"sniffer, hole {ev.get('hole')}"
+        return f"switch {what} {ev.get('state')} ({ev.get('tool')})"
     if k == "dwell":
         return f"dwell {ev.get('module')} {ev.get('what')} {_f(ev.get('duration_s')):.2f} s"
     if k == "path":
@@ -72,6 +73,8 @@ def describe(ev: dict) -> str:
         return f"e-stop {'ENGAGED' if ev.get('engaged') else 'released'}"
     if k == "estop_stop":
         return f"{ev.get('module')} stopped by the e-stop"
+    if k == "grasp":
+        return f"gripper holds {ev.get('holding')} (believes {ev.get('believed')})"
     if k == "reset":
         return f"reset: scenario {ev.get('scenario')}, seed {ev.get('seed')}"
     if k == "job":
@@ -108,10 +111,6 @@ class Timeline:
         self.keys = keys
         self.order = sorted(range(n), key=lambda i: (self.times[i], i))
         self.sorted_times = [self.times[i] for i in self.order]
-        # a dwell (take the pin, grasp the peg, release) takes effect at its end, as in the viewer
-        eff = [_end_time(e) if e.get("type") == "dwell" else self.times[i] for i, e in enumerate(self.events)]
-        self.state_order = sorted(range(n), key=lambda i: (eff[i], i))
-        self.state_times = [eff[i] for i in self.state_order]
         self.duration_s = max([0.0] + [_end_time(e) for e in self.events])
         self.cell = Cell(scenario_of(rec.header), rec.seed)  # the recorded start: home poses, the hidden truth
         snap = self.cell.snapshot()
@@ -166,75 +165,40 @@ class Timeline:
                 "true_mm": [round(float(p[0]), 6), round(float(p[1]), 6), round(float(r[2]), 6)],
                 "moving": self.tracks[module].moving(t)}
 
-    def _in_range(self, t: float) -> bool:
-        """Is the sniffer's spot at its standoff above the plate (else it reads nothing)?"""
-        m = self.cell.model
-        sn = m.scenario.sniffer
-        tip = self.tracks[MODULES[m.sniffer_module]].at(t)[2] + m.sniffer_dz
-        return abs(tip - (m.scenario.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
-
     def state_at(self, t: float, log_lines: int = LOG_LINES) -> dict[str, Any]:
         t = self.clamp(t)
-        snap = self.start
-        blocked = {(tool, b): False for tool in ("gripper", "sniffer") for b in BEAMS}
-        for b in BEAMS:
-            blocked[("gripper", b)] = bool(snap["beams"][b]["broken"])
-        st: dict[str, Any] = {"reading": snap["sniffer_reading"], "holding": snap["parts"]["holding"],
-                              "pegs_left": snap["parts"]["pegs_left"], "estop": False}
-        estimates: dict[str, dict] = {}
-        insertions: list[dict] = []
+        look = Look.from_snapshot(self.start)  # the one fold of the stream (`twin.observe`)
         errors: list[dict] = []
-        filled: set[int] = set()
         open_cmd: dict | None = None
         done = self.happened(t)
-        for i in self.state_order[:bisect.bisect_right(self.state_times, t + EPS)]:
+        for i in done:
             ev = self.events[i]
+            look.apply(ev)
             k = ev.get("type")
-            if k == "switch":
-                if ev.get("sensor") == "sniffer":
-                    st["reading"] = "hole" if ev.get("state") == "hole" else "surface"
-                else:
-                    b = str(ev.get("sensor", "")).split(":")[-1]
-                    if b in BEAMS:
-                        blocked[(ev.get("tool", "gripper"), b)] = ev.get("state") == "broken"
-            elif k == "dwell" and ev.get("what") in HOLD:
-                st["holding"] = HOLD[ev["what"]]
-            elif k == "pick":
-                st["holding"] = "peg" if ev.get("captured", True) else "none"
-                st["pegs_left"] = int(ev.get("pegs_left", st["pegs_left"]))
-            elif k == "estimate":
-                what = ev.get("what")
-                key = f"hole {ev.get('hole')}" if what == "hole" else str(what)
-                estimates[key] = {a: b for a, b in ev.items() if a not in ("seq",)}
-            elif k == "insertion_result":
-                o = ev.get("outcome") or {}
-                insertions.append({"t_s": self.times[i], "hole": ev.get("hole"), "inserted": o.get("inserted"),
-                                   "radial_error_um": o.get("radial_error_um"), "cycle_s": ev.get("cycle_s")})
-                if o.get("inserted"):
-                    filled.add(int(ev.get("hole", -1)))
-            elif k == "error":
+            if k == "error":
                 errors.append({"t_s": self.times[i], "command": ev.get("command"),
                                "detail": (ev.get("problem") or {}).get("detail")})
                 if open_cmd and ev.get("command_id") == open_cmd.get("command_id"):
                     open_cmd = None
-            elif k == "estop":
-                st["estop"] = bool(ev.get("engaged"))
             elif k == "command":
                 open_cmd = {"command": ev.get("command"), "params": ev.get("params"), "t_s": self.times[i],
                             "command_id": ev.get("command_id")}
             elif k == "command_result" and open_cmd and ev.get("command_id") == open_cmd.get("command_id"):
                 open_cmd = None
+        m = self.cell.model
+        z_sniffer = float(self.tracks[MODULES[m.sniffer_module]].at(t)[2])
+        insertions = look.insertions
         log = [{"index": i, "t_s": self.times[i], "type": self.events[i].get("type"),
                 "text": describe(self.events[i])}
                for i in sorted(done)[-log_lines:] if self.events[i].get("type") not in RECORDER_TYPES]
         return {"t_s": round(t, 6), "duration_s": round(self.duration_s, 6), "events_done": len(done),
                 "event_count": len(self.events),
                 "modules": {m: self.module_pose(m, t) for m in MODULES},
-                "beams": {b: blocked[("gripper", b)] or blocked[("sniffer", b)] for b in BEAMS},
-                "sniffer_reading": st["reading"] if self._in_range(t) else "out_of_range",
-                "holding": st["holding"], "pegs_left": st["pegs_left"],
-                "estop_engaged": st["estop"], "filled_holes": sorted(filled), "command": open_cmd,
-                "estimates": estimates, "insertions": insertions,
+                "beams": look.beams(),
+                "sniffer_reading": look.sniffer_reading(m, z_sniffer),
+                "holding": look.holding, "pegs_left": look.pegs_left,
+                "estop_engaged": look.estop, "filled_holes": sorted(look.filled), "command": open_cmd,
+                "estimates": look.estimates, "insertions": insertions,
                 "last_insertion": insertions[-1] if insertions else None,
                 "errors": errors[-10:], "error_count": len(errors), "log": log,
                 "next_event_t_s": self.next_time(t), "prev_event_t_s": self.prev_time(t)}

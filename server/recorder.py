@@ -8,11 +8,10 @@ cell's scenario (all of it) and seed. The `command` event of a reset and the
 scenario), its command and error stay in the current one. Old recordings are
 kept until deleted.
 
-Besides the stream's own events the recorder writes `truth` lines: hidden
-quantities that a playback needs and the stream lacks (the grasp offset of
-the part in the gripper, read from the cell at each gripper motion, as the
-live viewer does). `replay --verify` re-records a re-run with this same class,
-so these lines are checked as well.
+The stream carries everything a playback needs (the grasp offset of the held
+part comes in `grasp` events), so the recorder reads nothing of the live cell
+but its scenario and seed at a reset. `replay --verify` re-records a re-run
+with this same class.
 
 Wiring (in the app's lifespan, before the first reset):
 
@@ -29,7 +28,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from twin.recording import TRUTH, RecordingWriter, SessionStore, make_header, new_id
+from twin.recording import RecordingWriter, SessionStore, make_header, new_id
 
 from .problems import SessionInUse
 
@@ -44,7 +43,6 @@ class Recorder:
         self._held: list[dict] | None = None  # a reset's `command` event, and what came after it
         self._pending: list[dict] | None = None  # a new session's first events, until its cell is known
         self._host: Any = None
-        self._grasp: list[float] | None = None
         self._unsubscribe = None
         self.failed: str | None = None  # why the last write failed, if it did
 
@@ -109,22 +107,11 @@ class Recorder:
         if w is None or w.closed:
             return
         try:
-            if ev.get("type") == "motion" and ev.get("module") == "gripper":
-                self._truth(w, ev)
             w.append(ev)
         except (OSError, ValueError) as err:
             if self.failed is None:
                 log.error("recording %s: cannot write (%s); this session is no longer recorded", w.path, err)
             self.failed = str(err)
-
-    def _truth(self, w: RecordingWriter, ev: dict) -> None:
-        cell = getattr(self._host, "cell", None)
-        if cell is None:
-            return
-        grasp = [float(v) for v in cell.state.grasp[0]]
-        if grasp != self._grasp:
-            self._grasp = grasp
-            w.append({"type": TRUTH, "t_s": ev.get("t_s", 0.0), "module": "gripper", "grasp_mm": grasp})
 
     # ---- the host side (after a reset made a new cell) ---------------------------------------------------
     def on_reset(self, cell) -> None:
@@ -144,7 +131,6 @@ class Recorder:
                 self.failed = str(err)
                 self._writer = None
                 return
-            self._grasp = [float(v) for v in cell.state.grasp[0]]
             for e in pending:
                 self._record(e)
 

@@ -13,12 +13,15 @@ their reported positions, the drawing's holes, the calibrated beams, the
 localizations of C) is a group toggled from the panel ("Controller belief").
 Micrometre errors get a magnified inset in the panel (`view_gui.target_svg`).
 
-`handle` only queues the event (and, synchronously, the few hidden quantities
-the stream does not carry: the grasp offset at a gripper motion, a snapshot at
-a reset), so it never slows the cell down. A frame thread (`fps`) drains the
-queue, advances the shown simulated time (`view_timeline.SimClock`), and
-applies one frame of pose / colour / visibility updates inside
-`server.atomic()`. Geometry is added once per build (`view_scene.build`).
+`handle` only queues the event (and, at a reset in place, the cell's
+snapshot), so it never slows the cell down. What the cell looks like (beams,
+the sniffer's reading, what the gripper holds and at which offset, filled
+holes, estimates) is the one fold of the stream, `twin.observe.Look`, the same
+the playback and the MCAP export use; nothing here reads the live cell behind
+the stream. A frame thread (`fps`) drains the queue, advances the shown
+simulated time (`view_timeline.SimClock`), and applies one frame of pose /
+colour / visibility updates inside `server.atomic()`. Geometry is added once
+per build (`view_scene.build`).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import numpy as np
 import viser
 
 from twin.model import BEAMS, MODULES
+from twin.observe import Look
 from twin.truth import true_xy
 
 from .view_estimates import draw_c_estimate, draw_calibration, draw_hole_estimate, fill_hole
@@ -98,8 +102,6 @@ class CellView:
             cell = self._cell
             if kind == "reset" and cell is not None and cell.model is not getattr(self, "model", None):
                 extra = self._capture(cell)  # this cell was reset in place (a new cell comes by set_cell)
-            elif kind == "motion" and event.get("module") == "gripper" and cell is not None:
-                extra = np.array(cell.state.grasp[0], dtype=float)  # hidden truth the stream lacks
             self._inbox.append((self._wall(), "event", event, extra))
         except Exception:  # the view must never break a command
             log.exception("viewer: could not queue event %r", event.get("type"))
@@ -114,8 +116,7 @@ class CellView:
 
     @staticmethod
     def _capture(cell) -> dict:
-        return {"model": cell.model, "truth": cell.truth, "snap": cell.snapshot(),
-                "grasp": np.array(cell.state.grasp[0], dtype=float)}
+        return {"model": cell.model, "truth": cell.truth, "snap": cell.snapshot()}
 
     @property
     def time_scale(self) -> float | None:
@@ -198,30 +199,34 @@ class CellView:
         self.clock._anchor = (wall, self.clock.t)
         self._max_end = float(snap["t_s"])
         self.tracks = {m: Track(np.array([snap["modules"][m]["reported_mm"][k] for k in "xyz"])) for m in MODULES}
-        self.grasp = cap["grasp"]
-        self.holding = snap["parts"]["holding"]
-        self.pegs_left = snap["parts"]["pegs_left"]
-        self.blocked = {(tool, b): False for tool in ("gripper", "sniffer") for b in BEAMS}
-        for b in BEAMS:  # who holds it broken is not in the snapshot: say the gripper
-            self.blocked[("gripper", b)] = bool(snap["beams"][b]["broken"])
+        self.look = Look.from_snapshot(snap)
         self._hold = dict.fromkeys(BEAMS, 0.0)
-        self.reading = snap["sniffer_reading"]
         self.last: dict[str, dict] = {}
         self._due: list = []
         self._seq = itertools.count()
-        self._last_insert: dict | None = None
         self.shots: list[dict] = []
         self.trails = {m: Trail(self.server.scene, f"/cell/trail/{m}", COLOR[m] if m == "sniffer" else (200, 60, 200),
                                 self.model.scenario.crossbeam.head_clear_z_mm) for m in MODULES}
         for m, tr in self.trails.items():
             tr.restart(self._tool_world(m, self.tracks[m].home[None])[0], self.clock.t)
         self._status_at = 0.0
-        for key, rep in (snap.get("estimates") or {}).items():
-            self._estimate({**rep, "what": rep.get("what") or key})
+        for rep in self.look.estimates.values():
+            self._estimate(rep)
+        for h in self.look.filled:
+            self._fill({"hole": h, "inserted": True, "miss_um": [0.0, 0.0]})
         self._set_belief(self.gui.belief.value)
         self._set_trails(self.gui.trails.value)
         self.gui.target.content = target_svg([], self.model.scenario.hole.clearance_um,
                                              self.model.insert_margin * 1e3)
+
+    @property
+    def grasp(self) -> np.ndarray:
+        """The held part's true offset from the gripper's axis (mm), as the stream says."""
+        return np.asarray(self.look.grasp_mm, dtype=float)
+
+    @property
+    def holding(self) -> str:
+        return self.look.holding
 
     def _ingest(self, wall: float, ev: dict, extra) -> None:
         kind = ev.get("type")
@@ -236,8 +241,6 @@ class CellView:
         floor = self._max_end
         mod = ev.get("module")
         if kind in ("motion", "path", "dwell") and mod in self.tracks:
-            if extra is not None:
-                self.grasp = extra
             track = self.tracks[mod]
             mv = movement_from(ev, track.last_position())
             if mv is not None:
@@ -264,34 +267,14 @@ class CellView:
             self._apply(ev)
 
     def _apply(self, ev: dict) -> None:
+        self.look.apply(ev)
         kind = ev.get("type")
         if kind == "switch":
-            if ev.get("sensor") == "sniffer":
-                self.reading = "hole" if ev.get("state") == "hole" else "surface"
-            else:
-                b = str(ev.get("sensor", "")).split(":")[-1]
-                if b in BEAMS:
-                    broken = ev.get("state") == "broken"
-                    self.blocked[(ev.get("tool", "gripper"), b)] = broken
-                    if broken and not self.clock.instant:
-                        self._hold[b] = self._frame_wall + BREAK_HOLD_S
-        elif kind == "dwell":
-            what = ev.get("what", "")
-            if what == "take calibration pin":
-                self.holding = "pin"
-            elif what == "grasp peg":
-                self.holding = "peg"
-            elif what in ("put back calibration pin", "release into bin"):
-                self.holding = "none"
-            elif what == "release peg":
-                self.holding = "none"
-                if self._last_insert is not None:
-                    self._fill(self._last_insert)
-        elif kind == "pick":
-            self.holding = "peg" if ev.get("captured", True) else "none"
-            self.pegs_left = int(ev.get("pegs_left", self.pegs_left))
+            b = ev.get("beam")
+            if b in BEAMS and ev.get("state") == "broken" and not self.clock.instant:
+                self._hold[b] = self._frame_wall + BREAK_HOLD_S
         elif kind == "insertion":
-            self._last_insert = ev
+            self._fill(ev)
             self.shots = (self.shots + [{"hole": ev["hole"], "x_um": ev["miss_um"][0], "y_um": ev["miss_um"][1],
                                          "inserted": bool(ev["inserted"])}])[-MAX_SHOTS:]
             self.gui.target.content = target_svg(self.shots, self.model.scenario.hole.clearance_um,
@@ -349,9 +332,10 @@ class CellView:
         g.peg.position = g.pin.position = local
         g.peg.visible = self.holding == "peg"
         g.pin.visible = self.holding == "pin"
-        n.tray_peg.visible = self.pegs_left > 0
+        n.tray_peg.visible = self.look.pegs_left > 0
+        look_beams = self.look.beams()
         for b in BEAMS:
-            broken = self.blocked[("gripper", b)] or self.blocked[("sniffer", b)] or wall < self._hold[b]
+            broken = look_beams[b] or wall < self._hold[b]
             n.beams[b].colors = np.array(BROKEN if broken else MADE, dtype=np.uint8)
         n.spot.color = SPOT[self._reading(t)]
         if wall - self._status_at > 0.25:
@@ -361,11 +345,8 @@ class CellView:
             self.gui.errors.content = errors_markdown(self.last)
 
     def _reading(self, t: float) -> str:
-        sn = self.model.scenario.sniffer
         sm = MODULES[self.model.sniffer_module]
-        tip = self.tracks[sm].at(t)[2] + self.model.sniffer_dz
-        ok = abs(tip - (self.model.scenario.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
-        return self.reading if ok else "out_of_range"
+        return self.look.sniffer_reading(self.model, float(self.tracks[sm].at(t)[2]))
 
     def _set_belief(self, on: bool) -> None:
         with self._lock:

@@ -21,7 +21,7 @@ import numpy as np
 from . import oracle
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
-from .events import Event, Pacer, Sink
+from .events import CellEvent, Estimate, InsertionResult, Listener, Pacer, Reset, to_dict
 from .executor import Executor
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .scenario import Scenario, load
@@ -52,8 +52,9 @@ def _scalar_beside(estimate, truth) -> dict[str, float]:
 
 
 class Cell:
-    def __init__(self, scenario: Scenario, seed: int = 0, sink: Sink | None = None, pacer: Pacer | None = None):
-        self._listeners: list[Sink] = [sink] if sink else []
+    def __init__(self, scenario: Scenario, seed: int = 0, sink: Listener | None = None,
+                 pacer: Pacer | None = None):
+        self._listeners: list[Listener] = [sink] if sink else []
         self.pacer = pacer
         self.last: dict[str, Any] = {}
         self.reset(scenario, seed)
@@ -63,12 +64,14 @@ class Cell:
         return cls(load(path), seed, **kw)
 
     # ---- lifecycle ---------------------------------------------------------
-    def subscribe(self, sink: Sink) -> None:
+    def subscribe(self, sink: Listener) -> None:
         self._listeners.append(sink)
 
-    def _emit(self, event: Event) -> None:
+    def _emit(self, event: CellEvent) -> None:
+        """Serialise once (`twin.events.to_dict`), then hand the dict to every listener."""
+        d = to_dict(event)
         for s in self._listeners:
-            s(event)
+            s(d)
 
     def reset(self, scenario: Scenario | None = None, seed: int | None = None) -> dict:
         """A fresh cell: new hidden truth from `seed`, modules at home, nothing known."""
@@ -80,7 +83,7 @@ class Cell:
         self.state = initial_state(self.model, self.truth, self.rng)
         self.ex = Executor(self.model, self.truth, self.state, self.rng, sink=self._emit, pacer=self.pacer)
         self.last = {}
-        self._emit({"type": "reset", "t_s": 0.0, "scenario": self.scenario.scenario.name, "seed": self.seed})
+        self._emit(Reset(0.0, self.scenario.scenario.name, self.seed))
         return self.snapshot()
 
     # ---- transactions --------------------------------------------------------
@@ -172,7 +175,7 @@ class Cell:
         self.last.pop("sniffer", None)
         self.last.pop("peg", None)
         self.last["calibration"] = self.calibration_report()
-        self._emit({"type": "estimate", "t_s": self.t_s, "what": "calibration", **self.last["calibration"]})
+        self._emit(Estimate(self.t_s, "calibration", self.last["calibration"]))
         return self.last["calibration"]
 
     def calibration_report(self) -> dict | None:
@@ -211,7 +214,7 @@ class Cell:
         rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
                "diameter": _scalar_beside(est["diameter"], 2 * self.model.sniffer_radius)}
         self.last["sniffer"] = rep
-        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
 
     def pick(self) -> dict:
@@ -247,7 +250,7 @@ class Cell:
         rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
                "diameter": _scalar_beside(est["diameter"], 2 * self.model.peg_radius)}
         self.last["peg"] = rep
-        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
 
     def localize_hole(self, hole: int, guess_mm=None) -> dict:
@@ -267,7 +270,7 @@ class Cell:
                "edges_mm": [_xy(p) for p in est["edges"][0]]}
         self.state.estimates.setdefault("holes", {})[h] = est
         self.last[f"hole:{h}"] = rep
-        self._emit({"type": "estimate", "t_s": self.t_s, **rep})
+        self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
 
     def insert(self, hole: int) -> dict:
@@ -307,7 +310,7 @@ class Cell:
             rep["peg_estimate"] = self._report_peg(res["peg"])
             rep["sniffer_estimate"] = self.last.get("sniffer")
         self.last["insertion"] = rep
-        self._emit({"type": "insertion_result", "t_s": self.t_s, **rep})
+        self._emit(InsertionResult(self.t_s, rep))
         return rep
 
     def put_back(self) -> dict:
@@ -351,6 +354,7 @@ class Cell:
             "calibration": self.calibration_report(),
             "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.gripped[0])],
                       "holding_true": HELD_NAMES[int(st.held[0])],
+                      "grasp_true_mm": _xy(st.grasp[0]),
                       "bin_pick_true_mm": _xy(tr.bin_pick[0]),
                       "bin_pick_guess_mm": _xy(m.crossing_nom + st.guess_pick_c[0])},
             "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom[i]), "true_mm": _xy(tr.holes[0, i]),

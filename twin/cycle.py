@@ -18,6 +18,7 @@ import numpy as np
 
 from . import motion
 from .errors import TwinError
+from .events import Wait
 from .executor import Executor
 from .faults import slip_peg
 from .model import GRIPPER, SNIFFER
@@ -43,8 +44,7 @@ def schedule(ex: Executor, procs: dict[int, object]) -> None:
             gap = np.maximum(ex.st.clock[:, other] - ex.st.clock[:, mod], 0.0)
             ex.st.clock[:, mod] += gap
             ex.spent["wait"] += gap
-            ex.emit({"type": "wait", "t_s": float(ex.st.clock[0, mod] - gap[0]),
-                     "module": ("gripper", "sniffer")[mod], "duration_s": float(gap[0])})
+            ex.emit(Wait(float(ex.st.clock[0, mod] - gap[0]), ("gripper", "sniffer")[mod], float(gap[0])))
         try:
             req = next(live[mod])
         except StopIteration:

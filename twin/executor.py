@@ -13,7 +13,7 @@ import numpy as np
 
 from . import motion
 from .errors import EstopEngaged
-from .events import Interrupted, Pacer, Sink, mm, scalar
+from .events import CellEvent, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
@@ -135,7 +135,7 @@ class Executor:
             check_move(self.model, self.truth, st, module, r0, r1, p1)
             st.r[:, module], st.p_true[:, module] = r1, p1
 
-    def emit(self, event: dict) -> None:
+    def emit(self, event: CellEvent) -> None:
         if self.sink is not None:
             self.sink(event)
 
@@ -147,14 +147,11 @@ class Executor:
         self.st.clock[:] = self.now()[:, None]
 
     def in_range(self, z_module: np.ndarray) -> np.ndarray:
-        sn = self.sc.sniffer
-        tip = z_module + self.model.sniffer_dz
-        return np.abs(tip - (self.sc.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
+        return self.model.sniffer_in_range(z_module)
 
     def dwell(self, module: int, dt: float, cat: str, what: str) -> None:
         t0 = self.st.clock[:, module].copy()
-        self.emit({"type": "dwell", "t_s": scalar(t0), "module": MODULES[module], "what": what,
-                   "duration_s": dt})
+        self.emit(Dwell(scalar(t0), MODULES[module], what, float(dt)))
         try:
             self._pace(t0 + dt)
         except Interrupted as stop:
@@ -168,8 +165,7 @@ class Executor:
     def stopped(self, module: int, t_s: float):
         """An e-stop landed at t_s with `module` where the state now has it: say so
         on the stream (the viewer and the recorder see where it stopped) and raise."""
-        self.emit({"type": "estop_stop", "t_s": t_s, "module": MODULES[module],
-                   "at_mm": mm(self.st.r[:, module])})
+        self.emit(EstopStop(float(t_s), MODULES[module], mm(self.st.r[:, module])))
         raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {t_s:.3f} s")
 
     def _latch(self, seg, s, valid) -> Latched:
@@ -266,11 +262,10 @@ class Executor:
         full = s_cut is None
         s_cut = seg.length.copy() if full else s_cut
         if self.sink is not None:
-            self.emit({"type": "motion", "t_s": scalar(t0), "module": MODULES[module],
-                       "from_mm": mm(seg.r0), "to_mm": mm(motion.point_at_s(seg, s_cut)),
-                       "planned_to_mm": mm(seg.r1), "duration_s": scalar(motion.t_at(seg, s_cut)),
-                       "v0_mm_s": scalar(seg.v0), "v1_mm_s": scalar(seg.v1), "vmax_mm_s": scalar(seg.vp),
-                       "accel_mm_s2": scalar(seg.a), "category": cat})
+            self.emit(Motion(scalar(t0), MODULES[module], from_mm=mm(seg.r0), to_mm=mm(motion.point_at_s(seg, s_cut)),
+                             planned_to_mm=mm(seg.r1), duration_s=scalar(motion.t_at(seg, s_cut)),
+                             v0_mm_s=scalar(seg.v0), v1_mm_s=scalar(seg.v1), vmax_mm_s=scalar(seg.vp),
+                             accel_mm_s2=scalar(seg.a), category=cat))
         interrupted = None
         if self.pacer is not None:
             try:
@@ -344,7 +339,7 @@ class Executor:
             for j in range(3):
                 for k in range(2):
                     if lat.valid[0, j, k]:
-                        evs.append((lat.t[0, j, k], {"sensor": f"beam:{BEAMS[j]}",
+                        evs.append((lat.t[0, j, k], {"sensor": "beam", "beam": BEAMS[j],
                                                      "state": ("broken", "made")[k], "tool": TOOL_NAMES[tool]},
                                     lat, j, k))
         if sniff is not None:
@@ -354,8 +349,8 @@ class Executor:
                         evs.append((sniff.t[0, j, k], {"sensor": "sniffer", "state": ("hole", "surface")[k],
                                                        "hole": j, "tool": "sniffer"}, sniff, j, k))
         for t, info, lat, j, k in sorted(evs, key=lambda e: e[0]):
-            self.emit({"type": "switch", "t_s": float(t), "module": MODULES[module], **info,
-                       "latched_t_s": float(lat.t_latch[0, j, k]), "latched_mm": mm(lat.r_latch[0, j, k])})
+            self.emit(Switch(float(t), MODULES[module], **info, latched_t_s=float(lat.t_latch[0, j, k]),
+                             latched_mm=mm(lat.r_latch[0, j, k])))
 
     # ---- the motions ---------------------------------------------------
     def move(self, module: int, xy=None, z=None, speed: float | None = None, v0=0.0, v1=0.0,

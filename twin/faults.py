@@ -8,6 +8,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .events import Fault
+from .gripper import emit_grasp
+
 if TYPE_CHECKING:
     from .executor import Executor
 
@@ -17,7 +20,7 @@ def knock_beam(ex: Executor) -> None:
     bump = ex.sc.faults.beam_bump_mrad
     if bump:
         ex.truth.beam_angle[:, 1] += bump * 1e-3
-        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "beam N knocked", "mrad": bump})
+        ex.emit(Fault(float(ex.now()[0]), "beam N knocked", mrad=float(bump)))
 
 
 def slip_peg(ex: Executor) -> None:
@@ -27,4 +30,5 @@ def slip_peg(ex: Executor) -> None:
         st = ex.st
         a = ex.rng.uniform(0, 2 * np.pi, st.batch)
         st.grasp = st.grasp + slip_um * 1e-3 * np.stack([np.cos(a), np.sin(a)], axis=-1)
-        ex.emit({"type": "fault", "t_s": float(ex.now()[0]), "what": "peg slipped", "um": slip_um})
+        ex.emit(Fault(float(ex.now()[0]), "peg slipped", um=float(slip_um)))
+        emit_grasp(ex)

@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .events import Grasp
 from .model import GRIPPER
-from .state import HELD_NONE, HELD_PEG, HELD_PIN
+from .state import HELD_NAMES, HELD_NONE, HELD_PEG, HELD_PIN
 
 if TYPE_CHECKING:  # the executor imports nothing from here
     from .executor import Executor
@@ -37,6 +38,7 @@ def take_pin(ex: Executor) -> None:
     st.held[live] = HELD_PIN
     st.gripped[live] = HELD_PIN
     st.grasp = np.where(live[:, None], _centred(ex), st.grasp)
+    emit_grasp(ex)
 
 
 def close_on_peg(ex: Executor) -> np.ndarray:
@@ -51,6 +53,7 @@ def close_on_peg(ex: Executor) -> np.ndarray:
     st.pegs_left = st.pegs_left - caught
     st.gripped = np.where(ex.live, HELD_PEG, st.gripped)
     st.hidden["caught"] = caught  # for reports: the controller learns it only from a pass
+    emit_grasp(ex)
     return caught
 
 
@@ -62,6 +65,7 @@ def open_fingers(ex: Executor, into_bin: bool) -> None:
         st.pegs_left = st.pegs_left + (live & (st.held == HELD_PEG))
     st.held = np.where(live, HELD_NONE, st.held)
     st.gripped = np.where(live, HELD_NONE, st.gripped)
+    emit_grasp(ex)
 
 
 def release_where(ex: Executor, mask: np.ndarray) -> None:
@@ -69,6 +73,16 @@ def release_where(ex: Executor, mask: np.ndarray) -> None:
     st = ex.st
     st.held = np.where(mask, HELD_NONE, st.held)
     st.gripped = np.where(mask, HELD_NONE, st.gripped)
+    emit_grasp(ex)
+
+
+def emit_grasp(ex: Executor) -> None:
+    """Say on the stream what the fingers now hold (a batch of one only), at the gripper's time."""
+    if ex.sink is None:
+        return
+    st = ex.st
+    ex.emit(Grasp(float(st.clock[0, GRIPPER]), HELD_NAMES[int(st.held[0])], HELD_NAMES[int(st.gripped[0])],
+                  [round(float(v), 9) for v in st.grasp[0]], int(st.pegs_left[0])))
 
 
 def note_calibration_tool(ex: Executor, module: int) -> None:

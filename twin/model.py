@@ -55,6 +55,13 @@ class CellModel:
         """Sniffer tip height relative to its module's tool height, mm."""
         return self.scenario.sniffer.gripper_height_mm if self.fig3 else 0.0
 
+    def sniffer_in_range(self, z_module):
+        """Whether the sniffer reads at all (its tip at its standoff above the plate,
+        within the tolerance) when its module's tool height is z_module (array or float)."""
+        sn = self.scenario.sniffer
+        tip = np.asarray(z_module) + self.sniffer_dz
+        return np.abs(tip - (self.scenario.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
+
     @property
     def crossing_nom(self) -> np.ndarray:
         """Nominal N/P crossing, the cross-beam frame C's origin (mm)."""

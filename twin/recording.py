@@ -12,9 +12,12 @@ The header carries the whole scenario (every parameter, defaults filled in) so
 that the session can be re-created without the scenario file. Events are the
 dicts of the cell's event stream (each with `type` and `t_s`), with every float
 rounded to `ROUND_SIG` significant digits (`normalize`), the same rounding
-that a verification applies to a re-run before comparing. Lines the recorder
-adds itself: `truth` (hidden quantities the stream lacks, e.g. the grasp
-offset, which a playback needs to draw the held part) and `recording_end`.
+that a verification applies to a re-run before comparing (the kinds are
+declared in `twin.events`). The recorder adds only `recording_end`.
+
+Format 1 (before `grasp` events) is still read: `read` upgrades its events
+(`upgrade`): a switch's "beam:M" becomes sensor "beam", beam "M", and the
+recorder's `truth` lines and the gripper's dwell labels become `grasp` events.
 
 A writer flushes every line. A process killed mid-write (`kill -9`) leaves
 at most one partial last line: `read` returns every whole line before it and
@@ -40,7 +43,7 @@ from .errors import TwinError, UnknownName
 from .scenario import Scenario, validate
 
 FORMAT = "workcell-twin-recording"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: typed switch fields (sensor, beam), `grasp` events, no `truth` lines
 SUFFIX = ".jsonl"
 #: floats are written with this many significant digits (1e-9 mm at a metre, 1e-9 s at 1000 s)
 ROUND_SIG = 12
@@ -212,6 +215,45 @@ def _check_header(header: Any, path: Path) -> dict:
     return header
 
 
+#: format 1's dwell labels that changed what the gripper held
+_V1_HOLD = {"take calibration pin": "pin", "grasp peg": "peg", "put back calibration pin": "none",
+            "release into bin": "none", "release peg": "none"}
+
+
+def upgrade(events: list[dict], header: dict) -> list[dict]:
+    """Format 1 events as format 2 has them (see the module's docstring)."""
+    try:
+        pegs = int(header["scenario"]["data"]["bin"]["pegs"])
+    except (KeyError, TypeError, ValueError):
+        pegs = 0
+    holding, grasp = "none", [0.0, 0.0]
+    out: list[dict] = []
+
+    def grasp_at(t: float) -> None:
+        out.append({"type": "grasp", "t_s": t, "holding": holding, "believed": holding, "grasp_mm": list(grasp),
+                    "pegs_left": pegs})
+
+    for ev in events:
+        k = ev.get("type")
+        if k == TRUTH:
+            grasp = [float(v) for v in ev.get("grasp_mm", grasp)]
+            grasp_at(float(ev.get("t_s", 0.0)))
+            continue
+        if k == "switch" and str(ev.get("sensor", "")).startswith("beam:"):
+            ev = {**ev, "sensor": "beam", "beam": ev["sensor"].split(":", 1)[1]}
+        out.append(ev)
+        if k == "dwell" and ev.get("what") in _V1_HOLD:
+            new = _V1_HOLD[ev["what"]]
+            if ev["what"] == "release into bin" and holding == "peg":
+                pegs += 1
+            holding = new
+            grasp_at(float(ev.get("t_s", 0.0)) + float(ev.get("duration_s", 0.0)))
+        elif k == "pick":
+            pegs = int(ev.get("pegs_left", pegs))
+            grasp_at(float(ev.get("t_s", 0.0)))
+    return out
+
+
 def read(path: str | Path) -> Recording:
     """A recording, up to its last whole line; says whether it was cut."""
     path = Path(path)
@@ -243,6 +285,8 @@ def read(path: str | Path) -> Recording:
             rec.end = obj
             break
         rec.events.append(obj)
+    if header.get("format_version") == 1:
+        rec.events = upgrade(rec.events, header)
     return rec
 
 

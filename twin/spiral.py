@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import motion
-from .events import Interrupted, mm
+from .events import Interrupted, Path, Switch, mm
 from .executor import Executor, take
 from .interlocks import check_move
 from .model import MODULES
@@ -172,11 +172,9 @@ def _emit_spiral(ex: Executor, module, centre, verts, cum, prof, t0, sig_latch, 
     last = int(np.searchsorted(cum, sig_latch[0], side="right"))
     z = float(ex.st.r[0, module, 2])
     pts = [list(centre[0] + v) + [z] for v in verts[:last]] + [list(pos[0]) + [z]]
-    ex.emit({"type": "path", "t_s": float(t0[0]), "module": MODULES[module], "what": "spiral",
-               "points_mm": [mm(p) for p in pts],
-               "times_s": [float(t0[0] + motion.t_at(prof, np.array([c]))[0]) for c in cum[:last]]
-               + [float(t0[0] + t_latch[0])]})
+    ex.emit(Path(float(t0[0]), MODULES[module], "spiral", points_mm=[mm(p) for p in pts],
+                 times_s=[float(t0[0] + motion.t_at(prof, np.array([c]))[0]) for c in cum[:last]]
+                 + [float(t0[0] + t_latch[0])]))
     if hit[0]:
-        ex.emit({"type": "switch", "t_s": float(t0[0] + t_sw[0]), "module": MODULES[module],
-                   "sensor": "sniffer", "state": "hole", "hole": int(hole[0]), "tool": "sniffer",
-                   "latched_t_s": float(t0[0] + t_latch[0]), "latched_mm": mm(pos[0])})
+        ex.emit(Switch(float(t0[0] + t_sw[0]), MODULES[module], sensor="sniffer", state="hole", tool="sniffer",
+                       latched_t_s=float(t0[0] + t_latch[0]), latched_mm=mm(pos[0]), hole=int(hole[0])))

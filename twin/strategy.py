@@ -11,9 +11,10 @@ from collections.abc import Generator
 import numpy as np
 
 from .errors import InterlockError, StrategyError
+from .events import Calibration, Insertion, Pick
 from .executor import LEAVE, Executor
 from .faults import knock_beam
-from .gripper import close_on_peg, note_calibration_tool, open_fingers, release_where, take_pin
+from .gripper import close_on_peg, emit_grasp, note_calibration_tool, open_fingers, release_where, take_pin
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, fit_line, hole_from_edges
 from .model import GRIPPER, MODULES
 from .outcome import insertion_outcome
@@ -181,7 +182,7 @@ def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
         yield from grip(ex, False, "setup", "put back calibration pin")
         open_fingers(ex, into_bin=False)
     yield from home(ex, module, "setup")
-    ex.emit({"type": "calibration", "t_s": float(ex.now()[0]), "module": MODULES[module], "points": k})
+    ex.emit(Calibration(float(ex.now()[0]), MODULES[module], k))
     return result
 
 
@@ -223,7 +224,10 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     ok = lat.valid.all(axis=(1, 2))
     seen = lat.valid.any(axis=(1, 2))
     if tool == TOOL_HELD:  # the fingers closed on nothing: the pass shows it
-        ex.st.gripped = np.where(ex.live & ~seen, HELD_NONE, ex.st.gripped)
+        learned = ex.live & ~seen & (ex.st.gripped != HELD_NONE)
+        ex.st.gripped = np.where(learned, HELD_NONE, ex.st.gripped)
+        if learned.any():
+            emit_grasp(ex)
     if strict and ex.st.batch == 1 and not ok[0]:
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
@@ -363,8 +367,7 @@ def pick(ex: Executor) -> Op:
     yield
     yield from grip(ex, True, "transport", "grasp peg")
     caught = close_on_peg(ex)
-    ex.emit({"type": "pick", "t_s": float(ex.now()[0]), "pegs_left": int(st.pegs_left[0]), "aimed": aimed,
-             "captured": bool(caught[0])})
+    ex.emit(Pick(float(st.clock[0, GRIPPER]), int(st.pegs_left[0]), aimed, bool(caught[0])))
 
 
 def put_back(ex: Executor) -> Op:
@@ -407,9 +410,8 @@ def insert(ex: Executor, hole: np.ndarray, target: np.ndarray, attempt: np.ndarr
     st.filled[rows, hole] |= ok
     if attempt[0]:
         e, miss = out["radial_error"], out["miss"]
-        ex.emit({"type": "insertion", "t_s": float(ex.now()[0]), "hole": int(hole[0]), "inserted": bool(ok[0]),
-                 "radial_error_um": float(e[0] * 1e3), "margin_um": ex.model.insert_margin * 1e3,
-                 "miss_um": [float(v * 1e3) for v in miss[0]]})
+        ex.emit(Insertion(float(ex.now()[0]), int(hole[0]), bool(ok[0]), radial_error_um=float(e[0] * 1e3),
+                          margin_um=ex.model.insert_margin * 1e3, miss_um=[float(v * 1e3) for v in miss[0]]))
     if np.any(ok):
         yield from grip(ex, False, "transport", "release peg")
         release_where(ex, ok)

@@ -163,7 +163,8 @@
       const p = c.modules[m];
       if (p) renderPose(m, p);
     }
-    T("gripper-holding").textContent = `holds: ${c.parts.holding}`;
+    const truly = c.parts.holding_true && c.parts.holding_true !== c.parts.holding ? ` (truly ${c.parts.holding_true})` : "";
+    T("gripper-holding").textContent = `holds: ${c.parts.holding}${truly}`;
     T("sniffer-mount").textContent = c.modules.sniffer && c.modules.sniffer.mount === "gripper" ? "(on the gripper)" : "";
     for (const b of BEAMS) {
       S.blocked.gripper[b] = false; S.blocked.sniffer[b] = false;
@@ -322,8 +323,8 @@
     if (typeof ev.t_s === "number") T("sim-time").textContent = ev.t_s.toFixed(2);
     switch (ev.type) {
       case "switch":
-        if (String(ev.sensor).startsWith("beam:")) {
-          const b = ev.sensor.slice(5);
+        if (ev.sensor === "beam") {
+          const b = ev.beam;
           S.blocked[ev.tool || "gripper"][b] = ev.state === "broken";
           setBeam(b, S.blocked.gripper[b] || S.blocked.sniffer[b]);
         } else if (ev.sensor === "sniffer") {
@@ -369,7 +370,7 @@
         S.moving = null;
         refreshSoon();
         break;
-      case "estimate": case "calibration": case "pick":
+      case "estimate": case "calibration": case "pick": case "grasp":
         refreshSoon();
         break;
       case "history_gap":
@@ -385,7 +386,7 @@
     const parts = [];
     if (ev.module) parts.push(ev.module);
     if (ev.command) parts.push(ev.command);
-    if (ev.sensor) parts.push(`${ev.sensor} ${ev.state}`);
+    if (ev.sensor) parts.push(`${ev.sensor}${ev.beam ? " " + ev.beam : ""} ${ev.state}`);
     if (ev.what) parts.push(ev.what);
     if (ev.type === "motion") parts.push(`→ ${ev.to_mm.map(f2).join(", ")} (${f2(ev.duration_s)} s)`);
     if (ev.type === "job") parts.push(`${ev.kind} ${ev.status}`);

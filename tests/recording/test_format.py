@@ -133,3 +133,34 @@ def test_store_lists_finds_and_deletes_by_id(tmp_path):
             store.path(bad)
     store.delete("20250101-000000.000-aaaaaa")
     assert store.ids() == ["20250102-000000.000-bbbbbb"]
+
+
+# ---- format 1 (before grasp events) is still read -------------------------------------------------
+V1 = __import__("pathlib").Path(__file__).parent / "data" / "insert-v1.jsonl"
+
+
+def test_a_format_1_recording_reads_upgraded():
+    """A session recorded by the first build (format 1: "beam:M" switches, the
+    recorder's `truth` lines, holding told by dwell labels) reads as format 2."""
+    from twin.recording import read
+
+    rec = read(V1)
+    assert rec.header["format_version"] == 1 and not rec.cut
+    kinds = {e["type"] for e in rec.events}
+    assert "truth" not in kinds and "grasp" in kinds
+    beams = [e for e in rec.events if e["type"] == "switch" and e["sensor"] == "beam"]
+    assert beams and all(e["beam"] in ("M", "N", "P") for e in beams)
+    held = [e["holding"] for e in rec.events if e["type"] == "grasp"]
+    assert "pin" in held and "peg" in held
+
+
+def test_a_format_1_recording_plays_and_exports():
+    from server.export_mcap import to_mcap
+    from server.playstate import Timeline
+    from twin.recording import read
+
+    tl = Timeline(read(V1))
+    end = tl.state_at(tl.duration_s)
+    assert end["insertions"] and end["holding"] in ("none", "peg")
+    data, info = to_mcap(read(V1))
+    assert data[:8] == b"\x89MCAP0\r\n" and info["topics"]["/scene"] > 3

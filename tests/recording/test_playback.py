@@ -35,11 +35,11 @@ def long_motion(tl: Timeline, module: str) -> dict:
 def beam_break(tl: Timeline) -> tuple[str, float, float]:
     """(beam, broken at, made again at) of the first full break in the recording."""
     for i, e in enumerate(tl.events):
-        if e["type"] == "switch" and e["sensor"].startswith("beam:") and e["state"] == "broken":
+        if e["type"] == "switch" and e["sensor"] == "beam" and e["state"] == "broken":
             for f in tl.events[i + 1:]:
-                if f["type"] == "switch" and f["sensor"] == e["sensor"] and f["tool"] == e["tool"]:
+                if f["type"] == "switch" and f.get("beam") == e["beam"] and f["tool"] == e["tool"]:
                     if f["t_s"] - e["t_s"] > 0.02:
-                        return e["sensor"].split(":")[1], e["t_s"], f["t_s"]
+                        return e["beam"], e["t_s"], f["t_s"]
                     break
     raise AssertionError("no beam break in the recording")
 
@@ -88,8 +88,8 @@ def test_the_viewer_shows_the_recording_at_given_playhead_times(insert_tl):
         pick = next(e for e in tl.events if e["type"] == "pick")
         scene.show(pick["t_s"] + 0.5, jump=True)
         assert scene.view.nodes.modules["gripper"].peg.visible  # the peg in the gripper, as recorded
-        grasp = [e["grasp_mm"] for e in tl.events if e["type"] == "truth" and e["t_s"] <= pick["t_s"] + 0.5][-1]
-        assert np.allclose(scene.view.grasp, grasp)  # the hidden grasp from the recorder's truth line
+        grasp = [e["grasp_mm"] for e in tl.events if e["type"] == "grasp" and e["t_s"] <= pick["t_s"] + 0.5][-1]
+        assert np.allclose(scene.view.grasp, grasp)  # the grasp offset, from the stream's grasp event
         scene.show(tl.duration_s, jump=True)
         assert scene.view.nodes.holes[0].peg.visible == tl.state_at(tl.duration_s)["insertions"][0]["inserted"]
     finally:

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from server.problems import SessionInUse
-from twin.recording import TRUTH, SessionStore, read, scenario_of
+from twin.recording import SessionStore, read, scenario_of
 
 from .conftest import offline, run
 
@@ -22,10 +22,11 @@ def test_every_event_is_on_disk_as_it_happens(tmp_path):
     seen = []
     host.bus.subscribe(lambda ev: seen.append(ev["seq"]))
     run(host, "jog", module="gripper", delta_mm=[5.0, 0.0, 0.0], target_mm=None, speed_mm_s=None)
-    on_disk = [e.get("seq") for e in lines(path)[1:] if e.get("type") != TRUTH]
+    on_disk = [e.get("seq") for e in lines(path)[1:]]
     assert on_disk[0] == 1 and on_disk[-len(seen):] == seen  # the reset, then this command's events, in order
     types = [e["type"] for e in lines(path)[1:]]
-    assert types[:3] == ["reset", "command", "motion"] and types[-1] == "command_result"  # no grasp yet: no truth
+    assert types[:3] == ["reset", "command", "motion"] and types[-1] == "command_result"
+    assert "truth" not in types  # the recorder adds nothing of the live cell: the stream carries it all
     rec.close()
 
 
@@ -41,13 +42,15 @@ def test_estimates_beside_the_truth_errors_and_results_are_recorded(session):
                    ("put_back", {}))
     evs = read(path).events
     kinds = {e["type"] for e in evs}
-    assert {"motion", "switch", "estimate", "insertion_result", "error", "dwell", "pick"} <= kinds
+    assert {"motion", "switch", "estimate", "insertion_result", "error", "dwell", "pick", "grasp"} <= kinds
     est = next(e for e in evs if e["type"] == "estimate" and e.get("what") == "sniffer")
     assert {"estimate", "truth", "error_um"} <= set(est)
     err = next(e for e in evs if e["type"] == "error")
     assert err["command"] == "put_back" and err["problem"]["status"] == 409
-    grasp = [e for e in evs if e["type"] == TRUTH]
-    assert grasp and all(len(e["grasp_mm"]) == 2 for e in grasp)  # the hidden grasp, at each new one
+    grasp = [e for e in evs if e["type"] == "grasp"]
+    # the pin taken and put back, the peg caught and left in its hole: each change of grasp, with its offset
+    assert [g["holding"] for g in grasp][:4] == ["pin", "none", "peg", "none"]
+    assert all(len(e["grasp_mm"]) == 2 for e in grasp)
 
 
 def test_each_reset_starts_a_new_recording_with_its_scenario_and_seed(tmp_path):

@@ -30,9 +30,9 @@ async def test_a_pass_through_the_beams_reports_the_switches(client):
     assert (await jog(client, "sniffer", z_mm=28)).status_code == 200
     r = await jog(client, "sniffer", y_mm=720)
     evs = r.json()["sensor_events"]
-    assert [(e["sensor"], e["state"]) for e in evs] == [
-        ("beam:M", "broken"), ("beam:M", "made"), ("beam:P", "broken"), ("beam:N", "broken"),
-        ("beam:P", "made"), ("beam:N", "made")] or len(evs) == 6
+    assert [(e["sensor"], e["beam"], e["state"]) for e in evs] == [
+        ("beam", "M", "broken"), ("beam", "M", "made"), ("beam", "P", "broken"), ("beam", "N", "broken"),
+        ("beam", "P", "made"), ("beam", "N", "made")] or len(evs) == 6
     assert all(e["type"] == "switch" and "latched_mm" in e and "seq" in e for e in evs)
 
 

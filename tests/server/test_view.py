@@ -116,7 +116,7 @@ def test_beam_colours_follow_the_switches(rig):
         n = len(events)
         cell.jog("sniffer", delta_mm=[0.0, 1.0, 0.0])
         sw = [e for e in events[n:] if e["type"] == "switch"]
-        if any(e["sensor"] == "beam:M" and e["state"] == "broken" for e in sw):
+        if any(e.get("beam") == "M" and e["state"] == "broken" for e in sw):
             broke = sw
             break
     assert broke is not None, "the sniffer never broke beam M"
@@ -128,7 +128,7 @@ def test_beam_colours_follow_the_switches(rig):
     for _ in range(20):
         n = len(events)
         cell.jog("sniffer", delta_mm=[0.0, 1.0, 0.0])
-        if any(e.get("sensor") == "beam:M" and e["state"] == "made" for e in events[n:]):
+        if any(e.get("beam") == "M" and e["state"] == "made" for e in events[n:]):
             break
     view.settle()
     assert colour(view, "M") == MADE

@@ -87,8 +87,8 @@ def test_jog_through_beam_breaks_and_makes_it():
     cell.jog("gripper", target_mm=[None, None, 20.0])  # peg tip 10 mm below the beams
     events.clear()
     cell.jog("gripper", delta_mm=[0.0, 100.0, 0.0], speed_mm_s=50.0)
-    sw = [(e["sensor"], e["state"]) for e in events if e["type"] == "switch"]
-    for beam in ("beam:M", "beam:N", "beam:P"):
+    sw = [(e["beam"], e["state"]) for e in events if e["type"] == "switch"]
+    for beam in ("M", "N", "P"):
         assert sw.count((beam, "broken")) == 1 and sw.count((beam, "made")) == 1
     t = [e["t_s"] for e in events if e["type"] == "switch"]
     assert t == sorted(t)
