@@ -1,0 +1,170 @@
+"""Drive an insertion over HTTP: start the real server, calibrate, run the
+insertion job, poll it, print the outcome.
+
+The script starts `workcell serve` as a subprocess on a free port (no 3D viewer,
+`--time-scale instant` so motions do not wait, recordings into a temporary
+folder), waits for `GET /api/health`, then uses only the REST API through httpx:
+
+    POST /api/calibration/beams        the beam calibration (answers when done)
+    POST /api/insertions {"hole": 1}   202 Accepted, Location: /api/jobs/{id}
+    GET  /api/jobs/{id}                until the job is no longer queued or running
+
+and shows that a second insertion into the filled hole is refused with 409 and
+an RFC 9457 problem body. It then stops the server with SIGINT, as Ctrl-C would.
+
+Run it from anywhere (it writes only to a temporary folder; a few seconds):
+
+    .venv/bin/python examples/03_http_client.py
+    .venv/bin/python examples/03_http_client.py --time-scale 10   # motions paced 10x real time
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+
+def workcell() -> list[str]:
+    """This Python's `workcell` command: its console script, else `python -m twin.cli`."""
+    exe = Path(sys.executable).parent / "workcell"
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "twin.cli"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """`workcell serve` in a subprocess, for the length of a `with` block."""
+
+    def __init__(self, folder: Path, seed: int = 0, time_scale: str = "instant"):
+        self.folder, self.port = folder, free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.cmd = [*workcell(), "serve", "--port", str(self.port), "--no-viewer", "--seed", str(seed),
+                    "--time-scale", time_scale, "--data-dir", str(folder / "data"), "--log-level", "warning"]
+        self.log_path = folder / "server.log"
+        self.proc: subprocess.Popen | None = None
+        self.returncode: int | None = None
+
+    def __enter__(self) -> Server:
+        with self.log_path.open("wb") as log:
+            self.proc = subprocess.Popen(self.cmd, stdout=log, stderr=subprocess.STDOUT, cwd=self.folder)
+        deadline = time.monotonic() + 20
+        while True:
+            if self.proc.poll() is not None:
+                sys.exit(f"the server exited with status {self.proc.returncode}:\n{self.log_path.read_text()}")
+            try:
+                if httpx.get(f"{self.url}/api/health", timeout=1).status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                self.stop()
+                sys.exit(f"the server did not answer /api/health in 20 s:\n{self.log_path.read_text()}")
+            time.sleep(0.1)
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def stop(self) -> int | None:
+        """SIGINT (a graceful shutdown, exit status 0); terminate, then kill, if it hangs."""
+        p = self.proc
+        if p is not None and p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.terminate()
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        self.returncode = None if p is None else p.returncode
+        return self.returncode
+
+
+def check(r: httpx.Response) -> dict:
+    """The JSON body of a successful response; a problem body's title and detail otherwise."""
+    if r.is_error:
+        problem = r.json() if r.headers.get("content-type", "").endswith("json") else {}
+        sys.exit(f"{r.request.method} {r.request.url.path}: {r.status_code} {problem.get('title', r.reason_phrase)}: "
+                 f"{problem.get('detail', r.text)}")
+    return r.json()
+
+
+def wait_for_job(c: httpx.Client, url: str) -> dict:
+    """Poll a job until it ends; print each phase it reports on the way."""
+    seen = None
+    while True:
+        job = check(c.get(url))
+        phase = (job["status"], job["progress"].get("phase"))
+        if phase != seen and job["status"] in ("queued", "running"):
+            print(f"  job {job['job_id']}: {job['status']}" + (f", phase {phase[1]}" if phase[1] else ""))
+            seen = phase
+        if job["status"] not in ("queued", "running"):
+            return job
+        time.sleep(0.05)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seed", type=int, default=7, help="the served cell's seed (default 7)")
+    p.add_argument("--hole", type=int, default=1, help="the hole to insert into (default 1)")
+    p.add_argument("--time-scale", default="instant", help="simulated s per wall s, or 'instant' (default)")
+    args = p.parse_args()
+
+    with tempfile.TemporaryDirectory(prefix="workcell-example-") as tmp:
+        with Server(Path(tmp), seed=args.seed, time_scale=args.time_scale) as server:
+            with httpx.Client(base_url=server.url, timeout=120) as c:
+                health = check(c.get("/api/health"))
+                print(f"server {server.url}: workcell {health['version']}, scenario {health['scenario']}, "
+                      f"seed {health['seed']}, time scale {health['time_scale']}")
+
+                cal = check(c.post("/api/calibration/beams", json={"module": "gripper"}))
+                print("POST /api/calibration/beams: " + ", ".join(
+                    f"beam {n} angle error {b['angle_error_mrad']:+.3f} mrad" for n, b in cal["beams"].items()))
+
+                r = c.post("/api/insertions", json={"hole": args.hole})
+                job = check(r)
+                print(f"POST /api/insertions: {r.status_code} {r.reason_phrase}, Location: {r.headers['location']}")
+                t0 = time.monotonic()
+                job = wait_for_job(c, r.headers["location"])
+                print(f"  job {job['job_id']}: {job['status']} after {time.monotonic() - t0:.2f} s wall")
+                if job["status"] != "succeeded":
+                    sys.exit(f"the insertion job {job['status']}: {job['error']}")
+
+                res = job["result"]
+                out = res["outcome"]
+                verdict = "inserted" if out["inserted"] else f"NOT inserted ({out['declined'] or 'missed'})"
+                print(f"\nhole {res['hole']}: {verdict}: true radial miss {out['radial_error_um']:.2f} um "
+                      f"against a {out['margin_um']:.1f} um margin")
+                for what in ("sniffer", "hole", "peg"):
+                    e = res[f"{what}_estimate"]
+                    print(f"  {what:8} estimate ({e['estimate']['x_mm']:.4f}, {e['estimate']['y_mm']:.4f}) mm, "
+                          f"truth ({e['truth']['x_mm']:.4f}, {e['truth']['y_mm']:.4f}) mm, "
+                          f"error {e['error_um']['radial']:.2f} um")
+                cyc = res["cycle_s"]
+                print(f"  cycle {cyc['total']:.2f} s simulated: sniffing {cyc['sniffing']:.2f}, "
+                      f"localization {cyc['localization']:.2f}, transport {cyc['transport']:.2f}, "
+                      f"wait {cyc['wait']:.2f}")
+
+                again = c.post("/api/insertions", json={"hole": args.hole})
+                problem = again.json()
+                print(f"\nPOST /api/insertions again: {again.status_code} ({again.headers['content-type']}): "
+                      f"{problem['title']}: {problem['detail']}")
+        print(f"\nserver stopped with SIGINT: exit status {server.returncode}")
+
+
+if __name__ == "__main__":
+    main()
