@@ -38,9 +38,9 @@ from mcap.reader import make_reader
 
 
 def workcell() -> list[str]:
-    """This Python's `workcell` command: its console script, else `python -m twin.cli`."""
+    """This Python's `workcell` command: its console script, else `python -m workcell`."""
     exe = Path(sys.executable).parent / "workcell"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "twin.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "workcell"]
 
 
 def free_port() -> int:

@@ -14,16 +14,15 @@ from fastapi.responses import RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
 import twin
-
-from . import problems
-from .bus import EventBus
-from .host import CellHost
-from .jobs import JobRunner
-from .playback import Playback
-from .recorder import Recorder
-from .routers import ROUTERS
-from .scenarios import ScenarioRegistry
-from .settings import Settings
+from server.api import problems
+from server.api.routes import ROUTERS
+from server.hosting.bus import EventBus
+from server.hosting.host import CellHost
+from server.hosting.jobs import JobRunner
+from server.hosting.scenarios import ScenarioRegistry
+from server.sessions.playback import Playback
+from server.sessions.recorder import Recorder
+from server.settings import Settings
 
 log = logging.getLogger("workcell.server")
 

@@ -11,7 +11,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .settings import Settings
+from server.settings import Settings
 
 PROG = "workcell serve"
 
@@ -55,9 +55,8 @@ def serve(settings: Settings, log_level: str = "info") -> int:
     if why:
         sys.stderr.write(f"{PROG}: error: {why}\n")
         return 2
+    from server.hosting.scenarios import ScenarioRegistry
     from twin.errors import TwinError
-
-    from .scenarios import ScenarioRegistry
 
     try:  # a wrong scenario is a usage error, not a failed startup
         ScenarioRegistry(settings.scenario_dir).load(settings.scenario)
@@ -66,7 +65,7 @@ def serve(settings: Settings, log_level: str = "info") -> int:
         return 2
     import uvicorn
 
-    from .app import create_app
+    from server.app import create_app
 
     app = create_app(settings)
 

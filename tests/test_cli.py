@@ -28,10 +28,10 @@ LABELS = ["25 um, no chamfer", "26 um, chamfer", "26 um, no chamfer"]
 
 
 def workcell(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """`python -m twin.cli ARGS`, from another folder by default (bare scenario
+    """`python -m workcell ARGS`, from another folder by default (bare scenario
     names must resolve in the repo's scenarios/ wherever the user stands)."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "twin.cli", *args], check=False, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "workcell", *args], check=False, capture_output=True, text=True,
                           cwd=cwd or Path("/"), env=env, timeout=300)
 
 
@@ -265,3 +265,5 @@ def test_progress_off_a_terminal_prints_at_most_every_tenth():
 
 def test_command_table_has_run_and_schema():
     assert {c.name for c in cli.COMMANDS} >= {"run", "schema"}
+    from workcell.cli import COMMANDS
+    assert {c.name for c in COMMANDS} == {c.name for c in cli.COMMANDS} | {"serve", "replay", "export"}

@@ -3,7 +3,7 @@
     workcell schema                       print the scenario JSON Schema
     workcell run SCENARIO [options]       run a Monte Carlo campaign (Table 1)
     workcell budget SCENARIO              which error term dominates
-    workcell serve | replay | export      the server, recorded sessions (server/, imported when used)
+    workcell serve | replay | export      the server, recorded sessions (added by workcell.cli)
 
 Subcommands are entries of the `COMMANDS` table below (name, help, argument
 setup, handler). Every error the twin raises on purpose
@@ -315,41 +315,22 @@ class Command:
     handler: Callable[[argparse.Namespace], int]
 
 
-def _lazy(module: str, configure: str, handler: str) -> tuple[Callable[[argparse.ArgumentParser], None],
-                                                                Callable[[argparse.Namespace], int]]:
-    """configure/handler of a subcommand that lives in server/, imported only when
-    used (the twin never needs the web stack to run a campaign)."""
-    import importlib
-
-    def conf(p: argparse.ArgumentParser) -> None:
-        getattr(importlib.import_module(module), configure)(p)
-
-    def run(args: argparse.Namespace) -> int:
-        return getattr(importlib.import_module(module), handler)(args)
-    return conf, run
-
-
-#: The subcommand table; `workcell NAME` runs `handler(args)`, whose return is the exit status.
+#: The twin's subcommands; `workcell NAME` runs `handler(args)`, whose return is the exit status.
+#: The `workcell` command (`workcell.cli`) adds the server's (serve, replay, export).
 COMMANDS: list[Command] = [
     Command("schema", "print the scenario file JSON Schema", configure_schema, cmd_schema),
     Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
-    Command("replay", "play a recorded session's event log, or --verify it against a re-run",
-            *_lazy("server.replay_cli", "configure_replay", "cmd_replay")),
-    Command("export", "export a recorded session to MCAP (Foxglove) or a viser recording",
-            *_lazy("server.replay_cli", "configure_export", "cmd_export")),
     Command("budget", "which error term dominates the insertion error (each term off, and alone)",
             configure_budget, cmd_budget),
-    Command("serve", "serve the cell: REST API and console, with the 3D viewer beside it",
-            *_lazy("server.main", "configure", "run_from_args")),
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: list[Command] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG, description="Workcell Twin: a digital twin of Paulos & Canny's peg-in-hole cell.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for c in COMMANDS:
+    for c in COMMANDS if commands is None else commands:
         p = sub.add_parser(c.name, help=c.help, description=c.help)
         c.configure(p)
         p.set_defaults(handler=c.handler)
@@ -372,8 +353,8 @@ def _note(message: str) -> None:
     sys.stderr.write(f"{PROG}: note: {_one_line(message)}\n")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)  # usage errors exit 2 here
+def main(argv: list[str] | None = None, commands: list[Command] | None = None) -> int:
+    args = build_parser(commands).parse_args(argv)  # usage errors exit 2 here
     try:
         return args.handler(args)
     except TwinError as err:

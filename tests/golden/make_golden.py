@@ -28,11 +28,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from server.bus import EventBus  # noqa: E402
-from server.host import CellHost  # noqa: E402
-from server.pacing import WallPacer  # noqa: E402
-from server.recorder import Recorder  # noqa: E402
-from server.scenarios import ScenarioRegistry  # noqa: E402
+from server.hosting.bus import EventBus  # noqa: E402
+from server.hosting.host import CellHost  # noqa: E402
+from server.hosting.pacing import WallPacer  # noqa: E402
+from server.hosting.scenarios import ScenarioRegistry  # noqa: E402
+from server.sessions.recorder import Recorder  # noqa: E402
 from twin.events import Interrupted  # noqa: E402
 
 HERE = Path(__file__).resolve().parent

@@ -14,10 +14,10 @@ import httpx
 import pytest
 
 from server.app import create_app
-from server.bus import EventBus
-from server.host import CellHost
-from server.recorder import Recorder
-from server.scenarios import ScenarioRegistry
+from server.hosting.bus import EventBus
+from server.hosting.host import CellHost
+from server.hosting.scenarios import ScenarioRegistry
+from server.sessions.recorder import Recorder
 from server.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]

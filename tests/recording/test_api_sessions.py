@@ -8,7 +8,7 @@ import time
 
 from mcap.reader import make_reader
 
-from twin.recording import read
+from server.sessions.format import read
 
 from .conftest import assert_problem
 

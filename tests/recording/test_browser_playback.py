@@ -17,9 +17,9 @@ import uvicorn
 from playwright.sync_api import Page, expect, sync_playwright
 
 from server.app import create_app
-from server.playstate import Timeline
+from server.sessions.format import read
+from server.sessions.playstate import Timeline
 from server.settings import Settings
-from twin.recording import read
 
 from .conftest import GOLDEN, REPO
 

@@ -10,9 +10,9 @@ import pytest
 import zstandard
 from mcap.reader import make_reader
 
-from server.export_mcap import to_mcap
-from server.export_viser import to_viser
-from twin.recording import read
+from server.sessions.export.mcap import to_mcap
+from server.sessions.export.viser import to_viser
+from server.sessions.format import read
 
 SCHEMAS = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/workcell/events": "workcell.Event"}
 

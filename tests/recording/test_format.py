@@ -7,9 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from twin import __version__
-from twin.errors import UnknownName
-from twin.recording import (
+from server.sessions.format import (
     FORMAT,
     FORMAT_VERSION,
     RecordingError,
@@ -22,6 +20,8 @@ from twin.recording import (
     scenario_of,
     summary,
 )
+from twin import __version__
+from twin.errors import UnknownName
 from twin.scenario import Scenario
 
 
@@ -142,7 +142,7 @@ V1 = __import__("pathlib").Path(__file__).parent / "data" / "insert-v1.jsonl"
 def test_a_format_1_recording_reads_upgraded():
     """A session recorded by the first build (format 1: "beam:M" switches, the
     recorder's `truth` lines, holding told by dwell labels) reads as format 2."""
-    from twin.recording import read
+    from server.sessions.format import read
 
     rec = read(V1)
     assert rec.header["format_version"] == 1 and not rec.cut
@@ -155,9 +155,9 @@ def test_a_format_1_recording_reads_upgraded():
 
 
 def test_a_format_1_recording_plays_and_exports():
-    from server.export_mcap import to_mcap
-    from server.playstate import Timeline
-    from twin.recording import read
+    from server.sessions.export.mcap import to_mcap
+    from server.sessions.format import read
+    from server.sessions.playstate import Timeline
 
     tl = Timeline(read(V1))
     end = tl.state_at(tl.duration_s)

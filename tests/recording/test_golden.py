@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from twin.recording import RECORDER_TYPES, read
+from server.sessions.format import RECORDER_TYPES, read
 
 from .conftest import GOLDEN, REPO
 
@@ -24,7 +24,7 @@ GOLDEN_FILES = sorted(GOLDEN.glob("*.jsonl"))
 
 def workcell(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     e = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""), **(env or {}))
-    return subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True, text=True, cwd="/",
+    return subprocess.run([sys.executable, "-m", "workcell", *args], capture_output=True, text=True, cwd="/",
                           env=e, timeout=300, check=False)
 
 

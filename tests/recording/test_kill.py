@@ -15,8 +15,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.verify import verify
-from twin.recording import read
+from server.sessions.format import read
+from server.sessions.verify import verify
 
 from .conftest import REPO
 

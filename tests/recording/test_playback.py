@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.playback import Playback
-from server.playback_view import PlaybackScene
-from server.playstate import Timeline
-from server.problems import NoPlayback
-from server.view_scene import BROKEN, MADE
+from server.errors import NoPlayback
+from server.sessions.format import SessionStore, read
+from server.sessions.playback import Playback
+from server.sessions.playback_view import PlaybackScene
+from server.sessions.playstate import Timeline
+from server.view.scene import BROKEN, MADE
 from twin.model import MODULES
 from twin.motion import position_at_event
-from twin.recording import SessionStore, read
 from twin.truth import true_xy
 
 from .conftest import assert_problem

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from server.problems import SessionInUse
-from twin.recording import SessionStore, read, scenario_of
+from server.errors import SessionInUse
+from server.sessions.format import SessionStore, read, scenario_of
 
 from .conftest import offline, run
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 import json
 import threading
 
-from server.pacing import WallPacer
-from server.verify import differences, verify
+from server.hosting.pacing import WallPacer
+from server.sessions.format import read
+from server.sessions.verify import differences, verify
 from twin.events import Interrupted
-from twin.recording import read
 
 from .conftest import CALLER, offline, run
 

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from server.bus import EventBus
+from server.hosting.bus import EventBus
 
 pytestmark = pytest.mark.anyio
 

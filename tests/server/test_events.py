@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from server.bus import EventBus
-from server.commands import COMMANDS
-from server.host import CellHost
-from server.scenarios import ScenarioRegistry
+from server.hosting.bus import EventBus
+from server.hosting.commands import COMMANDS
+from server.hosting.host import CellHost
+from server.hosting.scenarios import ScenarioRegistry
 from server.settings import SCENARIO_DIR
 from twin.errors import TwinError
 

@@ -35,7 +35,7 @@ async def test_a_fault_in_a_command_rolls_the_cell_back(client, problem, monkeyp
 
 
 async def test_a_fault_outside_the_cell_is_a_problem(client, problem, monkeypatch):
-    from server.scenarios import ScenarioRegistry
+    from server.hosting.scenarios import ScenarioRegistry
 
     def broken(self):
         raise RuntimeError("disk on fire")

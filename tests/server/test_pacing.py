@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from server.pacing import WallPacer
+from server.hosting.pacing import WallPacer
 from twin.events import Interrupted
 
 

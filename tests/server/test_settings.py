@@ -62,11 +62,12 @@ def test_bad_time_scale_flag(capsys):
 
 
 def test_workcell_serve_is_a_subcommand(capsys, monkeypatch):
-    from twin import cli
+    from twin.cli import build_parser
+    from workcell import cli
     monkeypatch.delenv("WORKCELL_TOKEN", raising=False)
     assert cli.main(["serve", "--host", "0.0.0.0", "--no-viewer"]) == 2
     assert "refusing" in capsys.readouterr().err
-    args = cli.build_parser().parse_args(["serve", "--port", "0", "--time-scale", "instant", "--seed", "3"])
+    args = build_parser(cli.COMMANDS).parse_args(["serve", "--port", "0", "--time-scale", "instant", "--seed", "3"])
     from server.main import settings_from_args
     s = settings_from_args(args)
     assert s.port == 0 and s.instant and s.seed == 3 and s.viewer

@@ -12,9 +12,9 @@ import time
 import numpy as np
 import pytest
 
-from server.view import CellView
-from server.view_scene import BROKEN, MADE, M
-from server.view_timeline import INSTANT, SimClock, Track, movement_from
+from server.view.live import CellView
+from server.view.scene import BROKEN, MADE, M
+from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from twin.cell import Cell
 from twin.model import GRIPPER, SNIFFER
 from twin.motion import position_at_event

@@ -1,0 +1,24 @@
+"""POST /api/insertions: the paper's whole cycle into one hole, as a job."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+
+from server.api.deps import Caller, HostDep, RunnerDep
+from server.api.problems import responses
+from server.api.schemas import LOCATION, InsertionRequest, Job
+
+router = APIRouter(prefix="/api/insertions", tags=["insertions"])
+
+
+@router.post("", status_code=202, response_model=Job, responses={**LOCATION, **responses(401, 404, 409, 422)},
+             summary="Insert a peg into a hole: the whole cycle, as a job")
+async def insert(body: InsertionRequest, response: Response, host: HostDep, runner: RunnerDep, caller: Caller):
+    """Localizes the sniffer first if that has not been done since the last reset,
+    sniffs the hole, picks a peg from the bin, localizes it in passing and inserts.
+    The job's result is the outcome, every estimate beside the truth and the
+    cycle's time split (s). Answers 202 with `Location: /api/jobs/{id}`."""
+    host.precheck_insert(body.hole, idle=runner.busy is None)
+    job = runner.submit("insertion", "insert", {"hole": body.hole}, caller)
+    response.headers["Location"] = f"/api/jobs/{job.id}"
+    return job.public()

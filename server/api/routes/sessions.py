@@ -1,0 +1,130 @@
+"""Recorded sessions: GET /api/sessions, GET/DELETE /api/sessions/{id},
+GET /api/sessions/{id}/events (its lines, streamed) and /export (MCAP, viser)."""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict
+
+from server.api.deps import Caller
+from server.api.problems import responses
+from server.sessions.export import FORMATS, export
+from server.sessions.format import RecordingError, read, summary, whole_lines
+from server.sessions.recorder import Recorder
+
+log = logging.getLogger("workcell.server")
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+def _recorder(request: Request) -> Recorder:
+    return request.app.state.recorder
+
+
+RecorderDep = Annotated[Recorder, Depends(_recorder)]
+
+
+class SessionSummary(BaseModel):
+    model_config = ConfigDict(extra="allow")
+    id: str
+    started_at: str | None = None
+    scenario: str | None = None
+    seed: int | None = None
+    duration_s: float | None = None
+    event_count: int | None = None
+    cut: bool | None = None
+    live: bool = False
+
+
+class SessionList(BaseModel):
+    recording: str | None
+    folder: str
+    sessions: list[SessionSummary]
+
+
+class SessionDetail(SessionSummary):
+    header: dict[str, Any] | None = None
+
+
+#: summaries by file, while the file's (mtime, size) is unchanged
+_cache: dict[str, tuple[tuple[int, int], dict]] = {}
+CACHE_MAX = 2000
+
+
+def _summary(recorder: Recorder, rec_id: str) -> dict:
+    """A recording's summary, cached while its file is unchanged."""
+    path = recorder.store.path(rec_id)
+    st = path.stat()
+    key, hit = str(path), _cache.get(str(path))
+    if hit is None or hit[0] != (st.st_mtime_ns, st.st_size):
+        hit = ((st.st_mtime_ns, st.st_size), summary(read(path)))
+        if len(_cache) > CACHE_MAX:
+            _cache.clear()
+        _cache[key] = hit
+    out = dict(hit[1])
+    out["live"] = rec_id == recorder.current_id
+    if out["live"]:
+        out["cut"] = False  # still being written: not cut, only not ended yet
+    return out
+
+
+@router.get("", response_model=SessionList, summary="Every recorded session, oldest first")
+async def list_sessions(recorder: RecorderDep):
+    def build() -> list[dict]:
+        out = []
+        for rec_id in recorder.store.ids():
+            try:
+                out.append(_summary(recorder, rec_id))
+            except (RecordingError, OSError) as err:
+                log.warning("session %s is not readable: %s", rec_id, err)
+                out.append({"id": rec_id, "error": str(err)})
+        return out
+    sessions = await run_in_threadpool(build)
+    return {"recording": recorder.current_id, "folder": str(recorder.folder), "sessions": sessions}
+
+
+@router.get("/{session_id}", response_model=SessionDetail, responses=responses(404, 422),
+            summary="One session: its summary and header (scenario, seed, versions)")
+async def get_session(session_id: str, recorder: RecorderDep):
+    def build() -> dict:
+        out = _summary(recorder, session_id)
+        out["header"] = read(recorder.store.path(session_id)).header
+        return out
+    return await run_in_threadpool(build)
+
+
+@router.get("/{session_id}/events", response_class=StreamingResponse, responses={
+    200: {"content": {"application/x-ndjson": {"schema": {"type": "string"}}},
+          "description": "the recording's lines: the header, then one event per line"}, **responses(404)},
+    summary="The recording itself, streamed line by line (whole lines only)")
+async def session_events(session_id: str, recorder: RecorderDep):
+    path = recorder.store.path(session_id)
+    return StreamingResponse(whole_lines(path), media_type="application/x-ndjson",
+                             headers={"Content-Disposition": f'inline; filename="{session_id}.jsonl"'})
+
+
+@router.get("/{session_id}/export", response_class=Response, responses={
+    200: {"content": {"application/octet-stream": {}, "text/html": {}},
+          "description": "mcap: for Foxglove; html: a self-contained viser page; viser: a .viser file"},
+    **responses(404, 422)}, summary="Export a session: MCAP (Foxglove) or a viser recording")
+async def export_session(session_id: str, recorder: RecorderDep,
+                         format: Annotated[Literal["mcap", "html", "viser"], Query()] = "mcap",
+                         fps: Annotated[float | None, Query(ge=0.5, le=120)] = None):
+    path = recorder.store.path(session_id)
+    data, info = await run_in_threadpool(lambda: export(read(path), format, fps))
+    media, ext = FORMATS[format]
+    return Response(data, media_type=media, headers={
+        "Content-Disposition": f'attachment; filename="{session_id}{ext}"',
+        "X-Workcell-Export": ", ".join(f"{k}={v}" for k, v in info.items() if not isinstance(v, dict))})
+
+
+@router.delete("/{session_id}", status_code=204, responses=responses(401, 404, 409),
+               summary="Delete a recorded session (not the one being recorded)")
+async def delete_session(session_id: str, recorder: RecorderDep, caller: Caller):
+    await run_in_threadpool(recorder.delete, session_id)
+    _cache.pop(str(recorder.store.new_path(session_id)), None)
+    return Response(status_code=204)

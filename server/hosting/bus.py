@@ -1,0 +1,138 @@
+"""The event bus: every event the cell and the server produce, in one ordered
+stream with a sequence number.
+
+`publish(event)` is thread-safe; it stamps `seq` (1, 2, ...), keeps a bounded
+history, calls the synchronous subscribers (the viewer, the recorder) and puts
+the event on each streaming client's own queue, all under one lock, so every
+consumer sees the same order and a connected client loses nothing. A client
+that reconnects asks for `since=seq` and gets the rest from the history."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+from collections import deque
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+from server.hosting.jsonable import jsonable
+
+log = logging.getLogger("workcell.bus")
+Event = dict[str, Any]
+
+#: a client whose queue grows past this many events is dropped (it may reconnect with `since`)
+CLIENT_QUEUE_MAX = 100_000
+_CLOSE = object()
+
+
+class _Client:
+    def __init__(self, loop: asyncio.AbstractEventLoop):
+        self.loop = loop
+        self.queue: asyncio.Queue = asyncio.Queue()
+        self.pending = 0  # put but not yet taken (counted on the publishing side)
+        self.dropped = False
+
+    def put(self, item) -> None:
+        try:
+            self.loop.call_soon_threadsafe(self.queue.put_nowait, item)
+        except RuntimeError:  # the loop is closed: the client is gone
+            self.dropped = True
+
+
+class EventBus:
+    def __init__(self, history: int = 20_000):
+        self._lock = threading.RLock()
+        self._history: deque[Event] = deque(maxlen=history)
+        self._seq = 0
+        self._subscribers: list[Callable[[Event], None]] = []
+        self._clients: set[_Client] = set()
+        self._closed = False
+
+    @property
+    def last_seq(self) -> int:
+        return self._seq
+
+    def publish(self, event: Event) -> Event:
+        """Stamp, record and deliver one event; returns the stamped copy."""
+        ev = jsonable(event)
+        with self._lock:
+            self._seq += 1
+            ev["seq"] = self._seq
+            self._history.append(ev)
+            for cb in list(self._subscribers):
+                try:
+                    cb(ev)
+                except Exception:  # a consumer's fault never breaks a command
+                    log.exception("event subscriber %r failed on event %s", cb, ev.get("seq"))
+            for c in list(self._clients):
+                if c.pending >= CLIENT_QUEUE_MAX:
+                    c.dropped = True
+                    self._clients.discard(c)
+                    c.put(_CLOSE)
+                    continue
+                c.pending += 1
+                c.put(ev)
+        return ev
+
+    def subscribe(self, callback: Callable[[Event], None]) -> Callable[[], None]:
+        """A synchronous consumer, called for every later event (in the publisher's
+        thread). Returns a function that unsubscribes it."""
+        with self._lock:
+            self._subscribers.append(callback)
+
+        def unsubscribe() -> None:
+            with self._lock:
+                if callback in self._subscribers:
+                    self._subscribers.remove(callback)
+        return unsubscribe
+
+    def history(self, since: int = 0, limit: int | None = None) -> list[Event]:
+        with self._lock:
+            out = [e for e in self._history if e["seq"] > since]
+        return out if limit is None else out[:limit]
+
+    def oldest_seq(self) -> int:
+        with self._lock:
+            return self._history[0]["seq"] if self._history else self._seq + 1
+
+    async def stream(self, since: int | None = None) -> AsyncIterator[Event | None]:
+        """Events after `since` (from the history), then every new one, in order.
+        Yields None when the caller should send a keep-alive; ends when the bus
+        closes or the client fell too far behind."""
+        client = _Client(asyncio.get_running_loop())
+        with self._lock:
+            if self._closed:
+                return
+            backlog = self.history(since) if since is not None else []
+            self._clients.add(client)
+        try:
+            for ev in backlog:
+                yield ev
+            while True:
+                try:
+                    item = await asyncio.wait_for(client.queue.get(), timeout=15.0)
+                except TimeoutError:
+                    yield None
+                    continue
+                with self._lock:
+                    client.pending -= 1
+                if item is _CLOSE:
+                    return
+                yield item
+        finally:
+            with self._lock:
+                self._clients.discard(client)
+
+    def close_streams(self) -> None:
+        """End every streaming client (at shutdown, so the server can stop)."""
+        with self._lock:
+            self._closed = True
+            for c in list(self._clients):
+                c.put(_CLOSE)
+            self._clients.clear()
+
+    @property
+    def clients(self) -> int:
+        with self._lock:
+            return len(self._clients)

@@ -1,0 +1,78 @@
+"""Drawing the controller's estimates where they lie in the true cell.
+
+An estimate is a reported position of some module (the reported position at
+which a tool is over a hole, or at C's origin). Where it lies is where that
+module's tool truly is when it reports it: `twin.truth.true_xy` of the estimate
+plus the tool's true offset. So a drawn estimate is off the true object by the
+estimate's error (um), which `view_gui.target_svg` and the console magnify."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from server.view.scene import M, Nodes, beam_ends, circle, mm3
+from twin.model import BEAMS, MODULES, CellModel
+from twin.truth import CellTruth
+
+World = Callable[[str, np.ndarray], np.ndarray]  # (module, reported xy (N, 2)) -> true axis xy (N, 2), mm
+
+
+def draw_hole_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: World, rep: dict) -> None:
+    """The fitted circle and the four detected edge points, in the hole's own frame."""
+    sm = MODULES[model.sniffer_module]
+    h = int(rep["hole"])
+    off = truth.sniffer_offset[0]
+    origin = truth.holes[0, h]  # the hole frame's origin: its children are local
+    est = np.array([[rep["estimate"]["x_mm"], rep["estimate"]["y_mm"]]])
+    c = world(sm, est)[0] + off - origin
+    hole = nodes.holes[h]
+    hole.fit.points = circle(c[0], c[1], rep["diameter"]["estimate_mm"] / 2, 0.4).astype(np.float32)
+    hole.fit.visible = True
+    edges = np.array([[e["x_mm"], e["y_mm"]] for e in rep.get("edges_mm", [])])
+    if len(edges):
+        for node, p in zip(hole.edges, world(sm, edges) + off - origin):
+            node.position = mm3(p[0], p[1], 0.4)
+            node.visible = True
+
+
+def draw_c_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: World, rep: dict,
+                    grasp: np.ndarray) -> None:
+    """Where a localized tool (the sniffer tip, the held peg) puts C's origin."""
+    what = rep["what"]
+    module = MODULES[model.sniffer_module] if what == "sniffer" else "gripper"
+    off = truth.sniffer_offset[0] if what == "sniffer" else grasp
+    est = np.array([[rep["estimate"]["x_mm"], rep["estimate"]["y_mm"]]])
+    p = world(module, est)[0] + off
+    mark = nodes.c_marks[what]
+    mark.position = mm3(p[0], p[1], model.beam_z)
+    mark.visible = True
+
+
+def draw_calibration(nodes: Nodes, model: CellModel, truth: CellTruth, rep: dict) -> None:
+    """The fitted beams: each true line turned by its angle error and shifted along
+    its normal by its offset error (the calibration report's own definitions)."""
+    cb = model.scenario.crossbeam
+    for j, b in enumerate(BEAMS):
+        info = (rep.get("beams") or {}).get(b)
+        if not info:
+            continue
+        th = float(truth.beam_angle[0, j])
+        n = np.array([-np.sin(th), np.cos(th)])
+        p = truth.beam_point[0, j] + n * info["offset_error_um"] * 1e-3
+        ends = beam_ends(p, th + info["angle_error_mrad"] * 1e-3, cb.aperture_center_x_mm, cb.keepout_half_x_mm - 12.0)
+        seg = np.column_stack([ends, np.full(2, model.beam_z + 0.3)])[None] * M
+        nodes.belief_beams[b].points = seg.astype(np.float32)
+        nodes.belief_beams[b].visible = True
+
+
+def fill_hole(nodes: Nodes, model: CellModel, ins: dict) -> None:
+    """A peg left in its hole (an `insertion` event that inserted), at the miss."""
+    if not ins.get("inserted"):
+        return
+    sc = model.scenario
+    dx, dy = np.asarray(ins["miss_um"]) * 1e-3  # local to the hole's frame
+    node = nodes.holes[int(ins["hole"])].peg
+    node.position = mm3(dx, dy, sc.peg.length_mm / 2 - sc.insertion.depth_mm)
+    node.visible = True

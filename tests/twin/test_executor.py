@@ -1,0 +1,249 @@
+"""The executor (twin.executor) and its spiral motion (twin.spiral): refusals,
+repeatability at stops, the simulated clock, sensing moves that stop on a
+reading, and the sniffer's and the beams' state after a move. Units: mm, s."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twin.errors import InterlockError, StrategyError
+from twin.executor import ENTER, LEAVE, Executor
+from twin.model import GRIPPER, SNIFFER, compile_model
+from twin.scenario import Scenario, apply_overrides, validate
+from twin.search import spiral_vertices
+from twin.spiral import spiral
+from twin.state import HELD_PEG, TOOL_SNIFFER, initial_state
+from twin.truth import draw, reported_for_true, true_xy
+
+NOISELESS = {
+    "crossbeam.edge_noise_um": 0.0, "sniffer.edge_noise_um": 0.0, "modules.repeatability_um": 0.0,
+    "modules.pass_jitter_um": 0.0, "crossbeam.latency_min_us": 0.0, "crossbeam.latency_max_us": 0.0,
+    "crossbeam.hysteresis_um": 0.0, "sniffer.hysteresis_um": 0.0,
+}
+STANDOFF_Z = 12.0  # sniffer tip 2 mm above the plate's top
+
+
+def start(n: int = 4, seed: int = 1, per_trial: bool = False, **over):
+    model = compile_model(validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), over)))
+    rng = np.random.default_rng(seed)
+    truth = draw(model, rng, n)
+    st = initial_state(model, truth, rng)
+    return model, truth, st, Executor(model, truth, st, rng, per_trial=per_trial)
+
+
+def trapezoid_s(length: float, vmax: float, a: float) -> float:
+    """Duration of a rest-to-rest move that reaches vmax (independent of twin.motion)."""
+    return length / vmax + vmax / a
+
+
+def sniffer_over(ex, truth, true_xy_target, z: float = STANDOFF_Z) -> np.ndarray:
+    """Move the sniffer so that its tip is truly at the target; returns the reported xy."""
+    r = reported_for_true(truth, SNIFFER, true_xy_target, truth.sniffer_offset)
+    ex.move(SNIFFER, xy=r)
+    ex.move(SNIFFER, z=z)
+    return r
+
+
+def spot_at(truth, reported_xy):
+    """True position of the sniffer's spot at reported xy (B, ..., 2), without eps."""
+    off = truth.sniffer_offset.reshape((truth.batch,) + (1,) * (reported_xy.ndim - 2) + (2,))
+    return true_xy(truth, SNIFFER, reported_xy) + off
+
+
+def search_spiral(model) -> np.ndarray:
+    sg = model.scenario.strategy
+    return spiral_vertices(sg.spiral_pitch_mm, sg.spiral_max_radius_mm, sg.spiral_step_mm)
+
+
+# ---- refusals ----------------------------------------------------------------------------------
+def same(st, before, names=("r", "p_true", "eps", "clock"), rows=slice(None)) -> None:
+    for name in names:
+        np.testing.assert_array_equal(getattr(st, name)[rows], getattr(before, name)[rows], err_msg=name)
+
+
+def test_per_trial_refusals_stand_still_while_the_others_move():
+    _, _, st, ex = start(per_trial=True)
+    ex.refuse(np.array([False, True, False, False]), "by hand")
+    before = st.copy()
+    target = np.array([[400.0, 330.0], [400.0, 330.0], [30.0, 330.0], [420.0, 330.0]])
+    ex.move(GRIPPER, xy=target)  # trial 2 would leave the platen: refused, where it was
+    ex.move(GRIPPER, z=60.0)
+    assert list(st.refused) == ["", "by hand", "off the platen", ""]
+    same(st, before, ("r", "p_true", "eps"), [1, 2])
+    np.testing.assert_array_equal(st.r[[0, 3], GRIPPER], [[400.0, 330.0, 60.0], [420.0, 330.0, 60.0]])
+    ex.refuse(np.ones(4, bool), "later")  # the first reason stands
+    assert list(st.refused) == ["later", "by hand", "off the platen", "later"]
+
+
+def test_interactive_interlock_raises_and_nothing_moves():
+    _, _, st, ex = start()
+    before = st.copy()
+    with pytest.raises(InterlockError, match="off the .* platen"):
+        ex.move(GRIPPER, xy=np.array([[400.0, 330.0], [30.0, 330.0], [400.0, 330.0], [400.0, 330.0]]))
+    same(st, before)
+    assert (st.refused == "").all()
+
+
+def test_fail_raises_interactively_and_refuses_per_trial():
+    mask = np.array([True, False, True, False])
+    _, _, st, ex = start()
+    with pytest.raises(StrategyError, match="lost it"):
+        ex.fail(mask, "step", StrategyError, "lost it")
+    ex.fail(np.zeros(4, bool), "step", StrategyError, "nothing failed")  # no trial: no error
+    st.refused[:] = np.array(["x", "", "x", ""], dtype=object)
+    ex.fail(mask, "step", StrategyError, "lost it")  # only trials already refused: no error either
+    _, _, st, ex = start(per_trial=True)
+    ex.fail(mask, "step", StrategyError, "lost it")
+    assert list(st.refused) == ["step", "", "step", ""] and list(ex.live) == [False, True, False, True]
+
+
+def test_check_moves_checks_each_step_from_where_the_last_ends_and_moves_nothing():
+    model, truth, st, ex = start(n=1)
+    st.held[:] = HELD_PEG  # the peg's tip at the gripper's height
+    before = st.copy()
+    ex.check_moves(GRIPPER, [("z", 5.0)])  # at home, going low hits nothing
+    over_plate = reported_for_true(truth, GRIPPER, truth.holes.mean(axis=1), st.grasp)
+    ex.check_moves(GRIPPER, [("xy", over_plate)])
+    with pytest.raises(InterlockError, match="fixture plate"):
+        ex.check_moves(GRIPPER, [("xy", over_plate), ("z", 5.0)])
+    same(st, before)
+
+
+# ---- repeatability and the clock ---------------------------------------------------------------------
+def test_only_a_settled_xy_stop_draws_a_new_repeatability_offset():
+    _, _, st, ex = start(n=2000)
+    ex.move(GRIPPER, xy=np.array([400.0, 330.0]))
+    eps = st.eps[:, GRIPPER].copy()
+    assert abs(eps.std() / 2e-3 - 1.0) < 0.05 and abs(eps.mean()) < 2e-4  # sigma 2 um per axis
+    ex.move(GRIPPER, z=50.0)  # a z-only move leaves the xy forcer, and its eps, where they were
+    np.testing.assert_array_equal(st.eps[:, GRIPPER], eps)
+    np.testing.assert_array_equal(st.eps[:, SNIFFER], 0.0)  # the other module never stopped
+    ex.move(GRIPPER, xy=np.array([400.0, 400.0]), v1=50.0)  # still moving at the end: no settled stop
+    np.testing.assert_array_equal(st.eps[:, GRIPPER], 0.0)
+    ex.move(GRIPPER, xy=np.array([400.0, 430.0]), v0=50.0)
+    assert np.corrcoef(st.eps[:, GRIPPER, 0], eps[:, 0])[0, 1] < 0.1  # drawn afresh
+    assert abs(st.eps[:, GRIPPER].std() / 2e-3 - 1.0) < 0.05
+
+
+def test_the_clock_advances_by_the_motion_and_the_settle():
+    sc = Scenario().motion
+    _, _, st, ex = start(n=2)
+    ex.move(GRIPPER, xy=np.array([400.0, 330.0]))  # 100 mm at 300 mm/s, 2000 mm/s^2
+    t_xy = trapezoid_s(100.0, sc.xy_speed_mm_s, sc.xy_accel_mm_s2) + sc.settle_s
+    np.testing.assert_allclose(st.clock[:, GRIPPER], t_xy, rtol=1e-12)
+    ex.move(GRIPPER, z=30.0, cat="other")  # 50 mm at 50 mm/s, 500 mm/s^2
+    t_z = trapezoid_s(50.0, sc.z_speed_mm_s, sc.z_accel_mm_s2) + sc.settle_s
+    np.testing.assert_allclose(st.clock[:, GRIPPER], t_xy + t_z, rtol=1e-12)
+    ex.move(GRIPPER, z=80.0, settle=False)
+    np.testing.assert_allclose(st.clock[:, GRIPPER], t_xy + 2 * t_z - sc.settle_s, rtol=1e-12)
+    np.testing.assert_allclose(ex.spent["transport"], t_xy + t_z - sc.settle_s, rtol=1e-12)
+    np.testing.assert_array_equal(st.clock[:, SNIFFER], 0.0)  # each module on its own clock
+    ex.dwell(SNIFFER, 0.3, "other", "grip")
+    np.testing.assert_allclose(ex.spent["other"], t_z + 0.3, rtol=1e-12)
+    ex.sync()
+    np.testing.assert_array_equal(st.clock[:, SNIFFER], st.clock[:, GRIPPER])
+
+
+# ---- sensing moves -------------------------------------------------------------------------------
+def test_the_spot_reads_a_hole_only_at_its_standoff():
+    model, truth, st, ex = start(**NOISELESS)
+    sniffer_over(ex, truth, truth.holes[:, 1], z=20.0)
+    assert (st.sniff == -1).all()  # 8 mm above the plate: no reading
+    assert not ex.in_range(np.array([13.5])).any() and ex.in_range(np.array([11.0, 13.0])).all()
+    ex.move(SNIFFER, z=STANDOFF_Z)
+    assert (st.sniff == 1).all()
+    ex.move(SNIFFER, z=20.0)
+    assert (st.sniff == -1).all()
+
+
+def test_move_until_stops_past_the_leave_reading_by_the_braking_distance():
+    """Noiseless: the reading is latched where the spot truly crosses r_eff, and the
+    module brakes from there at the acceleration limit (10 mm/s: 25 um further)."""
+    model, truth, st, ex = start(**NOISELESS)
+    r0 = sniffer_over(ex, truth, truth.holes[:, 1])
+    t0 = st.clock[:, SNIFFER].copy()
+    v, a = 10.0, model.scenario.motion.xy_accel_mm_s2
+    found, reading = ex.move_until(SNIFFER, [1.0, 0.0], 20.0, v, LEAVE, "sniffing")
+    assert found.all() and (st.sniff == -1).all()
+    np.testing.assert_allclose(np.linalg.norm(spot_at(truth, reading) - truth.holes[:, 1], axis=-1),
+                               model.hole_r_eff, atol=1e-8)
+    np.testing.assert_allclose(reading[:, 1], r0[:, 1], atol=1e-12)
+    np.testing.assert_allclose(st.r[:, SNIFFER, :2] - reading, np.tile([v**2 / (2 * a), 0.0], (4, 1)), atol=1e-9)
+    travel = st.r[:, SNIFFER, 0] - r0[:, 0]
+    np.testing.assert_allclose(st.clock[:, SNIFFER] - t0, travel / v + v / a + model.scenario.motion.settle_s,
+                               rtol=1e-9)
+    np.testing.assert_allclose(ex.spent["sniffing"], st.clock[:, SNIFFER] - t0, rtol=1e-12)
+    # back in along -x: an ENTER reading stops it just inside the same edge
+    found, back = ex.move_until(SNIFFER, [-1.0, 0.0], 20.0, v, ENTER, "sniffing")
+    assert found.all() and (st.sniff == 1).all()
+    np.testing.assert_allclose(back, reading, atol=1e-8)  # no hysteresis: the same edge
+    r1 = sniffer_over(ex, truth, truth.holes[:, 1] + [15.0, 0.0])  # on the surface between two holes
+    found, _ = ex.move_until(SNIFFER, [0.0, 1.0], 5.0, v, LEAVE, "sniffing")
+    assert not found.any()  # nothing to leave: the whole length
+    np.testing.assert_allclose(st.r[:, SNIFFER, :2], r1 + [0.0, 5.0], atol=1e-12)
+
+
+def test_a_vertical_move_breaks_and_remakes_a_beam():
+    """The flat 3 mm sniffer tip lowered onto beam M 1 mm off its line breaks it when
+    its tip reaches the beam's height, and remakes it rising; 1.6 mm off, never."""
+    model, truth, st, ex = start(n=2, **NOISELESS)
+    th = truth.beam_angle[:, 0]
+    n = np.stack([-np.sin(th), np.cos(th)], -1)
+    on_m = truth.beam_point[:, 0] + np.array([[1.0], [1.6]]) * n
+    sniffer_over(ex, truth, on_m, z=80.0)
+    lat = ex.move(SNIFFER, z=model.beam_z - 2.0).beams[TOOL_SNIFFER]
+    assert list(lat.valid[:, 0, 0]) == [True, False] and not lat.valid[:, 1:].any()
+    np.testing.assert_allclose(lat.s[0, 0, 0], 80.0 - model.beam_z, atol=1e-9)
+    assert list(st.blocked[:, TOOL_SNIFFER, 0]) == [True, False]
+    lat = ex.move(SNIFFER, z=80.0).beams[TOOL_SNIFFER]
+    assert list(lat.valid[:, 0, 1]) == [True, False] and not lat.valid[:, 0, 0].any()
+    np.testing.assert_allclose(lat.s[0, 0, 1], 2.0, atol=1e-9)
+    assert not st.blocked.any()
+
+
+# ---- the spiral motion ------------------------------------------------------------------------------
+def test_spiral_stops_on_the_first_hole_reading():
+    model, truth, st, ex = start(**NOISELESS)
+    verts = search_spiral(model)
+    centre = sniffer_over(ex, truth, truth.holes[:, 1] + [4.0, -4.5])
+    t0 = st.clock[:, SNIFFER].copy()
+    reads, saw = spiral(ex, SNIFFER, centre, verts, "sniffing")
+    assert reads.all() and saw.all() and (st.sniff == 1).all()
+    d = np.linalg.norm(spot_at(truth, st.r[:, SNIFFER, :2]) - truth.holes[:, 1], axis=-1)
+    brake = model.scenario.motion.search_speed_mm_s ** 2 / (2 * model.scenario.motion.xy_accel_mm_s2)
+    assert (d < model.hole_r_eff).all() and (d > model.hole_r_eff - brake - 1e-6).all()  # just past the edge
+    # it stopped where the spiral first reaches the hole: no earlier vertex is inside it
+    path = spot_at(truth, centre[:, None] + verts[None])  # (B, N, 2)
+    inside = np.linalg.norm(path - truth.holes[:, 1, None], axis=-1) < model.hole_r_eff
+    first_in = np.argmax(inside, axis=1)
+    for i in range(4):  # it stops on the chord into the first vertex inside the hole
+        np.testing.assert_allclose(st.r[i, SNIFFER, :2], centre[i] + verts[first_in[i]], atol=0.5)
+        assert np.linalg.norm(st.r[i, SNIFFER, :2] - centre[i] - verts[first_in[i] - 1]) <= 0.6
+    assert (st.clock[:, SNIFFER] - t0 > 2.0).all() and (ex.spent["sniffing"] > 2.0).all()
+
+
+def test_spiral_leaves_trials_that_read_a_hole_or_are_not_active_where_they_are():
+    model, truth, st, ex = start(**NOISELESS)
+    verts = search_spiral(model)
+    targets = truth.holes[:, 1] + np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 0.0], [0.0, 4.0]])
+    centre = sniffer_over(ex, truth, targets)
+    before = st.copy()
+    reads, saw = spiral(ex, SNIFFER, centre, verts, "sniffing", active=np.array([True, True, False, True]))
+    assert list(reads) == [True, True, False, True] and list(saw) == [False, True, False, True]
+    np.testing.assert_array_equal(st.r[[0, 2], SNIFFER], before.r[[0, 2], SNIFFER])
+    assert (np.linalg.norm(st.r[[1, 3], SNIFFER, :2] - centre[[1, 3]], axis=1) > 0.5).all()
+
+
+# ---- known bugs -----------------------------------------------------------------------------------------
+@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
+    "bug: move_until unpacks sense.sniff, None when no spot is at its standoff (every trial refused before "
+    "sniffing: run_row with fixture.holes_mm = [[60.0, 1050.0]] dies so, not with 'every trial was refused')"))
+def test_move_until_when_every_trial_is_refused_reads_nothing():
+    _, _, st, ex = start(per_trial=True, **NOISELESS)
+    ex.refuse(np.ones(4, bool), "earlier")
+    before = st.copy()
+    found, _ = ex.move_until(SNIFFER, [1.0, 0.0], 20.0, 10.0, LEAVE, "sniffing")
+    assert not found.any()
+    np.testing.assert_array_equal(st.r, before.r)
+
