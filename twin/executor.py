@@ -281,7 +281,9 @@ class Executor:
         if np.any(cut):  # stopped short: the true position where it stopped
             p1 = np.where(cut[:, None], true_xy(self.truth, module, st.r[:, module, :2]), p1)
         st.p_true[:, module] = p1
-        extra = self.sc.motion.settle_s if (settle and (stopped or interrupted)) else 0.0
+        # a stop settles; a null segment (a trial that stands still: refused, or already there) does not
+        settles = settle and (stopped or interrupted)
+        extra = np.where(seg.length > 0, self.sc.motion.settle_s, 0.0) if settles else 0.0
         st.clock[:, module] = t0 + dur + extra
         self.spent[cat] += dur + extra
         # repeatability: only a settled xy stop draws a new eps; a z-only move leaves the xy
@@ -392,7 +394,10 @@ class Executor:
         p1 = np.where(self.live[:, None], p1, self.st.p_true[:, module])
         seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
         sense = self._sense(module, seg, p1)
-        _, lat = sense.sniff
+        if sense.sniff is None:  # no spot at its standoff (e.g. every trial refused): nothing to read
+            lat = _NO_READING(self.st.batch, self.model.n_holes)
+        else:
+            _, lat = sense.sniff
         found, idx = first(lat, kind)
         rows = np.arange(self.st.batch)
         t_stop = np.where(found, lat.t_latch[rows, idx, kind], seg.duration)

@@ -392,8 +392,9 @@ def insert(ex: Executor, hole: np.ndarray, target: np.ndarray, attempt: np.ndarr
     attempt = ex.live.copy() if attempt is None else attempt & ex.live
     if np.any(st.gripped[attempt] != HELD_PEG):
         raise InterlockError("insert: the gripper holds no peg")
-    if np.any(st.filled[rows, hole] & attempt):
-        raise InterlockError(f"insert: hole {int(hole[0])} is already filled")
+    full = st.filled[rows, hole] & attempt
+    if np.any(full):
+        raise InterlockError(f"insert: hole {int(hole[np.flatnonzero(full)[0]])} is already filled")
     top = sc.fixture.plate_top_mm
     if np.any(st.r[:, GRIPPER, 2] < top + 1.0):
         yield from rise(ex, GRIPPER, "transport")

@@ -235,10 +235,7 @@ def test_spiral_leaves_trials_that_read_a_hole_or_are_not_active_where_they_are(
     assert (np.linalg.norm(st.r[[1, 3], SNIFFER, :2] - centre[[1, 3]], axis=1) > 0.5).all()
 
 
-# ---- known bugs -----------------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
-    "bug: move_until unpacks sense.sniff, None when no spot is at its standoff (every trial refused before "
-    "sniffing: run_row with fixture.holes_mm = [[60.0, 1050.0]] dies so, not with 'every trial was refused')"))
+# ---- bugs found and fixed -----------------------------------------------------------------------------------------
 def test_move_until_when_every_trial_is_refused_reads_nothing():
     _, _, st, ex = start(per_trial=True, **NOISELESS)
     ex.refuse(np.ones(4, bool), "earlier")

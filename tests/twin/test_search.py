@@ -145,9 +145,6 @@ def test_a_search_box_off_the_platen_is_refused_before_anything_moves():
     np.testing.assert_array_equal(st.r[1], before.r[1])
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "bug (twin.spiral): a trial already reading HOLE pays the spiral brake's 0.1 s settle when another trial "
-    "of its batch searches, and nothing in a batch of its own: its sniffing time depends on its neighbours"))
 def test_a_guess_inside_the_hole_costs_no_time_while_other_trials_search():
     model, truth, st, ex = start(2)
     centre = at_standoff(ex, truth, truth.holes[:, 1] + np.array([[1.0, -1.0], [4.0, 0.0]]))

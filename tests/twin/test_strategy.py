@@ -235,8 +235,6 @@ def test_a_wait_resumes_when_the_other_is_done_at_its_clock():
     np.testing.assert_allclose(st.clock[0], [3.5, 0.4])
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "bug (message only): insert's 'hole N is already filled' names trial 0's hole, not the filled one"))
 def test_the_filled_hole_refusal_names_the_filled_hole():
     model, st, ex, hole, target = holding(3)
     st.filled[1, hole[1]] = True  # trial 1's hole 1; trial 0 aims at hole 0, which is empty
