@@ -38,8 +38,8 @@ def trials_of_cells(model: CellModel, truth: CellTruth, state: CellState, per_ce
     s = repeat(state, per_cell, total)
     sc = model.scenario
     u = rng.uniform
-    holes = model.holes_nom[None] + (u(-1, 1, (total, 2)) * sc.fixture.displacement_mm)[:, None]
-    pick = model.bin_pick_nom[None] + u(-1, 1, (total, 2)) * sc.bin.displacement_mm
+    holes = model.holes_nom_mm[None] + (u(-1, 1, (total, 2)) * sc.fixture.displacement_mm)[:, None]
+    pick = model.bin_pick_nom_mm[None] + u(-1, 1, (total, 2)) * sc.bin.displacement_mm
     t = dataclasses.replace(t, holes=holes, bin_pick=pick)
     s.guess_holes_c, s.guess_pick_c = draw_guesses(model, t, rng)  # the operator's guesses of the new setup
     return t, s

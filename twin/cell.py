@@ -13,6 +13,7 @@ hidden truth and the error in um.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +22,16 @@ import numpy as np
 from . import oracle
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
-from .events import CellEvent, Estimate, InsertionResult, Listener, Pacer, Reset, to_dict
+from .events import CellEvent, Estimate, Event, InsertionResult, Listener, Pacer, Reset, to_dict
 from .executor import Executor
+from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
 from .strategy import calibrate, home, localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
 
-DEG = 180.0 / np.pi
+DEG_PER_RAD = 180.0 / np.pi
 
 
 def _xy(v) -> dict[str, float]:
@@ -54,7 +56,9 @@ def _scalar_beside(estimate, truth) -> dict[str, float]:
 class Cell:
     def __init__(self, scenario: Scenario, seed: int = 0, sink: Listener | None = None,
                  pacer: Pacer | None = None):
-        self._listeners: list[Listener] = [sink] if sink else []
+        self._listeners: Listeners[Event] = Listeners("event")
+        if sink:
+            self._listeners.add(sink)
         self.pacer = pacer
         self.last: dict[str, Any] = {}
         self.reset(scenario, seed)
@@ -64,14 +68,13 @@ class Cell:
         return cls(load(path), seed, **kw)
 
     # ---- lifecycle ---------------------------------------------------------
-    def subscribe(self, sink: Listener) -> None:
-        self._listeners.append(sink)
+    def subscribe(self, sink: Listener) -> Callable[[], None]:
+        """Hear every later event (as a dict); returns a function that stops it."""
+        return self._listeners.add(sink)
 
     def _emit(self, event: CellEvent) -> None:
         """Serialise once (`twin.events.to_dict`), then hand the dict to every listener."""
-        d = to_dict(event)
-        for s in self._listeners:
-            s(d)
+        self._listeners(to_dict(event))
 
     def reset(self, scenario: Scenario | None = None, seed: int | None = None) -> dict:
         """A fresh cell: new hidden truth from `seed`, modules at home, nothing known."""
@@ -187,9 +190,9 @@ class Cell:
         beams = {}
         for j, name in enumerate(BEAMS):
             beams[name] = {
-                "angle_deg": round(float(cal.angle[0, j] * DEG), 6),
-                "true_angle_deg": round(float(self.truth.beam_angle[0, j] * DEG), 6),
-                "nominal_angle_deg": round(float(self.model.beam_angle_nom[j] * DEG), 6),
+                "angle_deg": round(float(cal.angle[0, j] * DEG_PER_RAD), 6),
+                "true_angle_deg": round(float(self.truth.beam_angle[0, j] * DEG_PER_RAD), 6),
+                "nominal_angle_deg": round(float(self.model.beam_angle_nom_rad[j] * DEG_PER_RAD), 6),
                 "angle_error_mrad": round(float(err["angle_rad"][0, j] * 1e3), 5),
                 "offset_error_um": round(float(err["offset_mm"][0, j] * 1e3), 4),
                 "residual_rms_um": round(float(cal.residual_rms[0, j] * 1e3), 4),
@@ -212,7 +215,7 @@ class Cell:
         sm = self.model.sniffer_module
         truth = oracle.at_c(self.truth, sm, self._c_world(), self.truth.sniffer_offset)
         rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.sniffer_radius)}
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm)}
         self.last["sniffer"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -248,7 +251,7 @@ class Cell:
     def _report_peg(self, est) -> dict:
         truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
         rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.peg_radius)}
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)}
         self.last["peg"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -266,7 +269,7 @@ class Cell:
         sm = self.model.sniffer_module
         truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
         rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.hole_r_eff),
+               "diameter": _scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
                "edges_mm": [_xy(p) for p in est["edges"][0]]}
         self.state.estimates.setdefault("holes", {})[h] = est
         self.last[f"hole:{h}"] = rep
@@ -276,16 +279,8 @@ class Cell:
     def insert(self, hole: int) -> dict:
         """The paper's whole cycle into `hole`: sniffer localized first if needed,
         hole sniffed, peg picked and localized in passing, dead-reckoning insertion."""
-        h = self.hole_index(hole)
+        h = self.check_insert(hole)
         kind = self.scenario.strategy.kind
-        if kind == "informed":
-            self._need_calibration()
-        if self.state.filled[0, h]:
-            raise InterlockError(f"insert: hole {h} is already filled")
-        if self.state.gripped[0] != HELD_NONE:
-            raise InterlockError("insert: the gripper already holds a part; put it back first")
-        if self.state.pegs_left[0] <= 0:
-            raise InterlockError("insert: the parts bin is empty")
         self.ex.sync()
         if kind == "informed" and "sniffer" not in self.state.estimates:
             setup(self.ex)
@@ -300,7 +295,7 @@ class Cell:
                         "attempted": bool(out["attempted"][0]),
                         "declined": res["reason"][0] or None,
                         "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
-                        "margin_um": round(self.model.insert_margin * 1e3, 4),
+                        "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
                         "clearance_um": self.scenario.hole.clearance_um},
             "target": beside(res["target"][0], ideal),
             "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
@@ -312,6 +307,24 @@ class Cell:
         self.last["insertion"] = rep
         self._emit(InsertionResult(self.t_s, rep))
         return rep
+
+    def check_insert(self, hole: int, now: bool = True) -> int:
+        """Refuse an insertion that could not start (InterlockError, UnknownName);
+        returns the hole's index. `now=False` checks only what no earlier command
+        can change (the hole, its being filled, the calibration), for a job queued
+        behind others."""
+        h = self.hole_index(hole)
+        if self.state.filled[0, h]:
+            raise InterlockError(f"insert: hole {h} is already filled")
+        if self.scenario.strategy.kind == "informed" and "calibration" not in self.state.estimates:
+            raise InterlockError("insert: the beams are not calibrated: run a beam calibration first")
+        if now:
+            held = HELD_NAMES[int(self.state.gripped[0])]
+            if held != "none":
+                raise InterlockError(f"insert: the gripper already holds a {held}; put it back first")
+            if self.state.pegs_left[0] <= 0:
+                raise InterlockError("insert: the parts bin is empty")
+        return h
 
     def put_back(self) -> dict:
         """Return whatever the gripper holds to the parts bin."""
@@ -348,7 +361,7 @@ class Cell:
             "scenario": self.scenario.scenario.name, "seed": self.seed, "t_s": self.t_s,
             "modules": modules,
             "beams": {name: {"broken": bool(blocked[j]),
-                             "true_angle_deg": round(float(tr.beam_angle[0, j] * DEG), 6),
+                             "true_angle_deg": round(float(tr.beam_angle[0, j] * DEG_PER_RAD), 6),
                              "true_point_mm": _xy(tr.beam_point[0, j])} for j, name in enumerate(BEAMS)},
             "sniffer_reading": reading,
             "calibration": self.calibration_report(),
@@ -356,10 +369,10 @@ class Cell:
                       "holding_true": HELD_NAMES[int(st.held[0])],
                       "grasp_true_mm": _xy(st.grasp[0]),
                       "bin_pick_true_mm": _xy(tr.bin_pick[0]),
-                      "bin_pick_guess_mm": _xy(m.crossing_nom + st.guess_pick_c[0])},
-            "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom[i]), "true_mm": _xy(tr.holes[0, i]),
-                       "guess_mm": _xy(m.crossing_nom + st.guess_holes_c[0, i]),
-                       "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius, 6)}
+                      "bin_pick_guess_mm": _xy(m.crossing_nom_mm + st.guess_pick_c[0])},
+            "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom_mm[i]), "true_mm": _xy(tr.holes[0, i]),
+                       "guess_mm": _xy(m.crossing_nom_mm + st.guess_holes_c[0, i]),
+                       "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius_mm, 6)}
                       for i in range(m.n_holes)],
             "estimates": self.last,
         }

@@ -28,6 +28,7 @@ from . import __version__
 from . import scenario as scn
 from .campaign import run_campaign
 from .errors import ScenarioError, TwinError
+from .folders import NamedFiles
 
 PROG = "workcell"
 #: the repo's scenario folder (this file is twin/cli.py in the repo)
@@ -48,11 +49,7 @@ def scenario_dirs() -> list[Path]:
 
 
 def scenario_names() -> list[str]:
-    names: set[str] = set()
-    for d in scenario_dirs():
-        if d.is_dir():
-            names.update(p.stem for p in d.glob("*.toml"))
-    return sorted(names)
+    return sorted({n for d in scenario_dirs() for n in NamedFiles(d, ".toml", "scenario").names()})
 
 
 def resolve_scenario(arg: str) -> Path:
@@ -68,8 +65,8 @@ def resolve_scenario(arg: str) -> Path:
         return p  # scenario.load says that there is no such file
     stem = arg.removesuffix(".toml")
     for d in scenario_dirs():
-        cand = d / f"{stem}.toml"
-        if cand.is_file():
+        cand = NamedFiles(d, ".toml", "scenario").find(stem)
+        if cand is not None:
             return cand
     known = ", ".join(scenario_names()) or "none"
     raise ScenarioError(f"no scenario {arg!r}: not a file, nor a name in {SCENARIO_DIR}/ (known: {known})")

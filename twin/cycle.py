@@ -61,7 +61,7 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     yield from pick(ex)
     ex.move(GRIPPER, z=pass_z(ex, TOOL_HELD), cat="transport")
     yield
-    stage = m.holes_nom[hole] - [0.0, sc.strategy.stage_before_hole_mm]
+    stage = m.holes_nom_mm[hole] - [0.0, sc.strategy.stage_before_hole_mm]
     t_a = st.clock[:, GRIPPER].copy()
     r_a = st.r[:, GRIPPER].copy()
     peg = yield from pass_beams(ex, TOOL_HELD, "transport", then_xy=stage, strict=False)
@@ -84,7 +84,7 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     # a trial whose sensing failed is not trusted: nothing is inserted blind
     ok = h["ok"] & peg["ok"] & c_s["ok"]
     shared["reason"] = sensing_failures(c_s, h, peg)
-    target = np.where(ok[:, None], target, m.holes_nom[hole])
+    target = np.where(ok[:, None], target, m.holes_nom_mm[hole])
     shared["target"] = target
     shared["outcome"] = yield from insert(ex, hole, target, attempt=ok)
     yield from home(ex, GRIPPER, "transport")
@@ -109,7 +109,7 @@ def _sniffer_side(ex: Executor, hole: np.ndarray, shared: dict):
 def _baseline(ex: Executor, hole: np.ndarray, shared: dict):
     yield from pick(ex)
     yield from rise(ex, GRIPPER, "transport")
-    target = ex.model.holes_nom[hole].copy()  # the drawing's hole position, taken as reported
+    target = ex.model.holes_nom_mm[hole].copy()  # the drawing's hole position, taken as reported
     shared["target"] = target
     shared["reason"] = np.full(ex.st.batch, "", dtype=object)  # it senses nothing, so it never declines
     shared["outcome"] = yield from insert(ex, hole, target)

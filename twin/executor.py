@@ -191,17 +191,17 @@ class Executor:
             tip1 = tool_tip_z(m, st, tool, seg.r1[:, 2])
             if xy_move:
                 ch = chord(p0[:, None], p1[:, None], off, seg.r0[:, None, :2], seg.r1[:, None, :2])
-                rad = tool_radius_at(m, st, tool, m.beam_z - tip0)
+                rad = tool_radius_at(m, st, tool, m.beam_z_mm - tip0)
                 near = (rad > 0) & self._near_beams(ch, rad)
                 if np.any(near) or np.any(st.blocked[:, tool]):
                     h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
-                                    st.beam_noise[:, tool], m.beam_half_hyst, self.sig_beam, self.rng)
+                                    st.beam_noise[:, tool], m.beam_half_hyst_mm, self.sig_beam, self.rng)
                     beams[tool] = (h, self._latch(seg, h.s[:, 0], h.valid[:, 0]))
                 if tool == TOOL_SNIFFER:
                     ok = self.in_range(seg.r0[:, 2])
                     if np.any(ok):
-                        hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff, st.sniff, st.sniff_noise,
-                                          ok, m.sniff_half_hyst, self.sig_sniff, self.rng)
+                        hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff_mm, st.sniff, st.sniff_noise,
+                                          ok, m.sniff_half_hyst_mm, self.sig_sniff, self.rng)
                         sniff = (hs, self._latch(seg, hs.s[:, 0], hs.valid[:, 0]))
             else:
                 beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
@@ -231,14 +231,14 @@ class Executor:
         # each with the pending level noise (a make's level is drawn at the break)
         fresh = self.rng.standard_normal(g.shape + (2,)) * self.sig_beam
         pend = st.beam_noise[:, tool]
-        level = np.stack([g + m.beam_half_hyst - pend, g - m.beam_half_hyst - pend], axis=-1)
+        level = np.stack([g + m.beam_half_hyst_mm - pend, g - m.beam_half_hyst_mm - pend], axis=-1)
         rad, cham = tool_section(m, st, tool)
         rad, cham = rad[:, None, None], cham[:, None, None]
         # height above the tip at which the section's radius reaches `level`
         h_sw = np.where(level <= rad - cham, 0.0, level - (rad - cham))
         reach = level < rad
-        h0 = (m.beam_z - tip0)[:, None]
-        h1 = (m.beam_z - tip1)[:, None]
+        h0 = (m.beam_z_mm - tip0)[:, None]
+        h1 = (m.beam_z_mm - tip1)[:, None]
         blocked0 = st.blocked[:, tool]
         down = h1 > h0  # the tip descends: the section at beam height grows
         hb, hm = h_sw[..., 0], h_sw[..., 1]
@@ -328,7 +328,7 @@ class Executor:
         p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
         d = np.linalg.norm(p[:, None] - self.truth.holes, axis=-1)
         inside0 = st.sniff[:, None] == np.arange(m.n_holes)[None]
-        level = m.hole_r_eff + np.where(inside0, m.sniff_half_hyst, -m.sniff_half_hyst) + st.sniff_noise
+        level = m.hole_r_eff_mm + np.where(inside0, m.sniff_half_hyst_mm, -m.sniff_half_hyst_mm) + st.sniff_noise
         now_in = ok[:, None] & np.where(inside0, d < level, d <= level)
         hole = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
         fresh = self.rng.standard_normal(now_in.shape) * self.sig_sniff

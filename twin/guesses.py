@@ -38,9 +38,9 @@ def draw_guesses(model: CellModel, truth: CellTruth, rng: np.random.Generator) -
     if fx.guess == "rough":
         holes = truth.holes + err_h - c_true[:, None]
     else:
-        holes = np.broadcast_to(model.holes_nom - model.crossing_nom, (b, model.n_holes, 2)).copy()
+        holes = np.broadcast_to(model.holes_nom_mm - model.crossing_nom_mm, (b, model.n_holes, 2)).copy()
     if bn.guess == "rough":
         pick = truth.bin_pick + err_p - c_true
     else:
-        pick = np.broadcast_to(model.bin_pick_nom - model.crossing_nom, (b, 2)).copy()
+        pick = np.broadcast_to(model.bin_pick_nom_mm - model.crossing_nom_mm, (b, 2)).copy()
     return holes, pick

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scenario import DEG, Scenario
+from .scenario import RAD_PER_DEG, Scenario
 
 MODULES = ("gripper", "sniffer")
 GRIPPER, SNIFFER = 0, 1
@@ -20,27 +20,27 @@ UM = 1e-3  # one micrometre in mm
 class CellModel:
     scenario: Scenario
     # beams, nominal (what the design drawing says)
-    beam_angle_nom: np.ndarray  # (3,) rad
-    beam_point_nom: np.ndarray  # (3, 2) mm
-    beam_z: float
+    beam_angle_nom_rad: np.ndarray  # (3,) rad
+    beam_point_nom_mm: np.ndarray  # (3, 2) mm
+    beam_z_mm: float
     # fixture and parts
-    holes_nom: np.ndarray  # (H, 2) mm, designed hole centres
-    hole_radius: float  # mm, true (unknown to the strategy)
-    hole_r_eff: float  # mm, where the sniffer's reading flips: half its spot over the hole (+ chamfer)
-    peg_radius: float
-    peg_chamfer: float
-    sniffer_radius: float
-    pin_radius: float
-    clearance: float  # mm, diametral
-    insert_margin: float  # mm, radial error that still inserts
-    bin_pick_nom: np.ndarray  # (2,)
+    holes_nom_mm: np.ndarray  # (H, 2) mm, designed hole centres
+    hole_radius_mm: float  # mm, true (unknown to the strategy)
+    hole_r_eff_mm: float  # mm, where the sniffer's reading flips: half its spot over the hole (+ chamfer)
+    peg_radius_mm: float
+    peg_chamfer_mm: float
+    sniffer_radius_mm: float
+    pin_radius_mm: float
+    clearance_mm: float  # mm, diametral
+    insert_margin_mm: float  # mm, radial error that still inserts
+    bin_pick_nom_mm: np.ndarray  # (2,)
     # sensor constants
-    beam_half_hyst: float  # mm
-    sniff_half_hyst: float  # mm
+    beam_half_hyst_mm: float  # mm
+    sniff_half_hyst_mm: float  # mm
 
     @property
     def n_holes(self) -> int:
-        return self.holes_nom.shape[0]
+        return self.holes_nom_mm.shape[0]
 
     @property
     def fig3(self) -> bool:
@@ -51,7 +51,7 @@ class CellModel:
         return GRIPPER if self.fig3 else SNIFFER
 
     @property
-    def sniffer_dz(self) -> float:
+    def sniffer_dz_mm(self) -> float:
         """Sniffer tip height relative to its module's tool height, mm."""
         return self.scenario.sniffer.gripper_height_mm if self.fig3 else 0.0
 
@@ -59,13 +59,13 @@ class CellModel:
         """Whether the sniffer reads at all (its tip at its standoff above the plate,
         within the tolerance) when its module's tool height is z_module (array or float)."""
         sn = self.scenario.sniffer
-        tip = np.asarray(z_module) + self.sniffer_dz
+        tip = np.asarray(z_module) + self.sniffer_dz_mm
         return np.abs(tip - (self.scenario.fixture.plate_top_mm + sn.standoff_mm)) <= sn.standoff_tol_mm + 1e-9
 
     @property
-    def crossing_nom(self) -> np.ndarray:
+    def crossing_nom_mm(self) -> np.ndarray:
         """Nominal N/P crossing, the cross-beam frame C's origin (mm)."""
-        return self.beam_point_nom[1]
+        return self.beam_point_nom_mm[1]
 
 
 def _lens_area(d: float, rho: float, big_r: float) -> float:
@@ -103,19 +103,19 @@ def compile_model(sc: Scenario) -> CellModel:
     slide = min(w, sc.insertion.force_n / sc.insertion.stiffness_n_mm) if w > 0 else 0.0
     return CellModel(
         scenario=sc,
-        beam_angle_nom=np.array([b.angle_deg * DEG for b in beams]),
-        beam_point_nom=np.array([b.through_mm for b in beams], dtype=float),
-        beam_z=cb.height_mm,
-        holes_nom=np.array(sc.fixture.holes_mm, dtype=float),
-        hole_radius=hole_radius,
-        hole_r_eff=half_spot_radius(hole_radius + sc.hole.chamfer_mm, sc.sniffer.spot_mm),
-        peg_radius=0.5 * sc.peg.diameter_mm,
-        peg_chamfer=sc.peg.chamfer_mm,
-        sniffer_radius=0.5 * sc.sniffer.tip_diameter_mm,
-        pin_radius=0.5 * sc.calibration.pin_diameter_mm,
-        clearance=sc.hole.clearance_um * UM,
-        insert_margin=0.5 * sc.hole.clearance_um * UM + slide,
-        bin_pick_nom=np.array(sc.bin.pick_mm, dtype=float),
-        beam_half_hyst=0.5 * cb.hysteresis_um * UM,
-        sniff_half_hyst=0.5 * sc.sniffer.hysteresis_um * UM,
+        beam_angle_nom_rad=np.array([b.angle_deg * RAD_PER_DEG for b in beams]),
+        beam_point_nom_mm=np.array([b.through_mm for b in beams], dtype=float),
+        beam_z_mm=cb.height_mm,
+        holes_nom_mm=np.array(sc.fixture.holes_mm, dtype=float),
+        hole_radius_mm=hole_radius,
+        hole_r_eff_mm=half_spot_radius(hole_radius + sc.hole.chamfer_mm, sc.sniffer.spot_mm),
+        peg_radius_mm=0.5 * sc.peg.diameter_mm,
+        peg_chamfer_mm=sc.peg.chamfer_mm,
+        sniffer_radius_mm=0.5 * sc.sniffer.tip_diameter_mm,
+        pin_radius_mm=0.5 * sc.calibration.pin_diameter_mm,
+        clearance_mm=sc.hole.clearance_um * UM,
+        insert_margin_mm=0.5 * sc.hole.clearance_um * UM + slide,
+        bin_pick_nom_mm=np.array(sc.bin.pick_mm, dtype=float),
+        beam_half_hyst_mm=0.5 * cb.hysteresis_um * UM,
+        sniff_half_hyst_mm=0.5 * sc.sniffer.hysteresis_um * UM,
     )

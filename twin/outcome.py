@@ -31,4 +31,4 @@ def insertion_outcome(ex: Executor, hole: np.ndarray) -> dict[str, np.ndarray]:
     miss = peg - tr.holes[rows, hole]
     e = np.linalg.norm(miss, axis=-1)
     holding = st.held == HELD_PEG
-    return {"inserted": holding & (e <= m.insert_margin), "radial_error": e, "miss": miss, "holding": holding}
+    return {"inserted": holding & (e <= m.insert_margin_mm), "radial_error": e, "miss": miss, "holding": holding}

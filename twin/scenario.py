@@ -374,4 +374,4 @@ def json_schema() -> str:
     return json.dumps(Scenario.model_json_schema(), indent=2)
 
 
-DEG = math.pi / 180.0
+RAD_PER_DEG = math.pi / 180.0

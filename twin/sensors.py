@@ -61,6 +61,22 @@ def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
     return rng.standard_normal(shape) * sigma
 
 
+def _comparator_step(inside, pend, fresh_in, fresh_out, enter, leave, length, ok):
+    """One straight segment of a two-level comparator, per target (a beam, a hole):
+    `enter(pend)` gives (path coordinate, level) of the signal crossing into the
+    target with the pending level noise; `leave(noise)` the same out of it. The
+    leave level's noise is the pending one where the target is entered at the
+    start, else drawn afresh (`fresh_in`) at the enter; the leave draws the next
+    (`fresh_out`). Returns (s_in, s_out, entered, left, level_in, level_out,
+    pending noise after, inside at the end)."""
+    s_in, lvl_in = enter(pend)
+    v_in = ok & ~inside & (s_in >= 0) & (s_in <= length)
+    s_out, lvl_out = leave(np.where(v_in, fresh_in, pend))
+    v_out = ok & (inside | v_in) & (s_out >= np.where(v_in, s_in, 0.0)) & (s_out <= length)
+    pend = np.where(v_out, fresh_out, np.where(v_in, fresh_in, pend))
+    return s_in, s_out, v_in, v_out, lvl_in, lvl_out, pend, (inside | v_in) & ~v_out
+
+
 @dataclass(frozen=True)
 class BeamHits:
     """Events of one tool against the three beams over (B, K) segments.
@@ -101,27 +117,28 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     with np.errstate(divide="ignore", invalid="ignore"):
         for j in range(k):  # consecutive segments carry state and pending noise along
             g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
-            lb = rad3 - half_hyst + pend  # |g| at which a made beam breaks
-            # a break: |g| falling through lb (moving towards the line); at once if already past it
-            toward = g * v < 0
-            s_b = np.where(toward, np.where(np.abs(g) > lb, (np.sign(g) * lb - g) / v, 0.0), np.inf)
-            vb = reach & ~state & (s_b >= 0) & (s_b <= L)
-            # the make level: pending if broken at the start, drawn afresh at the break otherwise
-            n_m_used = np.where(vb, fresh[:, j, :, 0], pend)
-            lm = rad3 + half_hyst + n_m_used
-            # a make: |g| rising through lm, on the far side of the line (after any break here)
-            s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
-            s_m = np.where(state & (g * v > 0) & (np.abs(g) >= lm), 0.0, s_m)
-            vm = reach & (state | vb) & (s_m >= np.where(vb, s_b, 0.0)) & (s_m <= L)
-            lifted = ~reach & state  # tool lifted out of the beam plane
-            vm |= lifted
-            s_m = np.where(lifted, 0.0, s_m)
+
+            def brk(pend, g=g, v=v):  # |g| falling through its level (moving towards the line)
+                lb = rad3 - half_hyst + pend
+                toward = g * v < 0
+                return np.where(toward, np.where(np.abs(g) > lb, (np.sign(g) * lb - g) / v, 0.0), np.inf), \
+                    np.sign(g) * lb
+
+            def make(noise, g=g, v=v, state=state):  # |g| rising through its level, on the far side
+                lm = rad3 + half_hyst + noise
+                s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
+                return np.where(state & (g * v > 0) & (np.abs(g) >= lm), 0.0, s_m), np.sign(v) * lm
+
+            s_b, s_m, vb, vm, t_b, t_m, pend, now = _comparator_step(
+                state, pend, fresh[:, j, :, 0], fresh[:, j, :, 1], brk, make, L, reach)
+            lifted = ~reach & state  # tool lifted out of the beam plane: made at once
+            vm, s_m = vm | lifted, np.where(lifted, 0.0, s_m)
+            pend = np.where(lifted, fresh[:, j, :, 1], pend)
+            state = now & ~lifted
             out_s[:, j, :, 0], out_s[:, j, :, 1] = s_b, s_m
             out_v[:, j, :, 0], out_v[:, j, :, 1] = vb, vm
-            target[:, j, :, 0], target[:, j, :, 1] = np.sign(g) * lb, np.sign(v) * lm
+            target[:, j, :, 0], target[:, j, :, 1] = t_b, t_m
             after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
-            pend = np.where(vm, fresh[:, j, :, 1], np.where(vb, fresh[:, j, :, 0], pend))
-            state = (state | vb) & ~vm
             ends[:, j], noise_end[:, j] = state, pend
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
@@ -256,19 +273,22 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
         for j in range(k):
             a_, be, c_, L = A[:, j], beta[:, j], C[:, j], ch.length[:, j, None]
             inside = state[:, None] == idx[None]  # (B, H)
-            r_in = r_eff - half_hyst + pend
-            s_in = _enter_at(a_, be, c_, r_in)
-            ve = ok & ~inside & (s_in >= 0) & (s_in <= L)
-            n_l_used = np.where(ve, fresh[:, j, :, 0], pend)
-            r_out = r_eff + half_hyst + n_l_used
-            s_out, turned[:, j] = _leave_at(a_, be, c_, r_out)
-            vl = ok & (inside | ve) & (s_out >= np.where(ve, s_in, 0.0)) & (s_out <= L)
+
+            def enter(pend, a_=a_, be=be, c_=c_):
+                r_in = r_eff - half_hyst + pend
+                return _enter_at(a_, be, c_, r_in), r_in
+
+            def leave(noise, a_=a_, be=be, c_=c_, j=j):
+                r_out = r_eff + half_hyst + noise
+                s_out, turned[:, j] = _leave_at(a_, be, c_, r_out)
+                return s_out, r_out
+
+            s_in, s_out, ve, vl, r_in, r_out, pend, now_in = _comparator_step(
+                inside, pend, fresh[:, j, :, 0], fresh[:, j, :, 1], enter, leave, L, ok)
             out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
             out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl
             rho[:, j, :, 0], rho[:, j, :, 1] = r_in, r_out
             after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
-            pend = np.where(vl, fresh[:, j, :, 1], np.where(ve, fresh[:, j, :, 0], pend))
-            now_in = (inside | ve) & ~vl
             state = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
             ends[:, j], noise_end[:, j] = state, pend
     s = np.where(out_v, out_s, 0.0)

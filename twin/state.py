@@ -101,7 +101,7 @@ def tool_tip_z(model: CellModel, state: CellState, tool: int, z_module: np.ndarr
     that of a held part's tip; empty, its fingertips are the protrusion higher."""
     if tool == TOOL_HELD:
         return z_module + np.where(state.held == HELD_NONE, model.scenario.peg.protrusion_mm, 0.0)
-    return z_module + model.sniffer_dz
+    return z_module + model.sniffer_dz_mm
 
 
 def tool_section(model: CellModel, state: CellState, tool: int) -> tuple[np.ndarray, np.ndarray]:
@@ -111,9 +111,9 @@ def tool_section(model: CellModel, state: CellState, tool: int) -> tuple[np.ndar
     gripper at pass height (28 mm) has its fingertips at 43 mm, above the beams."""
     b = state.batch
     if tool == TOOL_SNIFFER:
-        return np.full(b, model.sniffer_radius), np.zeros(b)
-    rad = np.where(state.held == HELD_PIN, model.pin_radius, model.peg_radius)
-    return rad, np.where(state.held == HELD_PEG, model.peg_chamfer, 0.0)
+        return np.full(b, model.sniffer_radius_mm), np.zeros(b)
+    rad = np.where(state.held == HELD_PIN, model.pin_radius_mm, model.peg_radius_mm)
+    return rad, np.where(state.held == HELD_PEG, model.peg_chamfer_mm, 0.0)
 
 
 def tool_radius_at(model: CellModel, state: CellState, tool: int, h: np.ndarray) -> np.ndarray:

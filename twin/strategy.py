@@ -45,11 +45,11 @@ def nominal_offset(ex: Executor, tool: int) -> np.ndarray:
 
 def tool_z(ex: Executor, tool: int, tip_z: float) -> float:
     """Module z that puts the tool's tip at tip_z."""
-    return tip_z - (ex.model.sniffer_dz if tool == TOOL_SNIFFER else 0.0)
+    return tip_z - (ex.model.sniffer_dz_mm if tool == TOOL_SNIFFER else 0.0)
 
 
 def pass_z(ex: Executor, tool: int) -> float:
-    return tool_z(ex, tool, ex.model.beam_z - ex.sc.strategy.pass_above_tip_mm)
+    return tool_z(ex, tool, ex.model.beam_z_mm - ex.sc.strategy.pass_above_tip_mm)
 
 
 def pass_zone(ex: Executor, tool: int) -> tuple[float, float, float]:
@@ -108,7 +108,7 @@ def crossing_spans(ex: Executor) -> tuple[float, float, float]:
     perpendicular crossing of a beam at its angle stays inside the aperture."""
     cb, span = ex.sc.crossbeam, ex.sc.calibration.span_mm
     out = []
-    for j, th in enumerate(ex.model.beam_angle_nom):
+    for j, th in enumerate(ex.model.beam_angle_nom_rad):
         room = cb.aperture_half_width_mm - APERTURE_MARGIN_MM - CROSSING_HALF_MM * abs(np.sin(th))
         if room <= 0:
             raise StrategyError(f"calibration: a perpendicular crossing of beam {'MNP'[j]} at "
@@ -149,12 +149,12 @@ def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     y_on = coarse.r_latch[..., 1].mean(axis=-1)  # (B, 3) reported y of each beam at x_c
     # re-centre on the cross-beam the coarse pass found (eq. 3 with the nominal angles):
     # the crossings then stay in the aperture whatever the module's start offset
-    th_n, th_p = ex.model.beam_angle_nom[1], ex.model.beam_angle_nom[2]
+    th_n, th_p = ex.model.beam_angle_nom_rad[1], ex.model.beam_angle_nom_rad[2]
     k_x = (y_on[:, 1] - y_on[:, 2]) / (np.tan(th_n) - np.tan(th_p))
     x_mid = np.where(ex.live, x_c - k_x, x_c)
     pts = np.zeros((st.batch, 3, k, 2))
     for j in range(3):
-        th = ex.model.beam_angle_nom[j]
+        th = ex.model.beam_angle_nom_rad[j]
         n = np.array([-np.sin(th), np.cos(th)])
         for i, f in enumerate(np.linspace(-0.5, 0.5, k)):
             x = x_mid + f * spans[j]
@@ -232,7 +232,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
     if sc.strategy.cylinder_fit == "lsq":
-        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom))  # the pass is along +y
+        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom_rad))  # the pass is along +y
         lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * n_dot_u
         sigma = np.sqrt(0.5 * ex.sig_beam**2 + 0.5 * lat_sd**2)  # a midpoint of two readings
         r = lat.r_latch.copy()
@@ -271,10 +271,10 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     sc, st = ex.sc, ex.st
     module = ex.model.sniffer_module
     rows = np.arange(st.batch)
-    from_c = st.guess_holes_c[rows, hole] if guess is None else guess - ex.model.crossing_nom
+    from_c = st.guess_holes_c[rows, hole] if guess is None else guess - ex.model.crossing_nom_mm
     c_s = st.estimates.get("sniffer")
     # before the sniffer knows C, only the drawing says where C is
-    centre = ex.model.crossing_nom + from_c - nominal_offset(ex, TOOL_SNIFFER)
+    centre = ex.model.crossing_nom_mm + from_c - nominal_offset(ex, TOOL_SNIFFER)
     if c_s is not None:  # relative to the cross-beam: removes the module's and the tip's unknown offsets
         rel = np.stack([c_s["x"], c_s["y"]], axis=-1) + from_c
         centre = np.where(c_s["ok"][:, None], rel, centre)
@@ -347,7 +347,7 @@ def pick_point(ex: Executor) -> tuple[np.ndarray, str]:
     C and the guess of the pick point, or, before it knows C, the drawing's pick point."""
     c_g = gripper_at_c(ex)
     if c_g is None:
-        return np.broadcast_to(ex.model.bin_pick_nom, (ex.st.batch, 2)).copy(), "drawing"
+        return np.broadcast_to(ex.model.bin_pick_nom_mm, (ex.st.batch, 2)).copy(), "drawing"
     return c_g + ex.st.guess_pick_c, "cross-beam"
 
 
@@ -412,7 +412,7 @@ def insert(ex: Executor, hole: np.ndarray, target: np.ndarray, attempt: np.ndarr
     if attempt[0]:
         e, miss = out["radial_error"], out["miss"]
         ex.emit(Insertion(float(ex.now()[0]), int(hole[0]), bool(ok[0]), radial_error_um=float(e[0] * 1e3),
-                          margin_um=ex.model.insert_margin * 1e3, miss_um=[float(v * 1e3) for v in miss[0]]))
+                          margin_um=ex.model.insert_margin_mm * 1e3, miss_um=[float(v * 1e3) for v in miss[0]]))
     if np.any(ok):
         yield from grip(ex, False, "transport", "release peg")
         release_where(ex, ok)

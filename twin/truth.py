@@ -54,9 +54,9 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
     amp = np.full((n, 2, T), pl.field_amplitude_um * UM / np.sqrt(max(T, 1)))
     nominal_off = np.asarray(sc.sniffer.gripper_offset_mm) if model.fig3 else np.zeros(2)
     ang_err = u(-1, 1, (n, 3)) * cb.install_angle_deg * np.pi / 180
-    beam_angle = model.beam_angle_nom[None] + ang_err
+    beam_angle = model.beam_angle_nom_rad[None] + ang_err
     normal = np.stack([-np.sin(beam_angle), np.cos(beam_angle)], axis=-1)
-    beam_point = model.beam_point_nom[None] + normal * (u(-1, 1, (n, 3)) * cb.install_offset_mm)[..., None]
+    beam_point = model.beam_point_nom_mm[None] + normal * (u(-1, 1, (n, 3)) * cb.install_offset_mm)[..., None]
     return CellTruth(
         phi=u(-1, 1, n) * pl.rotation_mrad * 1e-3,
         scale=u(-1, 1, n) * pl.scale_ppm * 1e-6,
@@ -72,8 +72,8 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
         beam_angle=beam_angle,
         beam_point=beam_point,
         # the fixture is one rigid plate: every hole moves with it
-        holes=model.holes_nom[None] + (u(-1, 1, (n, 2)) * sc.fixture.displacement_mm)[:, None],
-        bin_pick=model.bin_pick_nom[None] + u(-1, 1, (n, 2)) * sc.bin.displacement_mm,
+        holes=model.holes_nom_mm[None] + (u(-1, 1, (n, 2)) * sc.fixture.displacement_mm)[:, None],
+        bin_pick=model.bin_pick_nom_mm[None] + u(-1, 1, (n, 2)) * sc.bin.displacement_mm,
     )
 
 

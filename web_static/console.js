@@ -30,32 +30,9 @@
   };
 
   // ---- the API ---------------------------------------------------------------------------
-  class ApiError extends Error {
-    constructor(problem) { super(problem.detail || problem.title); this.problem = problem; }
-  }
-
-  async function api(method, path, body) {
-    const headers = { Accept: "application/json, application/problem+json" };
-    if (body !== undefined) headers["Content-Type"] = "application/json";
-    if (S.token && method !== "GET") headers.Authorization = `Bearer ${S.token}`;
-    let res;
-    try {
-      res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-    } catch (err) {
-      throw new ApiError({ title: "Cannot reach the server", detail: `${method} ${path}: ${err.message || err}`, status: 0 });
-    }
-    const text = await res.text();
-    let data = null;
-    if (text) {
-      try { data = JSON.parse(text); } catch { data = { detail: text.slice(0, 300) }; }
-    }
-    if (!res.ok) {
-      const p = data && data.title ? data : { title: `HTTP ${res.status} ${res.statusText}`, detail: (data && data.detail) || "", status: res.status };
-      if (res.status === 401) T("token-box").hidden = false;
-      throw new ApiError(p);
-    }
-    return { data, res };
-  }
+  const { ApiError } = window.WorkcellApi;  // api.js: the one HTTP helper of both panels
+  const api = (method, path, body) =>
+    window.WorkcellApi.call(method, path, body, { onUnauthorized: () => { T("token-box").hidden = false; } });
 
   // ---- messages ----------------------------------------------------------------------------
   function say(kind, title, detail) {

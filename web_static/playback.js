@@ -65,16 +65,13 @@
     </div>`;
   const $ = (id) => root.querySelector(`[data-testid="${id}"]`);
 
-  async function api(method, path, body) {
-    const headers = { Accept: "application/json, application/problem+json" };
-    const token = sessionStorage.getItem("workcell-token") || "";
-    if (body !== undefined) headers["Content-Type"] = "application/json";
-    if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
-    const res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-    const text = await res.text();
-    const data = text ? JSON.parse(text) : null;
-    if (!res.ok) throw new Error(data && data.title ? `${data.title}: ${data.detail}` : `HTTP ${res.status}`);
-    return data;
+  async function api(method, path, body) {  // api.js: the one HTTP helper of both panels
+    try {
+      return (await window.WorkcellApi.call(method, path, body)).data;
+    } catch (err) {
+      const p = err.problem;
+      throw new Error(p && p.title ? `${p.title}: ${p.detail}` : String(err.message || err));
+    }
   }
 
   function message(text) {

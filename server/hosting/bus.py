@@ -17,6 +17,7 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from server.hosting.jsonable import jsonable
+from twin.listeners import Listeners
 
 log = logging.getLogger("workcell.bus")
 Event = dict[str, Any]
@@ -45,7 +46,7 @@ class EventBus:
         self._lock = threading.RLock()
         self._history: deque[Event] = deque(maxlen=history)
         self._seq = 0
-        self._subscribers: list[Callable[[Event], None]] = []
+        self._subscribers: Listeners[Event] = Listeners("event bus")
         self._clients: set[_Client] = set()
         self._closed = False
 
@@ -60,11 +61,7 @@ class EventBus:
             self._seq += 1
             ev["seq"] = self._seq
             self._history.append(ev)
-            for cb in list(self._subscribers):
-                try:
-                    cb(ev)
-                except Exception:  # a consumer's fault never breaks a command
-                    log.exception("event subscriber %r failed on event %s", cb, ev.get("seq"))
+            self._subscribers(ev)  # a consumer's fault never breaks a command
             for c in list(self._clients):
                 if c.pending >= CLIENT_QUEUE_MAX:
                     c.dropped = True
@@ -78,14 +75,7 @@ class EventBus:
     def subscribe(self, callback: Callable[[Event], None]) -> Callable[[], None]:
         """A synchronous consumer, called for every later event (in the publisher's
         thread). Returns a function that unsubscribes it."""
-        with self._lock:
-            self._subscribers.append(callback)
-
-        def unsubscribe() -> None:
-            with self._lock:
-                if callback in self._subscribers:
-                    self._subscribers.remove(callback)
-        return unsubscribe
+        return self._subscribers.add(callback)
 
     def history(self, since: int = 0, limit: int | None = None) -> list[Event]:
         with self._lock:

@@ -26,9 +26,9 @@ from server.hosting.jsonable import jsonable
 from server.hosting.pacing import WallPacer
 from server.hosting.scenarios import ScenarioRegistry
 from twin.cell import Cell
-from twin.errors import EstopEngaged, InterlockError, TwinError, UnknownName
+from twin.errors import EstopEngaged, TwinError, UnknownName
 from twin.events import Interrupted
-from twin.state import HELD_NAMES
+from twin.listeners import Listeners
 
 log = logging.getLogger("workcell.server")
 
@@ -62,8 +62,8 @@ class CellHost:
         self._observer: Callable[[dict], None] | None = None
         self.cell: Cell | None = None
         self.scenario_name = ""
-        self.on_reset: list[Callable[[Cell], None]] = []  # a new cell (the viewer, the recorder)
-        self.on_restore: list[Callable[[Cell], None]] = []  # the same cell, rolled back (the viewer)
+        self.on_reset: Listeners[Cell] = Listeners("reset")  # a new cell (the viewer, the recorder)
+        self.on_restore: Listeners[Cell] = Listeners("restore")  # the same cell, rolled back (the viewer)
         self.current: dict[str, Any] | None = None  # the running command: name, job id
 
     # ---- the cell ------------------------------------------------------------
@@ -79,11 +79,7 @@ class CellHost:
         sc = self.scenarios.load(scenario)  # UnknownName / ScenarioError before anything changes
         cell = Cell(sc, seed, sink=self._sink, pacer=self.pacer)
         self.cell, self.scenario_name = cell, scenario
-        for cb in self.on_reset:
-            try:
-                cb(cell)
-            except Exception:
-                log.exception("reset listener %r failed", cb)
+        self.on_reset(cell)
         return cell
 
     def snapshot(self) -> dict[str, Any]:
@@ -94,21 +90,10 @@ class CellHost:
     def precheck_insert(self, hole: int, idle: bool) -> None:
         """Refuse an insertion job at the door (404/409) when it could not start;
         what a job ahead of it may change is checked only when the cell is idle."""
-        cell = self.cell
-        h = cell.hole_index(hole)
+        self.cell.hole_index(hole)  # 404 before 409
         if self.estop_engaged:
             raise EstopEngaged("insert: the e-stop is engaged; release it (POST /api/estop/release) first")
-        if cell.state.filled[0, h]:
-            raise InterlockError(f"insert: hole {h} is already filled")
-        if cell.scenario.strategy.kind == "informed" and "calibration" not in cell.state.estimates:
-            raise InterlockError("insert: the beams are not calibrated: POST /api/calibration/beams first")
-        if idle:
-            held = HELD_NAMES[int(cell.state.gripped[0])]
-            if held != "none":
-                raise InterlockError(f"insert: the gripper already holds a {held}; put it back first "
-                                     "(POST /api/modules/gripper/put-back)")
-            if cell.state.pegs_left[0] <= 0:
-                raise InterlockError("insert: the parts bin is empty")
+        self.cell.check_insert(hole, now=idle)  # the cell's own interlocks, one place
 
     # ---- e-stop --------------------------------------------------------------
     @property
@@ -173,11 +158,7 @@ class CellHost:
             if cp is not None and self.cell is cell:
                 cell.restore(cp)
                 self.bus.publish({"type": "rollback", "t_s": cell.t_s, "command": cmd.name, "incident": incident})
-                for cb in self.on_restore:
-                    try:
-                        cb(cell)
-                    except Exception:
-                        log.exception("restore listener %r failed", cb)
+                self.on_restore(cell)
             raise InternalFault(f"{cmd.name}: an unexpected fault (logged as incident {incident}); "
                                 "the cell was rolled back to its state before the command") from None
 

@@ -3,31 +3,18 @@ scenarios/), by name (the file's stem)."""
 
 from __future__ import annotations
 
-import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from twin import scenario as scn
-from twin.errors import ScenarioError, UnknownName
+from twin.errors import ScenarioError
+from twin.folders import NamedFiles
 
-NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
 
-
-class ScenarioRegistry:
+class ScenarioRegistry(NamedFiles):
     def __init__(self, folder: Path):
-        self.folder = Path(folder)
-
-    def names(self) -> list[str]:
-        if not self.folder.is_dir():
-            return []
-        return sorted(p.stem for p in self.folder.glob("*.toml") if p.is_file())
-
-    def path(self, name: str) -> Path:
-        names = self.names()
-        if not isinstance(name, str) or not NAME.fullmatch(name) or name not in names:
-            raise UnknownName("scenario", name, names)
-        return self.folder / f"{name}.toml"
+        super().__init__(folder, ".toml", "scenario")
 
     def load(self, name: str, overrides: dict[str, Any] | None = None) -> scn.Scenario:
         path = self.path(name)

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import secrets
 import threading
 from collections.abc import Iterator
@@ -38,8 +37,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from server.hosting.jsonable import jsonable
 from twin import __version__
-from twin.errors import TwinError, UnknownName
+from twin.errors import TwinError
+from twin.folders import NAME, NamedFiles
 from twin.scenario import Scenario, validate
 
 FORMAT = "workcell-twin-recording"
@@ -51,7 +52,7 @@ END = "recording_end"
 TRUTH = "truth"
 #: types the recorder writes itself (not from the event stream)
 RECORDER_TYPES = frozenset({END, TRUTH})
-ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,127}")
+ID_RE = NAME
 
 
 class RecordingError(TwinError):
@@ -61,30 +62,10 @@ class RecordingError(TwinError):
 
 
 # ---- values --------------------------------------------------------------------------------------
-def _round(x: float) -> float | None:
-    if not math.isfinite(x):
-        return None
-    return float(f"{x:.{ROUND_SIG}g}")
-
-
 def normalize(obj: Any) -> Any:
     """Plain JSON values with floats rounded to ROUND_SIG digits (numpy scalars and
     arrays become numbers and lists; NaN and infinity become null)."""
-    if obj is None or isinstance(obj, (str, bool)):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return _round(obj)
-    if isinstance(obj, dict):
-        return {str(k): normalize(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [normalize(v) for v in obj]
-    if hasattr(obj, "tolist"):  # numpy arrays and scalars, without importing numpy
-        return normalize(obj.tolist())
-    if hasattr(obj, "model_dump"):
-        return normalize(obj.model_dump(mode="json"))
-    return str(obj)
+    return jsonable(obj, ROUND_SIG)
 
 
 def dumps(obj: Any) -> str:
@@ -306,27 +287,14 @@ def summary(rec: Recording) -> dict[str, Any]:
 
 
 # ---- a folder of recordings ------------------------------------------------------------------------
-class SessionStore:
+class SessionStore(NamedFiles):
     """The recordings of one folder, by id (the file's stem)."""
 
     def __init__(self, folder: str | Path):
-        self.folder = Path(folder)
+        super().__init__(folder, SUFFIX, "session", listed=20)
 
     def ids(self) -> list[str]:
-        if not self.folder.is_dir():
-            return []
-        return sorted(p.stem for p in self.folder.glob(f"*{SUFFIX}") if p.is_file() and ID_RE.fullmatch(p.stem))
-
-    def path(self, rec_id: str) -> Path:
-        """The file of a recording that exists (UnknownName otherwise)."""
-        if isinstance(rec_id, str) and ID_RE.fullmatch(rec_id):
-            p = self.folder / f"{rec_id}{SUFFIX}"
-            if p.is_file():
-                return p
-        raise UnknownName("session", rec_id, self.ids()[-20:])
-
-    def new_path(self, rec_id: str) -> Path:
-        return self.folder / f"{rec_id}{SUFFIX}"
+        return self.names()
 
     def read(self, rec_id: str) -> Recording:
         return read(self.path(rec_id))

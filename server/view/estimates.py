@@ -46,7 +46,7 @@ def draw_c_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: Wor
     est = np.array([[rep["estimate"]["x_mm"], rep["estimate"]["y_mm"]]])
     p = world(module, est)[0] + off
     mark = nodes.c_marks[what]
-    mark.position = mm3(p[0], p[1], model.beam_z)
+    mark.position = mm3(p[0], p[1], model.beam_z_mm)
     mark.visible = True
 
 
@@ -62,7 +62,7 @@ def draw_calibration(nodes: Nodes, model: CellModel, truth: CellTruth, rep: dict
         n = np.array([-np.sin(th), np.cos(th)])
         p = truth.beam_point[0, j] + n * info["offset_error_um"] * 1e-3
         ends = beam_ends(p, th + info["angle_error_mrad"] * 1e-3, cb.aperture_center_x_mm, cb.keepout_half_x_mm - 12.0)
-        seg = np.column_stack([ends, np.full(2, model.beam_z + 0.3)])[None] * M
+        seg = np.column_stack([ends, np.full(2, model.beam_z_mm + 0.3)])[None] * M
         nodes.belief_beams[b].points = seg.astype(np.float32)
         nodes.belief_beams[b].visible = True
 

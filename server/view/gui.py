@@ -51,7 +51,7 @@ def camera_presets(model: CellModel, truth: CellTruth) -> dict[str, tuple[tuple,
     """Name -> (camera position, look-at), metres."""
     sc = model.scenario
     sx, sy = sc.platen.size_x_mm * 1e-3, sc.platen.size_y_mm * 1e-3
-    c = model.crossing_nom * 1e-3
+    c = model.crossing_nom_mm * 1e-3
     h = truth.holes[0].mean(axis=0) * 1e-3
     b = truth.bin_pick[0] * 1e-3
     return {

@@ -216,7 +216,7 @@ class CellView:
         self._set_belief(self.gui.belief.value)
         self._set_trails(self.gui.trails.value)
         self.gui.target.content = target_svg([], self.model.scenario.hole.clearance_um,
-                                             self.model.insert_margin * 1e3)
+                                             self.model.insert_margin_mm * 1e3)
 
     @property
     def grasp(self) -> np.ndarray:
@@ -277,7 +277,7 @@ class CellView:
             self.shots = (self.shots + [{"hole": ev["hole"], "x_um": ev["miss_um"][0], "y_um": ev["miss_um"][1],
                                          "inserted": bool(ev["inserted"])}])[-MAX_SHOTS:]
             self.gui.target.content = target_svg(self.shots, self.model.scenario.hole.clearance_um,
-                                                 float(ev.get("margin_um", self.model.insert_margin * 1e3)))
+                                                 float(ev.get("margin_um", self.model.insert_margin_mm * 1e3)))
         elif kind in ("estimate", "insertion_result"):
             self._estimate(ev if kind == "estimate" else {**ev, "what": "insertion"})
 

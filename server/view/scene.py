@@ -150,7 +150,7 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     for j, b in enumerate(BEAMS):
         ang = float(truth.beam_angle[0, j])
         ends = beam_ends(truth.beam_point[0, j], ang, cx, hx - 12.0)
-        seg = np.column_stack([ends, np.full(2, model.beam_z)])[None] * M
+        seg = np.column_stack([ends, np.full(2, model.beam_z_mm)])[None] * M
         broken = bool(snap["beams"][b]["broken"])
         beams[b] = scene.add_line_segments(f"/cell/crossbeam/beam/{b}", seg, BROKEN if broken else MADE,
                                            thickness=3.0, thickness_units="screen")
@@ -175,28 +175,28 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
         # micrometre offsets survive (viser skips pose updates within ~1e-5 relative)
         base = f"/cell/fixture/hole{i}"
         frame = scene.add_frame(base, show_axes=False, position=mm3(hx_, hy_, top))
-        scene.add_cylinder(f"{base}/bore", radius=model.hole_radius * M, height=0.3 * M, color=COLOR["hole"],
+        scene.add_cylinder(f"{base}/bore", radius=model.hole_radius_mm * M, height=0.3 * M, color=COLOR["hole"],
                            position=mm3(0, 0, 0.05), cast_shadow=False)
-        scene.add_line_segments(f"{base}/rim", circle(0, 0, model.hole_r_eff, 0.25), COLOR["rim"], thickness=1.0,
+        scene.add_line_segments(f"{base}/rim", circle(0, 0, model.hole_r_eff_mm, 0.25), COLOR["rim"], thickness=1.0,
                                 thickness_units="screen")
         scene.add_label(f"{base}/label", f"hole {i}", position=mm3(0, -9, 1))
         fit = scene.add_line_segments(f"{base}/fit", circle(0, 0, 1.0, 0.4), COLOR["fit"], thickness=2.0,
                                       thickness_units="screen", visible=False)
         edges = [scene.add_icosphere(f"{base}/edge{k}", radius=0.25 * M, color=COLOR["edge"], position=mm3(0, 0, 0.4),
                                      visible=False) for k in range(4)]
-        peg = scene.add_cylinder(f"{base}/peg", radius=model.peg_radius * M, height=sc.peg.length_mm * M,
+        peg = scene.add_cylinder(f"{base}/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
                                  color=COLOR["peg"], position=mm3(0, 0, sc.peg.length_mm / 2 - sc.insertion.depth_mm),
                                  visible=bool(filled.get(i)))
         hole_nodes.append(HoleNodes(frame, fit, edges, peg))
     # the drawing's holes: where the controller believes them before sniffing
-    for i, (nx, ny) in enumerate(model.holes_nom):
-        scene.add_line_segments(f"/cell/belief/nominal_hole{i}", circle(nx, ny, model.hole_r_eff, top + 0.3),
+    for i, (nx, ny) in enumerate(model.holes_nom_mm):
+        scene.add_line_segments(f"/cell/belief/nominal_hole{i}", circle(nx, ny, model.hole_r_eff_mm, top + 0.3),
                                 COLOR["nominal"], thickness=1.0, thickness_units="screen")
     # parts bin
     bp = truth.bin_pick[0]
     scene.add_box("/cell/bin/tray", color=COLOR["tray"], dimensions=mm3(60, 40, sc.bin.tray_top_mm),
                   position=mm3(bp[0], bp[1], sc.bin.tray_top_mm / 2))
-    tray_peg = scene.add_cylinder("/cell/bin/peg", radius=model.peg_radius * M, height=sc.peg.length_mm * M,
+    tray_peg = scene.add_cylinder("/cell/bin/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
                                   color=COLOR["peg"], position=mm3(bp[0], bp[1], sc.bin.pick_tip_z_mm
                                                                    + sc.peg.length_mm / 2),
                                   visible=snap["parts"]["pegs_left"] > 0)
@@ -215,23 +215,23 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
         scene.add_box(f"/cell/gripper/tool/finger{k}", color=(50, 55, 70), dimensions=mm3(3, 3, 12),
                       position=mm3(5.5 * np.cos(a), 5.5 * np.sin(a), 19))
     holding = snap["parts"]["holding"]
-    g.peg = scene.add_cylinder("/cell/gripper/tool/peg", radius=model.peg_radius * M, height=sc.peg.length_mm * M,
+    g.peg = scene.add_cylinder("/cell/gripper/tool/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
                                color=COLOR["peg"], position=mm3(0, 0, sc.peg.length_mm / 2),
                                visible=holding == "peg")
-    g.pin = scene.add_cylinder("/cell/gripper/tool/pin", radius=model.pin_radius * M, height=sc.peg.length_mm * M,
+    g.pin = scene.add_cylinder("/cell/gripper/tool/pin", radius=model.pin_radius_mm * M, height=sc.peg.length_mm * M,
                                color=COLOR["pin"], position=mm3(0, 0, sc.peg.length_mm / 2),
                                visible=holding == "pin")
     # the sniffer tip, on its module's tool frame at its true offset
     sm = MODULES[model.sniffer_module]
     off = truth.sniffer_offset[0]
     tip = scene.add_frame(f"/cell/{sm}/tool/sniffer", show_axes=False,
-                          position=mm3(off[0], off[1], model.sniffer_dz))
-    scene.add_cylinder(f"/cell/{sm}/tool/sniffer/tip", radius=model.sniffer_radius * M, height=20 * M,
+                          position=mm3(off[0], off[1], model.sniffer_dz_mm))
+    scene.add_cylinder(f"/cell/{sm}/tool/sniffer/tip", radius=model.sniffer_radius_mm * M, height=20 * M,
                        color=(90, 90, 100), position=mm3(0, 0, 10))
     if sm == "sniffer":
         scene.add_box("/cell/sniffer/tool/body", color=COLOR["sniffer"], dimensions=mm3(24, 24, 16),
                       position=mm3(0, 0, 28))
-    spot = scene.add_cylinder(f"/cell/{sm}/tool/sniffer/spot", radius=max(model.sniffer_radius, 1.0) * M,
+    spot = scene.add_cylinder(f"/cell/{sm}/tool/sniffer/spot", radius=max(model.sniffer_radius_mm, 1.0) * M,
                               height=0.3 * M, color=SPOT[snap["sniffer_reading"]], position=mm3(0, 0, -0.2))
     # beliefs about the cross-beam frame C: the sniffer's and the peg's localizations
     c_marks = {k: scene.add_icosphere(f"/cell/belief/c_{k}", radius=0.4 * M, color=COLOR["belief"], visible=False)
@@ -243,6 +243,6 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     st = np.linalg.solve(np.column_stack([dn, -dp]), p - n)
     c = n + st[0] * dn
     scene.add_icosphere("/cell/crossbeam/C", radius=0.5 * M, color=(255, 255, 255), position=mm3(c[0], c[1],
-                                                                                               model.beam_z))
+                                                                                               model.beam_z_mm))
     scene.add_label("/cell/crossbeam/C/label", "C", position=(0.0, 0.0, 0.004))
     return Nodes(mods, beams, belief_beams, hole_nodes, tip, spot, belief, trail, c_marks, tray_peg)

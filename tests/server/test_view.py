@@ -145,7 +145,7 @@ def test_a_hole_localization_draws_edges_fit_and_path(rig):
     hole = view.nodes.holes[1]
     assert hole.fit.visible and all(e.visible for e in hole.edges)
     true_c = cell.truth.holes[0, 1]
-    r_eff = cell.model.hole_r_eff
+    r_eff = cell.model.hole_r_eff_mm
     assert hole.frame.position[:2] / M == pytest.approx(true_c, rel=1e-5)
     for node in hole.edges:  # each detected edge lies on the true rim, in the hole's own frame
         assert np.hypot(*(node.position[:2] / M)) == pytest.approx(r_eff, abs=0.01)

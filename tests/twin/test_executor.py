@@ -167,7 +167,7 @@ def test_move_until_stops_past_the_leave_reading_by_the_braking_distance():
     found, reading = ex.move_until(SNIFFER, [1.0, 0.0], 20.0, v, LEAVE, "sniffing")
     assert found.all() and (st.sniff == -1).all()
     np.testing.assert_allclose(np.linalg.norm(spot_at(truth, reading) - truth.holes[:, 1], axis=-1),
-                               model.hole_r_eff, atol=1e-8)
+                               model.hole_r_eff_mm, atol=1e-8)
     np.testing.assert_allclose(reading[:, 1], r0[:, 1], atol=1e-12)
     np.testing.assert_allclose(st.r[:, SNIFFER, :2] - reading, np.tile([v**2 / (2 * a), 0.0], (4, 1)), atol=1e-9)
     travel = st.r[:, SNIFFER, 0] - r0[:, 0]
@@ -192,9 +192,9 @@ def test_a_vertical_move_breaks_and_remakes_a_beam():
     n = np.stack([-np.sin(th), np.cos(th)], -1)
     on_m = truth.beam_point[:, 0] + np.array([[1.0], [1.6]]) * n
     sniffer_over(ex, truth, on_m, z=80.0)
-    lat = ex.move(SNIFFER, z=model.beam_z - 2.0).beams[TOOL_SNIFFER]
+    lat = ex.move(SNIFFER, z=model.beam_z_mm - 2.0).beams[TOOL_SNIFFER]
     assert list(lat.valid[:, 0, 0]) == [True, False] and not lat.valid[:, 1:].any()
-    np.testing.assert_allclose(lat.s[0, 0, 0], 80.0 - model.beam_z, atol=1e-9)
+    np.testing.assert_allclose(lat.s[0, 0, 0], 80.0 - model.beam_z_mm, atol=1e-9)
     assert list(st.blocked[:, TOOL_SNIFFER, 0]) == [True, False]
     lat = ex.move(SNIFFER, z=80.0).beams[TOOL_SNIFFER]
     assert list(lat.valid[:, 0, 1]) == [True, False] and not lat.valid[:, 0, 0].any()
@@ -212,10 +212,10 @@ def test_spiral_stops_on_the_first_hole_reading():
     assert reads.all() and saw.all() and (st.sniff == 1).all()
     d = np.linalg.norm(spot_at(truth, st.r[:, SNIFFER, :2]) - truth.holes[:, 1], axis=-1)
     brake = model.scenario.motion.search_speed_mm_s ** 2 / (2 * model.scenario.motion.xy_accel_mm_s2)
-    assert (d < model.hole_r_eff).all() and (d > model.hole_r_eff - brake - 1e-6).all()  # just past the edge
+    assert (d < model.hole_r_eff_mm).all() and (d > model.hole_r_eff_mm - brake - 1e-6).all()  # just past the edge
     # it stopped where the spiral first reaches the hole: no earlier vertex is inside it
     path = spot_at(truth, centre[:, None] + verts[None])  # (B, N, 2)
-    inside = np.linalg.norm(path - truth.holes[:, 1, None], axis=-1) < model.hole_r_eff
+    inside = np.linalg.norm(path - truth.holes[:, 1, None], axis=-1) < model.hole_r_eff_mm
     first_in = np.argmax(inside, axis=1)
     for i in range(4):  # it stops on the chord into the first vertex inside the hole
         np.testing.assert_allclose(st.r[i, SNIFFER, :2], centre[i] + verts[first_in[i]], atol=0.5)

@@ -399,7 +399,7 @@ def sniff(sc: Scenario, seed: int, n: int, displacement: np.ndarray | None = Non
     sc = validate(apply_overrides(sc.model_dump(exclude={"rows"}), {"fixture.guess": "nominal"}))
     model, truth, st, ex = start(sc, seed, n)
     if displacement is not None:  # a deterministic fixture displacement instead of the drawn one
-        truth = dataclasses.replace(truth, holes=model.holes_nom[None] + displacement[:, None, :])
+        truth = dataclasses.replace(truth, holes=model.holes_nom_mm[None] + displacement[:, None, :])
         ex = Executor(model, truth, st, ex.rng)
     run(calibrate(ex))
     setup(ex)
@@ -447,7 +447,7 @@ def test_a_noiseless_sniffer_at_rest_reads_the_truth_after_the_spiral(hyst_um):
     setup(ex)
     hole = np.arange(128) % model.n_holes
     c_s = st.estimates["sniffer"]
-    centre = np.stack([c_s["x"], c_s["y"]], -1) + (model.holes_nom[hole] - model.crossing_nom)
+    centre = np.stack([c_s["x"], c_s["y"]], -1) + (model.holes_nom_mm[hole] - model.crossing_nom_mm)
     module = model.sniffer_module
     run(rise(ex, module, "sniffer_travel"))
     ex.move(module, xy=centre)
@@ -456,12 +456,12 @@ def test_a_noiseless_sniffer_at_rest_reads_the_truth_after_the_spiral(hyst_um):
                                                sc.strategy.spiral_step_mm), "sniffing")
     p = true_xy(truth, module, st.r[:, module, :2]) + st.eps[:, module] + truth.sniffer_offset
     d = np.linalg.norm(p[:, None] - truth.holes, axis=-1).min(axis=1)
-    truly_in = d < model.hole_r_eff - model.sniff_half_hyst  # inside the leave level by the brake distance
-    assert np.abs(d - model.hole_r_eff).min() > 1e-6  # no trial is at a tie
+    truly_in = d < model.hole_r_eff_mm - model.sniff_half_hyst_mm  # inside the leave level by the brake distance
+    assert np.abs(d - model.hole_r_eff_mm).min() > 1e-6  # no trial is at a tie
     reads_hole = st.sniff >= 0
     wrong = np.flatnonzero(reads_hole != truly_in)
     assert wrong.size == 0, (f"{wrong.size} of 128 trials read {'HOLE' if reads_hole[wrong[0]] else 'SURFACE'} "
-                             f"{(model.hole_r_eff - d[wrong[0]]) / UM:.2f} um inside the edge")
+                             f"{(model.hole_r_eff_mm - d[wrong[0]]) / UM:.2f} um inside the edge")
 
 
 # ---- determinism -------------------------------------------------------------------------------------------

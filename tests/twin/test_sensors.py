@@ -174,7 +174,7 @@ def compare(kern, ref, sample_tol=SAMPLE_TOL, newton_tol=NEWTON_TOL):
 
 
 def run_beams(model, truth, module, offset, verts, rad, blocked0=None, half_hyst=None):
-    hh = model.beam_half_hyst if half_hyst is None else half_hyst
+    hh = model.beam_half_hyst_mm if half_hyst is None else half_hyst
     blocked0 = np.zeros((B, 3), bool) if blocked0 is None else blocked0
     ch = kernel_chord(truth, module, offset, verts)
     hits = beam_events(truth, module, offset, ch, rad, blocked0, np.zeros((B, 3)), hh, 0.0,
@@ -190,12 +190,12 @@ def run_beams(model, truth, module, offset, verts, rad, blocked0=None, half_hyst
 
 
 def run_sniff(model, truth, module, offset, verts, hole0=None, half_hyst=None, in_range=None):
-    hh = model.sniff_half_hyst if half_hyst is None else half_hyst
+    hh = model.sniff_half_hyst_mm if half_hyst is None else half_hyst
     H = model.n_holes
     hole0 = np.full(B, -1) if hole0 is None else hole0
     ok = np.ones(B, bool) if in_range is None else in_range
     ch = kernel_chord(truth, module, offset, verts)
-    hits = sniff_events(truth, module, offset, ch, model.hole_r_eff, hole0, np.zeros((B, H)), ok, hh, 0.0,
+    hits = sniff_events(truth, module, offset, ch, model.hole_r_eff_mm, hole0, np.zeros((B, H)), ok, hh, 0.0,
                         np.random.default_rng(0))
     worst = 0.0
     for b in range(B):
@@ -204,7 +204,7 @@ def run_sniff(model, truth, module, offset, verts, hole0=None, half_hyst=None, i
             continue
         t1 = take(truth, np.array([b]))
         ref = ref_switches(t1, module, offset[b], verts[b], [hole_dist(t1, h) for h in range(H)],
-                           [hole0[b] == h for h in range(H)], model.hole_r_eff - hh, model.hole_r_eff + hh)
+                           [hole0[b] == h for h in range(H)], model.hole_r_eff_mm - hh, model.hole_r_eff_mm + hh)
         for h in range(H):
             worst = max(worst, compare(kernel_list(hits.s[b, :, h], hits.valid[b, :, h]), ref[h]))
     return hits, worst
@@ -225,7 +225,7 @@ def test_plus_y_pass_all_six_switches(cell):
     off = truth.sniffer_offset
     x = truth.beam_point[:, 1, 0] - truth.b[:, SNIFFER, 0]
     verts = np.stack([np.stack([x, np.full(B, 620.0)], -1), np.stack([x, np.full(B, 700.0)], -1)], axis=1)
-    rad = np.full(B, model.sniffer_radius)
+    rad = np.full(B, model.sniffer_radius_mm)
     hits, worst = run_beams(model, truth, SNIFFER, off, verts, rad)
     assert hits.valid.all()
     assert not hits.blocked_end.any()
@@ -239,7 +239,7 @@ def test_passes_at_angles(cell, phi_deg):
     c = truth.beam_point[:, 1]  # the true N/P crossing
     u = np.array([np.cos(np.radians(phi_deg)), np.sin(np.radians(phi_deg))])
     verts = reported_line(truth, SNIFFER, off, c - 60 * u, c + 60 * u)
-    hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius))
+    hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius_mm))
     assert hits.valid.all()  # every beam crossed through the crossing region
 
 
@@ -258,7 +258,7 @@ def test_segment_parallel_to_a_beam(cell):
         verts = reported_line(truth, SNIFFER, off, p - 25 * d, p + 20 * d)  # M crossed, not started in
         blocked0 = np.zeros((B, 3), bool)
         blocked0[:, 1] = inside
-        hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius), blocked0)
+        hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius_mm), blocked0)
         assert not hits.valid[:, 0, 1].any()
         assert (hits.blocked_end[:, 0, 1] == inside).all()
 
@@ -268,7 +268,7 @@ def test_pass_that_only_breaks(cell):
     tool is reported blocking it at the end."""
     model, truth = cell
     off = truth.sniffer_offset
-    rad = np.full(B, model.sniffer_radius)
+    rad = np.full(B, model.sniffer_radius_mm)
     x = truth.beam_point[:, 1, 0] - truth.b[:, SNIFFER, 0]
     full = np.stack([np.stack([x, np.full(B, 620.0)], -1), np.stack([x, np.full(B, 700.0)], -1)], axis=1)
     h_full, _ = run_beams(model, truth, SNIFFER, off, full, rad)
@@ -290,15 +290,15 @@ def test_consecutive_segments_carry_state(cell):
     pts = [c + [-6.0, -20.0], c + [3.0, -11.8], c + [-2.0, 6.0], c + [5.0, -4.0], c + [1.0, 25.0]]
     from twin.truth import reported_for_true
     verts = np.stack([reported_for_true(truth, SNIFFER, p, off) for p in pts], axis=1)
-    hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius))
+    hits, _ = run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius_mm))
     assert hits.valid.sum() >= 3 * B  # at least one switch per beam
     # K segments at once agree with the same segments one call at a time
     blocked = np.zeros((B, 3), bool)
     noise = np.zeros((B, 3))
     for k in range(verts.shape[1] - 1):
         ch = kernel_chord(truth, SNIFFER, off, verts[:, k:k + 2])
-        one = beam_events(truth, SNIFFER, off, ch, np.full(B, model.sniffer_radius), blocked, noise,
-                          model.beam_half_hyst, 0.0, np.random.default_rng(0))
+        one = beam_events(truth, SNIFFER, off, ch, np.full(B, model.sniffer_radius_mm), blocked, noise,
+                          model.beam_half_hyst_mm, 0.0, np.random.default_rng(0))
         np.testing.assert_array_equal(one.valid[:, 0], hits.valid[:, k])
         np.testing.assert_allclose(np.where(one.valid[:, 0], one.s[:, 0], 0), np.where(hits.valid[:, k],
                                    hits.s[:, k], 0), atol=1e-12)
@@ -313,7 +313,7 @@ def test_chamfered_tool_below_its_chamfer_height():
     st = initial_state(model, truth, np.random.default_rng(6))
     st.held[:] = HELD_PEG
     st.grasp = np.array([[0.1, -0.2], [0.0, 0.0], [-0.25, 0.05]])
-    R = model.peg_radius
+    R = model.peg_radius_mm
     h = np.array([-0.1, 0.0, 0.1, 0.29, 0.3, 2.0])
     got = np.array([tool_radius_at(model, st, TOOL_HELD, np.full(B, x)) for x in h])[:, 0]
     np.testing.assert_allclose(got, [0.0, R - 0.3, R - 0.2, R - 0.01, R, R], atol=1e-12)
@@ -339,7 +339,7 @@ def test_hysteresis_on_reversal(cell, hyst_um):
     model, truth = cell
     hh = 0.5 * hyst_um * 1e-3
     off = truth.sniffer_offset
-    rad = np.full(B, model.sniffer_radius)
+    rad = np.full(B, model.sniffer_radius_mm)
     th = truth.beam_angle[:, 0]
     n = np.stack([-np.sin(th), np.cos(th)], -1)
     q = truth.beam_point[:, 0]
@@ -373,7 +373,7 @@ def test_newton_is_what_gets_below_a_nanometre(cell, monkeypatch):
     x = truth.beam_point[:, 1, 0] - truth.b[:, SNIFFER, 0]
     verts = np.stack([np.stack([x, np.full(B, 620.0)], -1), np.stack([x, np.full(B, 700.0)], -1)], axis=1)
     with pytest.raises(AssertionError):
-        run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius))
+        run_beams(model, truth, SNIFFER, off, verts, np.full(B, model.sniffer_radius_mm))
 
 
 def _corr(a, b):
@@ -390,9 +390,9 @@ def test_beam_level_noise_is_as_specified():
     model = compile_model(scenario())
     truth = draw(model, np.random.default_rng(5), n)
     sigma = level_sigmas(model)[0]
-    hh = model.beam_half_hyst
+    hh = model.beam_half_hyst_mm
     off = truth.sniffer_offset
-    rad = np.full(n, model.sniffer_radius)
+    rad = np.full(n, model.sniffer_radius_mm)
     from twin.truth import reported_for_true
     tn, tp = truth.beam_angle[:, 1], truth.beam_angle[:, 2]
     pn, pp = truth.beam_point[:, 1], truth.beam_point[:, 2]
@@ -430,7 +430,7 @@ def test_sniffer_level_noise_is_as_specified():
     model = compile_model(scenario())
     truth = draw(model, np.random.default_rng(6), n)
     sigma = level_sigmas(model)[1]
-    hh = model.sniff_half_hyst
+    hh = model.sniff_half_hyst_mm
     off = truth.sniffer_offset
     rng = np.random.default_rng(12)
     dy = rng.uniform(-2.0, 2.0, n)[:, None] * [0.0, 1.0]
@@ -441,14 +441,14 @@ def test_sniffer_level_noise_is_as_specified():
     verts = np.stack([a, b, a], axis=1)
     noise0 = rng.standard_normal((n, model.n_holes)) * sigma
     ch = kernel_chord(truth, SNIFFER, off, verts)
-    hits = sniff_events(truth, SNIFFER, off, ch, model.hole_r_eff, np.full(n, -1), noise0, np.ones(n, bool),
+    hits = sniff_events(truth, SNIFFER, off, ch, model.hole_r_eff_mm, np.full(n, -1), noise0, np.ones(n, bool),
                         hh, sigma, rng)
     assert hits.valid[:, :, 1].all() and not hits.valid[:, :, [0, 2]].any()
     assert (hits.s[:, :, 1, 1] > hits.s[:, :, 1, 0]).all() and (hits.hole_end == -1).all()
     r = ch.r0[:, :, None] + ch.u[:, :, None] * hits.s[:, :, 1, :, None]  # (n, 2, 2, 2)
     p = true_xy(truth, SNIFFER, r.reshape(n, -1, 2)).reshape(r.shape) + off[:, None, None]
     d = np.linalg.norm(p - c[:, None, None], axis=-1)
-    noise = (d - (model.hole_r_eff + np.array([-hh, hh]))).reshape(n, 4)
+    noise = (d - (model.hole_r_eff_mm + np.array([-hh, hh]))).reshape(n, 4)
     assert abs(noise.std() / sigma - 1) < 0.02 and abs(noise.mean()) < 0.02 * sigma
     assert max(abs(_corr(noise[:, i], noise[:, i + 1])) for i in range(3)) < 0.02
 
@@ -504,7 +504,7 @@ def test_sniffer_grazing_inside_the_hysteresis_band(holes_cell):
     model, truth = holes_cell
     off = truth.sniffer_offset
     c = truth.holes[:, 1]
-    R = model.hole_r_eff
+    R = model.hole_r_eff_mm
     verts = reported_line(truth, SNIFFER, off, c + [-8.0, R], c + [8.0, R])
     hits, _ = run_sniff(model, truth, SNIFFER, off, verts)
     assert not hits.valid.any()
@@ -532,8 +532,8 @@ def test_sniffer_spiral_polyline(holes_cell):
     assert hits.valid[..., 0].sum() >= B  # it does find the hole
     # first_entry (the spiral's own search kernel) finds the same first HOLE reading
     ch = kernel_chord(truth, SNIFFER, off, verts)
-    found, kk, hh, s_hit, _ = first_entry(truth, SNIFFER, off, ch, model.hole_r_eff,
-                                         np.zeros((B, model.n_holes)), model.sniff_half_hyst, 0.0,
+    found, kk, hh, s_hit, _ = first_entry(truth, SNIFFER, off, ch, model.hole_r_eff_mm,
+                                         np.zeros((B, model.n_holes)), model.sniff_half_hyst_mm, 0.0,
                                          np.random.default_rng(0))
     for b in range(B):
         ks, hs = np.nonzero(hits.valid[b, :, :, 0])
@@ -553,7 +553,7 @@ def test_sniffer_stopped_on_the_edge_moving_in_stays_in_the_hole(holes_cell):
     model, truth = holes_cell
     t1 = take(truth, np.array([0]))
     c = t1.holes[0, 1]
-    R = model.hole_r_eff
+    R = model.hole_r_eff_mm
     off = np.zeros((1, 2))
     spurious = 0
     angles = np.linspace(0, 2 * np.pi, 50, endpoint=False)
@@ -576,7 +576,7 @@ def test_beam_stopped_on_the_make_level_moving_in_stays_broken(cell):
     th = t1.beam_angle[0, 0]
     n = np.array([-np.sin(th), np.cos(th)])
     q = t1.beam_point[0, 0]
-    rad = model.sniffer_radius
+    rad = model.sniffer_radius_mm
     off = np.zeros((1, 2))
     spurious = 0
     offsets = np.linspace(-30.0, 30.0, 50)

@@ -62,7 +62,7 @@ def test_crossing_spans_cut_the_span_for_steep_beams(n_deg, span, expect_n):
     assert n == pytest.approx(expect_n, abs=1e-12)
     # every perpendicular crossing then stays inside the aperture, less its margin
     half = ex.sc.crossbeam.aperture_half_width_mm - APERTURE_MARGIN_MM
-    for s, th in zip((m, n, p), ex.model.beam_angle_nom):
+    for s, th in zip((m, n, p), ex.model.beam_angle_nom_rad):
         assert s / 2 + CROSSING_HALF_MM * abs(np.sin(th)) <= half + 1e-12
 
 
@@ -99,7 +99,7 @@ def test_pick_point_from_the_drawing_until_the_gripper_knows_c():
     assert gripper_at_c(ex) is None
     target, how = pick_point(ex)
     assert how == "drawing"
-    np.testing.assert_array_equal(target, np.tile(model.bin_pick_nom, (3, 1)))
+    np.testing.assert_array_equal(target, np.tile(model.bin_pick_nom_mm, (3, 1)))
     st.estimates["calibration"] = synthetic_calibration(3, SNIFFER)  # the sniffer's frame says nothing of the gripper
     assert pick_point(ex)[1] == "drawing"
     st.estimates["peg"] = {"x": np.full(3, 401.0), "y": np.full(3, 660.0)}
@@ -124,14 +124,14 @@ def test_sniff_hole_aims_at_the_guess_from_c_or_from_the_drawing():
     hole = np.array([0, 2])
     op = sniff_hole(ex, hole)
     next(op)
-    drawing = model.crossing_nom + st.guess_holes_c[[0, 1], hole]
+    drawing = model.crossing_nom_mm + st.guess_holes_c[[0, 1], hole]
     np.testing.assert_allclose(st.r[:, SNIFFER, :2], drawing, atol=1e-12)
     _, _, st, ex = start(2)
     st.estimates["sniffer"] = {"x": np.array([395.0, 396.0]), "y": np.array([665.0, 666.0]),
                                "ok": np.array([True, False])}
     next(sniff_hole(ex, hole))
     np.testing.assert_allclose(st.r[0, SNIFFER, :2], [395.0, 665.0] + st.guess_holes_c[0, 0], atol=1e-12)
-    np.testing.assert_allclose(st.r[1, SNIFFER, :2], model.crossing_nom + st.guess_holes_c[1, 2], atol=1e-12)
+    np.testing.assert_allclose(st.r[1, SNIFFER, :2], model.crossing_nom_mm + st.guess_holes_c[1, 2], atol=1e-12)
 
 
 # ---- insertion ------------------------------------------------------------------------------------

@@ -141,19 +141,19 @@ def test_drawn_cell_within_its_stated_ranges():
     sc = scenario()
     model, truth = cell(17, 512)
     cb = sc.crossbeam
-    dang = truth.beam_angle - model.beam_angle_nom
+    dang = truth.beam_angle - model.beam_angle_nom_rad
     assert np.abs(dang).max() <= np.radians(cb.install_angle_deg) and np.abs(dang).max() > 0.9 * np.radians(1.0)
     # a beam is moved off its nominal point along its own normal only, by up to the install offset
-    d = truth.beam_point - model.beam_point_nom
+    d = truth.beam_point - model.beam_point_nom_mm
     t = np.stack([np.cos(truth.beam_angle), np.sin(truth.beam_angle)], -1)
     np.testing.assert_allclose(np.sum(d * t, axis=-1), 0.0, atol=1e-12)
     assert np.linalg.norm(d, axis=-1).max() <= cb.install_offset_mm + 1e-12
     # the fixture is one rigid plate: every hole moves by the same displacement
-    disp = truth.holes - model.holes_nom
+    disp = truth.holes - model.holes_nom_mm
     np.testing.assert_allclose(disp, disp[:, :1].repeat(model.n_holes, 1), rtol=0, atol=1e-12)
     assert np.abs(disp).max() <= sc.fixture.displacement_mm
     assert abs(np.corrcoef(disp[:, 0, 0], disp[:, 0, 1])[0, 1]) < 0.15  # x and y drawn apart
-    assert np.abs(truth.bin_pick - model.bin_pick_nom).max() <= sc.bin.displacement_mm
+    assert np.abs(truth.bin_pick - model.bin_pick_nom_mm).max() <= sc.bin.displacement_mm
     assert np.abs(truth.b).max() <= sc.modules.start_offset_mm
     assert np.abs(truth.sniffer_offset).max() <= sc.sniffer.tip_offset_mm
     _, fig3 = cell(17, 512, **{"sniffer.mount": "gripper"})
@@ -167,9 +167,9 @@ def test_true_crossing_lies_on_both_true_diagonals():
     for j in (1, 2):
         n = np.stack([-np.sin(truth.beam_angle[:, j]), np.cos(truth.beam_angle[:, j])], -1)
         np.testing.assert_allclose(np.sum(n * (c - truth.beam_point[:, j]), axis=-1), 0.0, atol=1e-10)
-    assert np.abs(c - model.crossing_nom).max() > 0.1  # the install errors move it
+    assert np.abs(c - model.crossing_nom_mm).max() > 0.1  # the install errors move it
     _, exact = cell(18, 8, **{"crossbeam.install_angle_deg": 0.0, "crossbeam.install_offset_mm": 0.0})
-    np.testing.assert_allclose(true_crossing(exact), np.broadcast_to(model.crossing_nom, (8, 2)), atol=1e-12)
+    np.testing.assert_allclose(true_crossing(exact), np.broadcast_to(model.crossing_nom_mm, (8, 2)), atol=1e-12)
 
 
 def test_rough_guesses_are_the_truth_from_the_true_crossing_within_the_error():
@@ -192,8 +192,8 @@ def test_rough_guesses_are_the_truth_from_the_true_crossing_within_the_error():
 def test_nominal_guess_is_the_drawing_from_the_drawings_crossing(which):
     model, truth = cell(21, 16, **{f"{which}.guess": "nominal"})
     holes, pick = draw_guesses(model, truth, np.random.default_rng(22))
-    drawn_h = np.broadcast_to(model.holes_nom - model.crossing_nom, holes.shape)
-    drawn_p = np.broadcast_to(model.bin_pick_nom - model.crossing_nom, pick.shape)
+    drawn_h = np.broadcast_to(model.holes_nom_mm - model.crossing_nom_mm, holes.shape)
+    drawn_p = np.broadcast_to(model.bin_pick_nom_mm - model.crossing_nom_mm, pick.shape)
     if which == "fixture":
         np.testing.assert_array_equal(holes, drawn_h)
         assert np.abs(pick - drawn_p).max() > 1.0  # the bin's guess stays rough

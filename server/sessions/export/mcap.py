@@ -139,7 +139,7 @@ class _Scene:
         cb = self.sc.crossbeam
         ends = beam_ends(self.truth.beam_point[0, j], float(self.truth.beam_angle[0, j]), cb.aperture_center_x_mm,
                          cb.keepout_half_x_mm - 12.0)
-        pts = [(e[0], e[1], self.model.beam_z) for e in ends]
+        pts = [(e[0], e[1], self.model.beam_z_mm) for e in ends]
         return _entity(t, f"beam/{BEAMS[j]}", lines=[_line(pts, BROKEN if broken else MADE, thickness=3.0)],
                        texts=[_text((ends[1][0] + 12, ends[1][1], cb.head_clear_z_mm), BEAMS[j])])
 
@@ -153,7 +153,7 @@ class _Scene:
         holes = tr.holes[0]
         c, hs, top = holes.mean(axis=0), sc.fixture.plate_half_size_mm, sc.fixture.plate_top_mm
         prims = {"cubes": [_box((c[0], c[1], top / 2), (2 * hs[0], 2 * hs[1], top), COLOR["plate"])],
-                 "cylinders": [_cyl((x, y, top + 0.05), m.hole_radius, 0.3, COLOR["hole"]) for x, y in holes],
+                 "cylinders": [_cyl((x, y, top + 0.05), m.hole_radius_mm, 0.3, COLOR["hole"]) for x, y in holes],
                  "texts": [_text((x, y - 9, top + 1), f"hole {i}") for i, (x, y) in enumerate(holes)]}
         out.append(_entity(0, "fixture", **prims))
         bp = tr.bin_pick[0]
@@ -168,7 +168,7 @@ class _Scene:
     def held(self, t: float, holding: str) -> dict:
         sc = self.sc
         if holding in ("peg", "pin"):
-            r = self.model.peg_radius if holding == "peg" else self.model.pin_radius
+            r = self.model.peg_radius_mm if holding == "peg" else self.model.pin_radius_mm
             return _entity(t, "gripper/held", frame="gripper",
                            cylinders=[_cyl((0, 0, sc.peg.length_mm / 2), r, sc.peg.length_mm, COLOR[holding])])
         return _entity(t, "gripper/held", frame="gripper")
@@ -177,7 +177,7 @@ class _Scene:
         sc, h = self.sc, int(ev["hole"])
         x, y = self.truth.holes[0, h] + np.asarray(ev.get("miss_um", [0.0, 0.0])) * 1e-3
         z = sc.fixture.plate_top_mm - sc.insertion.depth_mm + sc.peg.length_mm / 2
-        return _entity(t, f"hole{h}/peg", cylinders=[_cyl((x, y, z), self.model.peg_radius, sc.peg.length_mm,
+        return _entity(t, f"hole{h}/peg", cylinders=[_cyl((x, y, z), self.model.peg_radius_mm, sc.peg.length_mm,
                                                           COLOR["peg"])])
 
 
