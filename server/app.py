@@ -15,6 +15,7 @@ from fastapi.staticfiles import StaticFiles
 
 import twin
 from server.api import problems
+from server.api.guard import ESTOP, STATE_CHANGING, RequestGuard
 from server.api.routes import ROUTERS
 from server.hosting.bus import EventBus
 from server.hosting.host import CellHost
@@ -44,7 +45,7 @@ def _start_view(settings: Settings, host: CellHost, bus: EventBus):
         return None
     try:
         kw = {"time_scale": settings.time_scale} if "time_scale" in inspect.signature(CellView).parameters else {}
-        view = CellView(host.cell, settings.viewer_host or settings.host, settings.viewer_port, **kw)
+        view = CellView(host.cell, settings.viewer_host, settings.viewer_port, **kw)
     except Exception:
         log.exception("the 3D viewer did not start: serving without it")
         return None
@@ -59,7 +60,7 @@ async def lifespan(app: FastAPI):
     settings: Settings = app.state.settings
     bus = EventBus(settings.history)
     host = CellHost(bus, ScenarioRegistry(settings.scenario_dir),
-                    None if settings.instant else float(settings.time_scale))
+                    None if settings.instant else float(settings.time_scale), settings.max_motion_s)
     recorder = Recorder(settings.data_dir / "recordings")
     recorder.attach(bus, host)  # before the first reset, which starts the first recording
     host.reset_cell(settings.scenario, settings.seed)
@@ -68,7 +69,7 @@ async def lifespan(app: FastAPI):
     app.state.bus, app.state.host, app.state.runner = bus, host, runner
     app.state.view = _start_view(settings, host, bus)
     app.state.recorder = recorder
-    app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host or settings.host)
+    app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host)
     try:
         yield
     finally:
@@ -91,11 +92,17 @@ def _openapi(app: FastAPI):
             return app.openapi_schema
         doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
         ref = {"schema": {"$ref": "#/components/schemas/Problem"}}
-        for item in doc.get("paths", {}).values():
-            for op in item.values():
+        for path, item in doc.get("paths", {}).items():
+            for method, op in item.items():
                 rs = op.setdefault("responses", {})
                 if (op.get("parameters") or op.get("requestBody")) and "422" not in rs:
                     rs["422"] = {"description": "invalid input"}
+                rs.setdefault("403", {"description": "a Host name this server does not answer to; or, to a "
+                                                     "state-changing request, a page of another origin"})
+                if method.upper() in STATE_CHANGING and path != ESTOP:
+                    rs.setdefault("413", {"description": "the request body is larger than the server's limit"})
+                if op.get("requestBody"):
+                    rs.setdefault("415", {"description": "the body is not application/json"})
                 for code, r in rs.items():
                     if code[0] in "45":
                         r["content"] = {problems.MEDIA_TYPE: ref}
@@ -113,6 +120,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.view = None
     problems.install(app)
+    app.add_middleware(RequestGuard, settings=settings)  # outermost: the door (server.api.guard)
     app.openapi = _openapi(app)
     for r in ROUTERS:
         app.include_router(r)

@@ -44,6 +44,12 @@ class SessionInUse(ServerError):
     kind = "session-in-use"
 
 
+class BodyTooLarge(ServerError):
+    """A request body beyond the server's limit (server.api.guard)."""
+
+    kind = "body-too-large"
+
+
 class NoPlayback(ServerError):
     """A playback control with no recording loaded (server.playback)."""
 
@@ -54,6 +60,7 @@ class NoPlayback(ServerError):
 #: `type` is the class's own `kind` (a plain ValueError: "invalid-request")
 TABLE: list[tuple[type[BaseException], int, str]] = [
     (Unauthorized, 401, "A bearer token is required"),
+    (BodyTooLarge, 413, "Request body too large"),
     (UnknownName, 404, "No such thing"),
     (EstopEngaged, 409, "Stopped: the e-stop is engaged"),
     (CellBusy, 409, "The cell is busy with another command"),

@@ -34,6 +34,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, help=f"API and console port (default {d.port})")
     p.add_argument("--viewer-port", type=int, help=f"3D viewer port (default {d.viewer_port}; 0 picks a free one)")
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    p.add_argument("--viewer-host", help=f"the 3D viewers' bind address (default {d.viewer_host}: the viewers have "
+                                         "no token, so anything else exposes them to whoever reaches it)")
     p.add_argument("--scenario", help=f"scenario name in scenarios/ (default {d.scenario})")
     p.add_argument("--seed", type=int, help=f"the cell's seed (default {d.seed})")
     p.add_argument("--time-scale", type=_time_scale, metavar="X|instant",
@@ -41,13 +43,20 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", help="bearer token for POST/DELETE (default: $WORKCELL_TOKEN)")
     p.add_argument("--data-dir", type=Path,
                    help="where recordings go (default: $WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="a Host name the API also answers to (repeatable; loopback names and --host always)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="HOST:PORT",
+                   help="another page origin that may send state-changing requests (repeatable)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
     return Settings.from_env(host=args.host, port=args.port, viewer_port=args.viewer_port,
+                             viewer_host=getattr(args, "viewer_host", None),
                              viewer=False if args.no_viewer else None, scenario=args.scenario, seed=args.seed,
-                             time_scale=args.time_scale, token=args.token, data_dir=args.data_dir)
+                             time_scale=args.time_scale, token=args.token, data_dir=args.data_dir,
+                             allow_hosts=tuple(getattr(args, "allow_host", None) or ()) or None,
+                             allow_origins=tuple(getattr(args, "allow_origin", None) or ()) or None)
 
 
 def serve(settings: Settings, log_level: str = "info") -> int:

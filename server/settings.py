@@ -47,7 +47,8 @@ class Settings(BaseModel):
     host: str = "127.0.0.1"
     port: Port = 8000
     viewer: bool = Field(True, description="start the 3D viewer (viser) beside the API")
-    viewer_host: str | None = Field(None, description="the viewer's bind address (default: host)")
+    viewer_host: str = Field("127.0.0.1", description="the 3D viewers' bind address; they have no token, so "
+                                                      "they stay on loopback unless this says otherwise")
     viewer_port: Port = Field(8080, description="0 picks a free port")
     scenario: str = "paper-1993"
     scenario_dir: Path = SCENARIO_DIR
@@ -62,6 +63,14 @@ class Settings(BaseModel):
     campaign_workers: Annotated[int, Field(ge=1, le=16)] = 2
     max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
         1_000_000, description="most trials per row a campaign request may ask for")
+    allow_hosts: tuple[str, ...] = Field(
+        (), description="Host names the API answers to besides the loopback names and `host` (DNS rebinding)")
+    allow_origins: tuple[str, ...] = Field(
+        (), description="other page origins (host:port) that may send state-changing requests")
+    max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = Field(
+        1 << 20, description="largest request body accepted (413 beyond)")
+    max_motion_s: Annotated[float, Field(gt=0, le=86_400)] = Field(
+        600.0, description="a commanded motion (a jog) planned to take longer than this is refused")
 
     @field_validator("time_scale")
     @classmethod

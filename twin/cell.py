@@ -19,19 +19,23 @@ from typing import Any
 
 import numpy as np
 
-from . import oracle
+from . import motion, oracle
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
 from .events import CellEvent, Estimate, Event, InsertionResult, Listener, Pacer, Reset, to_dict
 from .executor import Executor
+from .gripper import open_fingers
 from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
-from .strategy import calibrate, home, localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
+from .strategy import calibrate, localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
+from .strategy import home as home_op
 from .truth import draw
 
 DEG_PER_RAD = 180.0 / np.pi
+#: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it
+MIN_JOG_SPEED_MM_S = 0.01
 
 
 def _xy(v) -> dict[str, float]:
@@ -57,6 +61,7 @@ class Cell:
     def __init__(self, scenario: Scenario, seed: int = 0, sink: Listener | None = None,
                  pacer: Pacer | None = None):
         self._listeners: Listeners[Event] = Listeners("event")
+        self.max_motion_s: float | None = None  # a jog planned longer than this is refused (the server sets it)
         if sink:
             self._listeners.add(sink)
         self.pacer = pacer
@@ -131,18 +136,41 @@ class Cell:
             goal = here + np.asarray(delta_mm, dtype=float)
         else:
             goal = np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
-        if speed_mm_s is not None and not speed_mm_s > 0:
-            raise ValueError("speed_mm_s must be positive")
-        self.ex.sync()
+        if speed_mm_s is not None and not speed_mm_s >= MIN_JOG_SPEED_MM_S:
+            raise ValueError(f"speed_mm_s must be at least {MIN_JOG_SPEED_MM_S} mm/s")
         steps = self._jog_steps(here, goal)
-        # every segment is checked before the first moves: a refused jog moves nothing
+        # every leg is checked before the first moves (its speed, its duration, the interlocks):
+        # a refused jog moves nothing
+        speeds = [self._speed(speed_mm_s, kind) for kind, _ in steps]
+        self._check_duration(here, steps, speeds)
+        self.ex.sync()
         self.ex.check_moves(m, steps)
-        for kind, target in steps:
+        for (kind, target), v in zip(steps, speeds):
             if kind == "xy":
-                self.ex.move(m, xy=target, speed=self._speed(speed_mm_s, "xy"), cat="jog")
+                self.ex.move(m, xy=target, speed=v, cat="jog")
             else:
-                self.ex.move(m, z=target, speed=self._speed(speed_mm_s, "z"), cat="jog")
+                self.ex.move(m, z=target, speed=v, cat="jog")
         return self.module_pose(m)
+
+    def _check_duration(self, here: np.ndarray, steps, speeds) -> None:
+        """Refuse a jog planned to take longer than `max_motion_s` (it would hold the cell)."""
+        if self.max_motion_s is None:
+            return
+        mo = self.scenario.motion
+        r0, total = here[None].copy(), 0.0
+        for (kind, target), v in zip(steps, speeds):
+            r1 = r0.copy()
+            if kind == "xy":
+                r1[:, :2] = target
+                seg = motion.plan(r0, r1, v or mo.xy_speed_mm_s, mo.xy_accel_mm_s2)
+            else:
+                r1[:, 2] = target
+                seg = motion.plan(r0, r1, v or mo.z_speed_mm_s, mo.z_accel_mm_s2)
+            total += float(seg.duration[0])
+            r0 = r1
+        if total > self.max_motion_s:
+            raise ValueError(f"the jog would take {total:.4g} s, beyond the limit of {self.max_motion_s:g} s: "
+                             "give a higher speed_mm_s or a shorter move")
 
     @staticmethod
     def _jog_steps(here, goal) -> list[tuple[str, object]]:
@@ -208,7 +236,7 @@ class Cell:
         self.ex.sync()
         est = run(localize_sniffer(self.ex))
         if not self.model.fig3:
-            run(home(self.ex, SNIFFER, "setup"))
+            run(home_op(self.ex, SNIFFER, "setup"))
         return self._report_sniffer(est)
 
     def _report_sniffer(self, est) -> dict:
@@ -262,7 +290,7 @@ class Cell:
         guess = None if guess_mm is None else np.asarray(guess_mm, dtype=float)[None, :2]
         est = run(sniff_hole(self.ex, np.array([h]), guess))
         if not self.model.fig3:
-            run(home(self.ex, SNIFFER, "sniffer_travel"))
+            run(home_op(self.ex, SNIFFER, "sniffer_travel"))
         return self._report_hole(h, est)
 
     def _report_hole(self, h: int, est) -> dict:
@@ -331,6 +359,31 @@ class Cell:
         self.ex.sync()
         run(put_back(self.ex))
         return self.module_pose(GRIPPER)
+
+    def recover(self, home: bool = False) -> dict:
+        """After a cycle stopped part way (an e-stop, a fault): raise both tools to the
+        safe height, return a held peg to the bin (a held calibration pin to its
+        holder), and, with `home`, send both modules home. What it did is reported."""
+        self.ex.sync()
+        did: list[str] = []
+        for m in (GRIPPER, SNIFFER):
+            if self.state.r[0, m, 2] < self.scenario.modules.safe_z_mm - 1e-9:
+                run(rise(self.ex, m, "recover"))
+                did.append(f"raised the {MODULES[m]}")
+        held = HELD_NAMES[int(self.state.gripped[0])]
+        if held == "peg":
+            run(put_back(self.ex))
+            did.append("put the peg back in the bin")
+        elif held == "pin":
+            self.ex.dwell(GRIPPER, self.scenario.motion.gripper_s, "recover", "put back calibration pin")
+            open_fingers(self.ex, into_bin=False)
+            did.append("put the calibration pin back")
+        if home:
+            for m in (SNIFFER, GRIPPER):
+                run(home_op(self.ex, m, "recover"))
+            did.append("homed both modules")
+        return {"did": did or ["nothing: the cell was clear"], **{MODULES[m]: self.module_pose(m)
+                                                                  for m in (GRIPPER, SNIFFER)}}
 
     def _need_calibration(self) -> None:
         if "calibration" not in self.state.estimates:

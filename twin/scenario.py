@@ -13,9 +13,9 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .errors import ScenarioError
 
@@ -25,6 +25,8 @@ Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Real = Annotated[float, Field(allow_inf_nan=False)]
 
 
+#: the search spiral's polyline may have at most this many vertices (it sizes the search's arrays)
+MAX_SPIRAL_VERTICES = 50_000
 Guess = Literal["rough", "nominal"]
 GUESS_HELP = ("the controller's initial guess of each {what}, in the cross-beam frame: 'rough' = the true "
               "position plus guess_error_mm; 'nominal' = the drawing's (no knowledge of the displacement)")
@@ -32,6 +34,16 @@ GUESS_HELP = ("the controller's initial guess of each {what}, in the cross-beam 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bools_for_numbers(cls, v: Any, info: ValidationInfo) -> Any:
+        """true/false is not a number (pydantic would take true as 1 um)."""
+        if isinstance(v, bool) and info.field_name in cls.model_fields:
+            ann = cls.model_fields[info.field_name].annotation
+            if ann is not bool and bool not in get_args(ann) and ann is not Any:
+                raise ValueError("a number is needed, not true/false")
+        return v
 
 
 class PlatenCfg(Strict):
@@ -195,10 +207,12 @@ class StrategyCfg(Strict):
     kind: Literal["informed", "baseline"] = "informed"
     pass_above_tip_mm: Pos = Field(2.0, description="beams cut the tool this far above its tip")
     pass_approach_mm: Pos = Field(30.0, description="constant-speed zone starts this far before beam M")
-    spiral_pitch_mm: Pos = 2.0
-    spiral_max_radius_mm: Pos = 15.0
-    spiral_step_mm: Pos = Field(0.5, description="spiral polyline chord length")
-    edge_search_mm: Pos = Field(20.0, description="longest move while looking for a hole edge")
+    spiral_pitch_mm: Annotated[float, Field(ge=0.05, allow_inf_nan=False)] = 2.0
+    spiral_max_radius_mm: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 15.0
+    spiral_step_mm: Annotated[float, Field(ge=0.01, le=10, allow_inf_nan=False)] = Field(
+        0.5, description="spiral polyline chord length")
+    edge_search_mm: Annotated[float, Field(gt=0, le=200, allow_inf_nan=False)] = Field(
+        20.0, description="longest move while looking for a hole edge")
     stage_before_hole_mm: Pos = Field(200.0, description="gripper waits this far before the hole in y")
     latency_compensation: bool = False
     cylinder_fit: Literal["paper", "lsq"] = Field(
@@ -260,7 +274,7 @@ class Scenario(Strict):
     strategy: StrategyCfg = StrategyCfg()
     faults: FaultsCfg = FaultsCfg()
     campaign: CampaignCfg = CampaignCfg()
-    rows: list[RowCfg] = Field(default_factory=list)
+    rows: Annotated[list[RowCfg], Field(max_length=200)] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _geometry(self) -> Scenario:
@@ -280,6 +294,12 @@ class Scenario(Strict):
                              f"(peg.diameter_mm = {self.peg.diameter_mm} plus the clearance)")
         if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
             raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
+        sg = self.strategy
+        vertices = math.pi * sg.spiral_max_radius_mm**2 / (sg.spiral_pitch_mm * sg.spiral_step_mm)
+        if vertices > MAX_SPIRAL_VERTICES:
+            raise ValueError(f"the search spiral would have {vertices:.3g} vertices (more than "
+                             f"{MAX_SPIRAL_VERTICES}): raise strategy.spiral_step_mm or spiral_pitch_mm, or lower "
+                             "spiral_max_radius_mm")
         ap = 2 * self.crossbeam.aperture_half_width_mm
         if self.calibration.span_mm > ap:
             raise ValueError(f"calibration.span_mm = {self.calibration.span_mm} exceeds the aperture "
@@ -350,18 +370,21 @@ def validate(data: dict[str, Any], source: str = "scenario") -> Scenario:
         raise ScenarioError(f"{source}: {_format_error(err)}") from None
 
 
-def load(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load and validate a scenario file, applying `--set` style overrides."""
+def load(path: str | Path, overrides: dict[str, Any] | None = None, source: str | None = None) -> Scenario:
+    """Load and validate a scenario file, applying `--set` style overrides. Errors
+    name the file as `source` (default: its path; a server passes the scenario's
+    name, so that no message shows where its files are)."""
     p = Path(path)
+    name = source or str(p)
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ScenarioError(f"no scenario file {str(p)!r}") from None
+        raise ScenarioError(f"no scenario file {name!r}") from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"cannot read scenario file {str(p)!r}: {err}") from None
+        raise ScenarioError(f"cannot read scenario file {name!r}: {getattr(err, 'strerror', None) or err}") from None
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{p}: not valid TOML: {err}") from None
-    return validate(apply_overrides(data, overrides or {}), source=str(p))
+        raise ScenarioError(f"{name}: not valid TOML: {err}") from None
+    return validate(apply_overrides(data, overrides or {}), source=name)
 
 
 def row_scenario(base: Scenario, row: RowCfg) -> Scenario:

@@ -39,15 +39,29 @@ async def _view_url(request: Request) -> str | None:
     return getattr(view, "url", None) if view is not None else None
 
 
+def _who(request: Request, creds: HTTPAuthorizationCredentials | None) -> dict[str, Any]:
+    """Who sends a request, as recorded with each command: address, whether its
+    token matched, and the page origin and user agent it came with."""
+    token = request.app.state.settings.token
+    ok = bool(token and creds is not None and secrets.compare_digest(creds.credentials.encode(), token.encode()))
+    return {"host": request.client.host if request.client else None, "authenticated": ok,
+            "origin": request.headers.get("origin"), "user_agent": request.headers.get("user-agent")}
+
+
 async def _caller(request: Request, creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
             ) -> dict[str, Any]:
     """Who sends a state-changing request; with a server token, it must match."""
-    token = request.app.state.settings.token
-    ok = bool(token and creds is not None and secrets.compare_digest(creds.credentials.encode(), token.encode()))
-    if token and not ok:
+    who = _who(request, creds)
+    if request.app.state.settings.token and not who["authenticated"]:
         raise Unauthorized("this server requires 'Authorization: Bearer <token>' for POST and DELETE"
                            + ("" if creds is None else ": the token does not match"))
-    return {"host": request.client.host if request.client else None, "authenticated": ok}
+    return who
+
+
+async def _anyone(request: Request, creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+            ) -> dict[str, Any]:
+    """Who sends a request that anybody may send (the e-stop: the safe direction)."""
+    return _who(request, creds)
 
 
 SettingsDep = Annotated[Settings, Depends(_settings)]
@@ -56,6 +70,7 @@ RunnerDep = Annotated[JobRunner, Depends(_runner)]
 BusDep = Annotated[EventBus, Depends(_bus)]
 ViewUrl = Annotated[str | None, Depends(_view_url)]
 Caller = Annotated[dict[str, Any], Depends(_caller)]
+AnyCaller = Annotated[dict[str, Any], Depends(_anyone)]
 
 
 async def run_command(runner: JobRunner, name: str, params: dict[str, Any], caller: dict[str, Any]) -> dict:

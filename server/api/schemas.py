@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 Step = Annotated[float, Field(ge=-2000, le=2000, allow_inf_nan=False)]
 Coord = Annotated[float, Field(ge=-5000, le=5000, allow_inf_nan=False)]
-Speed = Annotated[float, Field(gt=0, le=10_000, allow_inf_nan=False)]
+Speed = Annotated[float, Field(ge=0.01, le=10_000, allow_inf_nan=False)]  # (twin.cell.MIN_JOG_SPEED_MM_S)
 Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
 Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based")]
 Name = Annotated[str, Field(min_length=1, max_length=128)]
@@ -34,6 +34,13 @@ class ResetRequest(Request):
     model_config = ConfigDict(json_schema_extra={"examples": [{"scenario": "paper-1993", "seed": 7}, {}]})
     scenario: Name | None = Field(None, description="a name from GET /api/scenarios (default: the current one)")
     seed: Seed | None = Field(None, description="the hidden truth's seed (default: the current one)")
+
+
+class RecoverRequest(Request):
+    """What POST /api/cell/recover does besides raising the tools and putting a held part back."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{}, {"home": True}]})
+    home: bool = Field(False, description="also send both modules home")
 
 
 class JogRequest(Request):

@@ -73,6 +73,10 @@ def _put_back(host: CellHost) -> dict:
     return host.cell.put_back()
 
 
+def _recover(host: CellHost, home: bool = False) -> dict:
+    return host.cell.recover(home)
+
+
 COMMANDS: dict[str, Command] = {c.name: c for c in [
     Command("reset", _reset, moves=False),
     Command("jog", _jog),
@@ -83,4 +87,5 @@ COMMANDS: dict[str, Command] = {c.name: c for c in [
     Command("insert", _insert),
     Command("pick", _pick),
     Command("put_back", _put_back),
+    Command("recover", _recover),
 ]}

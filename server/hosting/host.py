@@ -29,6 +29,7 @@ from twin.cell import Cell
 from twin.errors import EstopEngaged, TwinError, UnknownName
 from twin.events import Interrupted
 from twin.listeners import Listeners
+from twin.state import HELD_NAMES
 
 log = logging.getLogger("workcell.server")
 
@@ -51,8 +52,11 @@ class LockingPacer(WallPacer):
 
 
 class CellHost:
-    def __init__(self, bus: EventBus, scenarios: ScenarioRegistry, time_scale: float | None):
+    def __init__(self, bus: EventBus, scenarios: ScenarioRegistry, time_scale: float | None,
+                 max_motion_s: float | None = 600.0):
+        """`max_motion_s`: a jog planned to take longer is refused (`Settings.max_motion_s`)."""
         self.bus = bus
+        self.max_motion_s = max_motion_s
         self.scenarios = scenarios
         self.lock = threading.Lock()  # held while cell code runs
         self.pacer = LockingPacer(time_scale, self.lock)
@@ -78,6 +82,7 @@ class CellHost:
     def reset_cell(self, scenario: str, seed: int) -> Cell:
         sc = self.scenarios.load(scenario)  # UnknownName / ScenarioError before anything changes
         cell = Cell(sc, seed, sink=self._sink, pacer=self.pacer)
+        cell.max_motion_s = self.max_motion_s
         self.cell, self.scenario_name = cell, scenario
         self.on_reset(cell)
         return cell
@@ -94,6 +99,16 @@ class CellHost:
         if self.estop_engaged:
             raise EstopEngaged("insert: the e-stop is engaged; release it (POST /api/estop/release) first")
         self.cell.check_insert(hole, now=idle)  # the cell's own interlocks, one place
+
+    def where(self) -> str:
+        """Where each module stands and what the gripper holds, in words (for a stop's message)."""
+        c = self.cell
+        parts = []
+        for name in ("gripper", "sniffer"):
+            r = c.state.r[0, c.module_index(name)]
+            parts.append(f"{name} at ({r[0]:.3f}, {r[1]:.3f}, {r[2]:.3f}) mm")
+        held = HELD_NAMES[int(c.state.gripped[0])]
+        return ", ".join(parts) + (f", holding a {held}" if held != "none" else "")
 
     # ---- e-stop --------------------------------------------------------------
     @property
@@ -138,9 +153,10 @@ class CellHost:
 
     def _run(self, cmd, params: dict, cancelled: threading.Event | None) -> dict:
         if cmd.moves and self.estop_engaged:
-            raise EstopEngaged(f"{cmd.name}: the e-stop is engaged; release it (POST /api/estop/release) "
-                               "before moving the cell")
-        self.pacer.begin(self.cell.t_s, stop=self.estop_engaged)
+            raise EstopEngaged(f"{cmd.name}: the e-stop is engaged ({self.where()}); release it "
+                               "(POST /api/estop/release) before moving the cell, then POST /api/cell/recover "
+                               "to clear a cycle it stopped")
+        self.pacer.begin(self.cell.t_s, hold=self._estop)  # (an e-stop landing now is kept, not wiped)
         if cancelled is not None and cancelled.is_set():
             raise Cancelled(f"{cmd.name}: cancelled before it started")
         cell = self.cell
@@ -169,5 +185,6 @@ class CellHost:
         elif where.startswith("e-stop: "):
             where = where[len("e-stop: "):]
         if self.estop_engaged or self.pacer.reason != "cancelled":
-            return EstopEngaged(f"{name}: e-stop: {where}; motion is refused until POST /api/estop/release")
+            return EstopEngaged(f"{name}: e-stop: {where}; {self.where()}; motion is refused until POST "
+                                "/api/estop/release (then POST /api/cell/recover clears what it left mid-cycle)")
         return Cancelled(f"{name}: cancelled while running: {where}")

@@ -22,6 +22,7 @@ class WallPacer:
         """`time_scale` None: instant."""
         self.time_scale = time_scale
         self._stop = threading.Event()
+        self._gate = threading.Lock()  # begin's look-and-clear and stop's set never interleave
         self._shown = 0.0
         self.reason: str | None = None
 
@@ -29,17 +30,22 @@ class WallPacer:
     def instant(self) -> bool:
         return self.time_scale is None
 
-    def begin(self, t_s: float, stop: bool = False) -> None:
-        """A command starts at simulated time t_s (idle wall time is not caught up)."""
+    def begin(self, t_s: float, hold: threading.Event | None = None) -> None:
+        """A command starts at simulated time t_s (idle wall time is not caught up).
+        A stop from before is cleared, unless `hold` (the e-stop's latch) is set:
+        looking at it and clearing are one step against `stop`, so an e-stop that
+        lands while a command begins is never wiped."""
         self._shown = float(t_s)
-        if not stop:
-            self._stop.clear()
-            self.reason = None
+        with self._gate:
+            if hold is None or not hold.is_set():
+                self._stop.clear()
+                self.reason = None
 
     def stop(self, reason: str) -> None:
         """Interrupt the running motion (and every later one until `begin`)."""
-        self.reason = reason
-        self._stop.set()
+        with self._gate:
+            self.reason = reason
+            self._stop.set()
 
     @property
     def stopping(self) -> bool:

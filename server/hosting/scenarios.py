@@ -19,9 +19,9 @@ class ScenarioRegistry(NamedFiles):
     def load(self, name: str, overrides: dict[str, Any] | None = None) -> scn.Scenario:
         path = self.path(name)
         try:
-            return scn.load(path, overrides)
+            return scn.load(path, overrides, source=f"scenario {name}")
         except (OSError, UnicodeDecodeError) as err:
-            raise ScenarioError(f"cannot read scenario {name!r}: {err}") from None
+            raise ScenarioError(f"cannot read scenario {name!r}: {getattr(err, 'strerror', None) or err}") from None
 
     def summary(self, name: str) -> dict[str, Any]:
         """Name, title, description and rows of one file, or why it does not load."""

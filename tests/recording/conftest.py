@@ -112,7 +112,8 @@ class Client:
 
 
 def serve(data_dir: Path, **kw) -> Client:
-    base = {"time_scale": "instant", "viewer": False, "seed": 7, "static_dir": None, "data_dir": data_dir}
+    base = {"time_scale": "instant", "viewer": False, "seed": 7, "static_dir": None, "data_dir": data_dir,
+            "allow_hosts": ("testserver",)}  # the in-process client's Host name
     base.update(kw)
     return Client(create_app(Settings(**base)))
 

@@ -24,7 +24,8 @@ def anyio_backend():
 
 
 def make_settings(**kw) -> Settings:
-    base = {"time_scale": "instant", "viewer": False, "seed": 7, "static_dir": None}
+    # the in-process clients call the app "testserver": a Host name it must be told to answer to
+    base = {"time_scale": "instant", "viewer": False, "seed": 7, "static_dir": None, "allow_hosts": ("testserver",)}
     base.update(kw)
     return Settings(**base)
 

@@ -19,7 +19,7 @@ async def test_token_required_for_changes(app_with, problem):
         assert "Bearer" in body["detail"]
         for headers in ({"Authorization": "Bearer wrong"}, {"Authorization": f"Basic {TOKEN}"},
                         {"Authorization": TOKEN}):
-            problem(await c.post("/api/estop", headers=headers), 401, "unauthorized")
+            problem(await c.post("/api/estop/release", headers=headers), 401, "unauthorized")
         problem(await c.delete("/api/jobs/whatever"), 401, "unauthorized")
         problem(await c.post("/api/cell/reset"), 401)
         good = {"Authorization": f"Bearer {TOKEN}"}

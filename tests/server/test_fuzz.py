@@ -21,6 +21,7 @@ from server.settings import Settings
 
 _tmp = tempfile.TemporaryDirectory(prefix="workcell-fuzz-")
 APP = create_app(Settings(time_scale="instant", viewer=False, seed=3, static_dir=None, max_campaign_trials=20,
+                          allow_hosts=("testserver", "localhost"),
                           data_dir=Path(_tmp.name)))
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP).exclude(path="/api/events")
 EXAMPLES = 20  # per operation: several hundred requests in all

@@ -66,6 +66,8 @@ def test_stop_in_instant_mode_cuts_at_the_last_shown_time():
     with pytest.raises(Interrupted) as exc:
         p.until(9.0)
     assert exc.value.t_s == 4.0
-    p.begin(9.0, stop=True)  # a command that starts during an e-stop keeps the stop
+    latch = threading.Event()
+    latch.set()
+    p.begin(9.0, hold=latch)  # a command that starts during an e-stop keeps the stop
     with pytest.raises(Interrupted):
         p.until(10.0)

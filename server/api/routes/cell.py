@@ -1,4 +1,4 @@
-"""GET /api/cell (the whole state) and POST /api/cell/reset."""
+"""GET /api/cell (the whole state), POST /api/cell/reset, POST /api/cell/recover."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from server.api.deps import Caller, HostDep, RunnerDep, SettingsDep, ViewUrl, run_command
 from server.api.problems import responses
-from server.api.schemas import CellState, ResetRequest
+from server.api.schemas import CellState, RecoverRequest, Report, ResetRequest
 
 router = APIRouter(prefix="/api/cell", tags=["cell"])
 
@@ -33,3 +33,13 @@ async def reset(host: HostDep, runner: RunnerDep, settings: SettingsDep, viewer_
     seed = body.seed if body.seed is not None else host.cell.seed
     await run_command(runner, "reset", {"scenario": name, "seed": seed}, caller)
     return await cell_state(host, runner, settings, viewer_url)
+
+
+@router.post("/recover", response_model=Report, responses=responses(401, 409, 422),
+             summary="Clear what a stopped cycle left: raise both tools, put a held part back, optionally home")
+async def recover(runner: RunnerDep, caller: Caller, body: RecoverRequest | None = Body(None)):
+    """After an e-stop (once released) or a failed command mid-cycle: both tools go up
+    to the safe height, a peg still in the gripper goes back to the bin (a pin to its
+    holder), and with `home` both modules go home. The report says what was done."""
+    body = body or RecoverRequest()
+    return await run_command(runner, "recover", {"home": body.home}, caller)

@@ -1,11 +1,13 @@
 """The e-stop: POST /api/estop stops every motion at once; motion is refused until
-POST /api/estop/release."""
+POST /api/estop/release. Stopping is the safe direction: anyone who reaches the
+server may engage it, with or without the token and from any page; releasing
+needs the token like any motion."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api.deps import BusDep, Caller, HostDep, RunnerDep
+from server.api.deps import AnyCaller, BusDep, Caller, HostDep, RunnerDep
 from server.api.problems import responses
 from server.api.schemas import EstopState
 
@@ -17,9 +19,9 @@ async def get_estop(host: HostDep):
     return {"engaged": host.estop_engaged}
 
 
-@router.post("", response_model=EstopState, responses=responses(401),
-             summary="Engage the e-stop: stop every motion now, refuse motion until released")
-async def engage(host: HostDep, runner: RunnerDep, bus: BusDep, caller: Caller):
+@router.post("", response_model=EstopState,
+             summary="Engage the e-stop: stop every motion now, refuse motion until released (no token needed)")
+async def engage(host: HostDep, runner: RunnerDep, bus: BusDep, caller: AnyCaller):
     """Works at any moment, also in the middle of a job: the running motion is cut
     where it is, the running job fails with the reason, queued cell jobs are
     cancelled. Campaigns do not move the cell and go on."""

@@ -1,0 +1,106 @@
+"""The door of the API (an ASGI middleware, outermost): what Jupyter's server
+does against other web pages and DNS rebinding.
+
+- Host: a request whose Host header is not an allowed name is refused (403):
+  the loopback names, the name the server listens on (`--host`) and those of
+  `--allow-host`. A page on attacker.example that rebinds its name to
+  127.0.0.1 sends `Host: attacker.example`.
+- Origin: a state-changing request (POST, PUT, PATCH, DELETE) from a browser
+  page of another origin is refused (403). A browser always sends Origin on
+  such requests; a client without a browser sends none and passes.
+- Content-Type: a POST with a body must be `application/json` (415): a form
+  that another page submits ("simple" cross-site request) cannot be one.
+- The e-stop (POST /api/estop) is the safe direction: anyone who reaches the
+  server may stop the cell, from any origin, with any or no body.
+- Bodies larger than `max_body_bytes` are refused (413) before they are read
+  whole, so a huge upload cannot hold the server (or the e-stop) up.
+
+Every refusal is an RFC 9457 problem body."""
+
+from __future__ import annotations
+
+from urllib.parse import urlsplit
+
+from server.errors import BodyTooLarge, problem
+from server.settings import Settings, is_loopback
+
+from .problems import response
+
+STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+ESTOP = "/api/estop"
+
+
+def _hostname(netloc: str) -> str:
+    """`host[:port]` (or `[v6]:port`) -> host, lower case."""
+    netloc = netloc.strip().lower()
+    if netloc.startswith("["):
+        return netloc[1:netloc.index("]")] if "]" in netloc else netloc
+    return netloc.rsplit(":", 1)[0] if netloc.count(":") == 1 else netloc
+
+
+class RequestGuard:
+    def __init__(self, app, settings: Settings):
+        self.app = app
+        self.settings = settings
+        self.names = {_hostname(h) for h in (settings.host, *settings.allow_hosts)} - {"", "0.0.0.0", "::"}
+
+    def host_allowed(self, host: str) -> bool:
+        name = _hostname(host)
+        return bool(name) and (is_loopback(name) or name in self.names)
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
+        method, path = scope.get("method", "GET"), scope.get("path", "")
+        refuse = self._refusal(headers, method, path)
+        if refuse is not None:
+            status, kind, title, detail = refuse
+            return await response(problem(status, kind, title, detail, path))(scope, receive, send)
+        if method in STATE_CHANGING and "content-length" not in headers and path != ESTOP:
+            receive = self._limited(receive)
+        return await self.app(scope, receive, send)
+
+    def _refusal(self, headers: dict[str, str], method: str, path: str) -> tuple[int, str, str, str] | None:
+        host = headers.get("host", "")
+        if not self.host_allowed(host):
+            return (403, "host-not-allowed", "Host not allowed",
+                    f"Host {host!r} is not a name this server answers to (loopback names, the --host "
+                    "address, and --allow-host names)")
+        if method not in STATE_CHANGING or (method == "POST" and path == ESTOP):
+            return None
+        origin = headers.get("origin")
+        if origin is not None and not self._same_origin(origin, host):
+            return (403, "cross-origin", "Cross-origin request refused",
+                    f"a {method} from the page of {origin!r} may not change this cell; only this server's "
+                    "own console (and clients without a browser) may")
+        size = headers.get("content-length")
+        if size is not None and (not size.isdigit() or int(size) > self.settings.max_body_bytes):
+            return (413, "body-too-large", "Request body too large",
+                    f"request bodies are limited to {self.settings.max_body_bytes} bytes")
+        has_body = (size is not None and size != "0") or "transfer-encoding" in headers
+        ctype = headers.get("content-type", "").split(";")[0].strip().lower()
+        if method == "POST" and has_body and ctype != "application/json":
+            return (415, "unsupported-media-type", "Unsupported media type",
+                    f"a request body must be application/json, not {ctype or 'untyped'!r}")
+        return None
+
+    def _same_origin(self, origin: str, host: str) -> bool:
+        o = urlsplit(origin)
+        if not o.netloc:
+            return False  # "null" (a sandboxed page or a file)
+        return o.netloc.lower() == host.strip().lower() or o.netloc.lower() in self.settings.allow_origins
+
+    def _limited(self, receive):
+        """A body without a Content-Length (chunked): count it as it comes."""
+        limit, seen = self.settings.max_body_bytes, 0
+
+        async def wrapped():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise BodyTooLarge(f"request bodies are limited to {limit} bytes")
+            return message
+        return wrapped

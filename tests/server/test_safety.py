@@ -1,0 +1,251 @@
+"""Safety and security of the server: each test reproduces a defect found against
+a running server (the safety issue's items 1-4 and 8) and shows it mended.
+
+1. another web page cannot drive the cell (Origin), nor a rebound DNS name (Host),
+   nor a form post (Content-Type); each command records its origin and user agent
+2. the e-stop works for anyone, token or not; release and motion need the token
+3. a refused jog moves nothing, whatever leg of it was refused (property test)
+4. speeds have a floor and a jog planned longer than a limit is refused
+8. an e-stop that lands while a command begins is not lost (the race, with a delay injected)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from server.errors import problem_for
+from server.hosting.bus import EventBus
+from server.hosting.host import CellHost
+from server.hosting.scenarios import ScenarioRegistry
+from server.settings import SCENARIO_DIR
+from twin.errors import EstopEngaged
+
+pytestmark = pytest.mark.anyio
+EVIL = "http://evil.example"
+TOKEN = "s3cret-token"
+
+
+# ---- 1: the door ------------------------------------------------------------------------------
+@pytest.mark.parametrize("path,body", [
+    ("/api/estop/release", None), ("/api/calibration/beams", {}), ("/api/localize/sniffer", None),
+    ("/api/modules/gripper/pick", None), ("/api/cell/reset", {"seed": 1}),
+    ("/api/modules/gripper/jog", {"dx_mm": 1.0})])
+async def test_a_page_of_another_origin_cannot_change_the_cell(client, problem, path, body):
+    before = (await client.get("/api/cell")).json()
+    kw = {} if body is None else {"json": body}
+    problem(await client.post(path, headers={"Origin": EVIL}, **kw), 403, "cross-origin")
+    problem(await client.post(path, headers={"Origin": "null"}, **kw), 403, "cross-origin")
+    after = (await client.get("/api/cell")).json()
+    assert after["t_s"] == before["t_s"] and after["modules"] == before["modules"]
+    assert not [e for e in (await client.get("/api/events/history")).json()["events"] if e["type"] == "command"]
+
+
+async def test_the_console_own_origin_and_clients_without_a_browser_pass(client):
+    r = await client.post("/api/modules/gripper/jog", json={"dx_mm": 1.0},
+                          headers={"Origin": "http://testserver", "User-Agent": "the-console/1"})
+    assert r.status_code == 200, r.text
+    assert (await client.post("/api/modules/gripper/jog", json={"dx_mm": 1.0})).status_code == 200
+    cmd = [e for e in (await client.get("/api/events/history")).json()["events"] if e["type"] == "command"]
+    assert cmd[0]["caller"]["origin"] == "http://testserver" and cmd[0]["caller"]["user_agent"] == "the-console/1"
+    assert cmd[1]["caller"]["origin"] is None
+
+
+@pytest.mark.parametrize("ctype,content", [
+    ("application/x-www-form-urlencoded", b"dx_mm=5"), ("text/plain", b'{"dx_mm": 5}'),
+    ("multipart/form-data; boundary=x", b"--x\r\n\r\n--x--"), (None, b'{"dx_mm": 5}')])
+async def test_only_json_bodies_are_accepted(client, problem, ctype, content):
+    headers = {} if ctype is None else {"Content-Type": ctype}
+    problem(await client.post("/api/modules/gripper/jog", content=content, headers=headers), 415,
+            "unsupported-media-type")
+    problem(await client.post("/api/calibration/beams", content=content, headers=headers), 415)
+
+
+@pytest.mark.parametrize("host", ["attacker.example", "evil.localhost.example", "192.168.1.5", ""])
+async def test_a_host_name_the_server_does_not_answer_to_is_refused(client, problem, host):
+    problem(await client.post("/api/modules/gripper/jog", json={"dx_mm": 5}, headers={"Host": host}), 403,
+            "host-not-allowed")
+    problem(await client.get("/api/cell", headers={"Host": host}), 403, "host-not-allowed")
+
+
+async def test_loopback_names_and_allowed_hosts_are_answered(app_with):
+    async with app_with(allow_hosts=("testserver", "cell.lab")) as c:
+        for host in ("localhost:8000", "127.0.0.1", "[::1]:8000", "cell.lab:8000"):
+            assert (await c.get("/api/cell", headers={"Host": host})).status_code == 200, host
+
+
+async def test_a_body_beyond_the_limit_is_refused_before_it_is_read(app_with, problem):
+    async with app_with(max_body_bytes=4096) as c:
+        big = b'{"dx_mm": 1.0, "pad": "' + b"x" * 10_000 + b'"}'
+        problem(await c.post("/api/modules/gripper/jog", content=big,
+                             headers={"Content-Type": "application/json"}), 413, "body-too-large")
+        assert (await c.post("/api/estop", content=big)).status_code == 200  # the e-stop takes anything
+
+
+# ---- 2: the e-stop is the safe direction ------------------------------------------------------------
+async def test_anyone_may_stop_the_cell_only_the_token_releases_it(app_with, problem):
+    async with app_with(token=TOKEN) as c:
+        r = await c.post("/api/estop", headers={"Origin": EVIL})
+        assert r.status_code == 200 and r.json()["engaged"] is True
+        problem(await c.post("/api/estop/release"), 401, "unauthorized")
+        assert (await c.get("/api/estop")).json()["engaged"] is True
+        good = {"Authorization": f"Bearer {TOKEN}"}
+        assert (await c.post("/api/estop/release", headers=good)).json()["engaged"] is False
+        hist = (await c.get("/api/events/history")).json()["events"]
+        stop = next(e for e in hist if e["type"] == "command" and e["command"] == "estop")
+        assert stop["caller"]["authenticated"] is False and stop["caller"]["origin"] == EVIL
+
+
+# ---- 3: a refused jog moves nothing ----------------------------------------------------------------
+async def test_the_issue_jog_that_moved_before_its_refusal(client, problem):
+    before = (await client.get("/api/cell")).json()
+    body = problem(await client.post("/api/modules/gripper/jog",
+                                     json={"dx_mm": 5, "dz_mm": -10, "speed_mm_s": 100}), 422)
+    assert "z limit" in body["detail"]
+    after = (await client.get("/api/cell")).json()
+    assert after["modules"] == before["modules"] and after["t_s"] == before["t_s"]
+
+
+AXIS = st.one_of(st.none(), st.floats(-400, 400, allow_nan=False), st.sampled_from([0.0, 1e-9, 45.0, -90.0]))
+SPEED = st.one_of(st.none(), st.floats(1e-4, 1000), st.sampled_from([0.01, 50.0, 300.0, 301.0]))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(module=st.sampled_from(["gripper", "sniffer"]), rel=st.booleans(), a=AXIS, b=AXIS, c=AXIS, v=SPEED)
+def test_a_refused_jog_never_changes_the_cell(module, rel, a, b, c, v):
+    """Over random jog requests straight to the hosted cell (as the API runs them):
+    whenever one is refused (a 4xx: interlock, speed, duration), the cell's state
+    is what it was."""
+    host = _host()
+    params = {"module": module, "delta_mm": [a or 0.0, b or 0.0, c or 0.0] if rel else None,
+              "target_mm": None if rel else [a, b, c], "speed_mm_s": v}
+    before = host.snapshot()
+    try:
+        host.execute("jog", params, {"host": "test", "authenticated": False})
+    except Exception as err:  # a refusal: a problem of status 4xx, and nothing moved
+        assert problem_for(err)["status"] < 500, err
+        after = host.snapshot()
+        assert after["modules"] == before["modules"] and after["t_s"] == before["t_s"], (params, err)
+
+
+_HOSTS: dict[str, CellHost] = {}
+
+
+def _host() -> CellHost:
+    """One hosted cell per test process, reset before each example."""
+    host = _HOSTS.get("h")
+    if host is None:
+        host = _HOSTS["h"] = CellHost(EventBus(history=64), ScenarioRegistry(SCENARIO_DIR), None)
+    host.reset_cell("paper-1993", 7)
+    return host
+
+
+# ---- 4: speeds and durations have bounds -------------------------------------------------------------
+@pytest.mark.parametrize("speed", [1e-6, 1e-300, 0.0, -1.0])
+async def test_a_speed_below_the_floor_is_a_422_at_the_door(client, problem, speed):
+    body = problem(await client.post("/api/modules/gripper/jog", json={"dx_mm": 1, "speed_mm_s": speed}), 422)
+    assert "speed_mm_s" in body["detail"]
+
+
+async def test_a_jog_planned_longer_than_the_limit_is_refused_and_moves_nothing(app_with, problem):
+    async with app_with(max_motion_s=60.0) as c:
+        before = (await c.get("/api/cell")).json()
+        body = problem(await c.post("/api/modules/gripper/jog", json={"dx_mm": 10, "speed_mm_s": 0.1}), 422)
+        assert "beyond the limit of 60 s" in body["detail"]
+        after = (await c.get("/api/cell")).json()
+        assert after["modules"] == before["modules"] and after["t_s"] == before["t_s"]
+        assert (await c.post("/api/modules/gripper/jog", json={"dx_mm": 10, "speed_mm_s": 1.0})).status_code == 200
+    spec = (await _openapi(app_with))["components"]["schemas"]["JogRequest"]["properties"]["speed_mm_s"]
+    assert any(alt.get("minimum") == 0.01 for alt in spec.get("anyOf", [spec]))
+
+
+async def _openapi(app_with) -> dict:
+    async with app_with() as c:
+        return (await c.get("/openapi.json")).json()
+
+
+# ---- 8: an e-stop landing while a command begins is kept --------------------------------------------
+def test_an_estop_while_a_command_begins_is_not_lost(monkeypatch):
+    """The delay the issue injected: 20 ms between the host reading the e-stop and
+    the pacer clearing old stops. An e-stop that lands in it must stop the jog."""
+    host = CellHost(EventBus(history=64), ScenarioRegistry(SCENARIO_DIR), 50.0)  # paced: 50x real time
+    host.reset_cell("paper-1993", 7)
+    inside = threading.Event()
+    clear = host.pacer._stop.clear
+
+    def slow_clear():
+        inside.set()
+        time.sleep(0.02)
+        clear()
+
+    monkeypatch.setattr(host.pacer._stop, "clear", slow_clear)
+    result: dict = {}
+
+    def jog():
+        try:
+            result["ok"] = host.execute("jog", {"module": "gripper", "delta_mm": [100.0, 0.0, 0.0], "target_mm": None,
+                                                "speed_mm_s": 100.0}, {"host": "test", "authenticated": False})
+        except Exception as err:  # noqa: BLE001 - the stop is what we expect
+            result["err"] = err
+
+    x0 = float(host.cell.state.r[0, 0, 0])
+    t = threading.Thread(target=jog)
+    t.start()
+    assert inside.wait(5)
+    host.engage_estop()
+    t.join(10)
+    assert "err" in result and isinstance(result["err"], EstopEngaged), result
+    assert float(host.cell.state.r[0, 0, 0]) < x0 + 99.0  # cut short, not the whole 100 mm
+
+
+# ---- 9: recovery after an e-stop mid-cycle --------------------------------------------------------
+def test_recover_after_an_estop_mid_cycle_and_jobs_refused_at_the_door():
+    """An e-stop while the gripper carries the peg leaves it in the fingers: later
+    insertions are refused at the door (409, before a job exists) with where
+    things stand, and recover clears the cell so that the next one runs."""
+    from server.errors import problem_for
+
+    host = CellHost(EventBus(history=10_000), ScenarioRegistry(SCENARIO_DIR), None)
+    host.reset_cell("paper-1993", 7)
+    caller = {"host": "test", "authenticated": False}
+    host.execute("calibrate", {"module": "gripper", "points_per_beam": None}, caller)
+    host.execute("localize_sniffer", {}, caller)
+    stop_at = host.cell.t_s + 4.0  # in the cycle, the peg picked and on its way
+
+    class StopAt:
+        def until(self, t_s):
+            if t_s > stop_at:
+                host.engage_estop()
+            return host.pacer.until(t_s)
+
+    host.cell.ex.pacer = StopAt()
+    with pytest.raises(EstopEngaged) as err:
+        host.execute("insert", {"hole": 1}, caller)
+    assert "gripper at (" in str(err.value) and "holding a peg" in str(err.value)
+    host.cell.ex.pacer = host.pacer
+    refused = problem_for(_refusal(lambda: host.precheck_insert(1, idle=True)))
+    assert refused["status"] == 409 and "e-stop is engaged" in refused["detail"]
+    host.release_estop()
+    refused = problem_for(_refusal(lambda: host.precheck_insert(1, idle=True)))
+    assert refused["status"] == 409 and "already holds a peg" in refused["detail"]
+    rep = host.execute("recover", {"home": True}, caller)
+    assert "put the peg back in the bin" in rep["did"] and "homed both modules" in rep["did"]
+    host.precheck_insert(1, idle=True)
+    assert host.execute("insert", {"hole": 1}, caller)["outcome"]["attempted"]
+
+
+def _refusal(fn) -> Exception:
+    try:
+        fn()
+    except Exception as err:  # noqa: BLE001
+        return err
+    raise AssertionError("not refused")
+
+
+async def test_recover_over_http(client):
+    r = await client.post("/api/cell/recover", json={"home": True})
+    assert r.status_code == 200 and r.json()["did"] == ["homed both modules"]
