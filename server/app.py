@@ -64,7 +64,8 @@ async def lifespan(app: FastAPI):
     recorder = Recorder(settings.data_dir / "recordings")
     recorder.attach(bus, host)  # before the first reset, which starts the first recording
     host.reset_cell(settings.scenario, settings.seed)
-    runner = JobRunner(host, bus, settings.max_jobs, settings.campaign_workers)
+    runner = JobRunner(host, bus, settings.max_jobs, settings.campaign_workers, settings.max_queued_jobs,
+                       settings.job_ttl_s)
     runner.start()
     app.state.bus, app.state.host, app.state.runner = bus, host, runner
     app.state.view = _start_view(settings, host, bus)

@@ -50,6 +50,13 @@ class BodyTooLarge(ServerError):
     kind = "body-too-large"
 
 
+class TooManyJobs(ServerError):
+    """The job queue is full (server.hosting.jobs); try again later."""
+
+    kind = "too-many-jobs"
+    retry_after_s = 5
+
+
 class NoPlayback(ServerError):
     """A playback control with no recording loaded (server.playback)."""
 
@@ -61,6 +68,7 @@ class NoPlayback(ServerError):
 TABLE: list[tuple[type[BaseException], int, str]] = [
     (Unauthorized, 401, "A bearer token is required"),
     (BodyTooLarge, 413, "Request body too large"),
+    (TooManyJobs, 429, "Too many jobs queued"),
     (UnknownName, 404, "No such thing"),
     (EstopEngaged, 409, "Stopped: the e-stop is engaged"),
     (CellBusy, 409, "The cell is busy with another command"),

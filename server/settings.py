@@ -60,6 +60,10 @@ class Settings(BaseModel):
     static_dir: Path | None = STATIC_DIR
     history: Annotated[int, Field(ge=1, le=1_000_000)] = 20_000
     max_jobs: Annotated[int, Field(ge=1, le=100_000)] = 1000
+    max_queued_jobs: Annotated[int, Field(ge=1, le=10_000)] = Field(
+        64, description="jobs queued or running at once (429 with Retry-After beyond)")
+    job_ttl_s: Annotated[float, Field(gt=0, le=30 * 86_400)] = Field(
+        3600.0, description="a finished job is forgotten this long after it ended")
     campaign_workers: Annotated[int, Field(ge=1, le=16)] = 2
     max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
         1_000_000, description="most trials per row a campaign request may ask for")

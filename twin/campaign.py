@@ -37,21 +37,23 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def trial_batch(sc: Scenario, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
-    """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s)."""
+def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
+                should_stop: Callable[[], bool] | None = None) -> dict[str, np.ndarray]:
+    """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s).
+    `should_stop` is asked at every motion: True stops the batch (`twin.errors.Stopped`)."""
     model = compile_model(sc)
     per_cell = sc.campaign.trials_per_cell
     cells = -(-n // per_cell)
     truth = draw(model, rng, cells)
     st = initial_state(model, truth, rng)
-    ex = Executor(model, truth, st, rng, per_trial=True)
+    ex = Executor(model, truth, st, rng, per_trial=True, should_stop=should_stop)
     informed = sc.strategy.kind == "informed"
     if informed:  # once per cell: calibrate the beams, localize the sniffer
         run(calibrate(ex))
         setup(ex)
     if per_cell > 1 or cells != n:
         truth, st = trials_of_cells(model, truth, st, per_cell, n, rng)
-        ex = Executor(model, truth, st, rng, per_trial=True)
+        ex = Executor(model, truth, st, rng, per_trial=True, should_stop=should_stop)
     hole = np.arange(n) % model.n_holes
     res = insertion_cycle(ex, hole)
     refused = st.refused.copy()
@@ -111,7 +113,8 @@ def _mean(x: np.ndarray) -> float | None:
 
 
 def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed: int,
-            progress: Progress | None = None, done_before: int = 0, grand_total: int | None = None) -> dict:
+            progress: Progress | None = None, done_before: int = 0, grand_total: int | None = None,
+            should_stop: Callable[[], bool] | None = None) -> dict:
     rsc = row_scenario(sc, row) if row is not None else sc
     parts: list[dict] = []
     done = 0
@@ -119,7 +122,7 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
     while done < trials:
         n = min(CHUNK, trials - done)
         rng = np.random.default_rng(np.random.SeedSequence([seed, row_index, chunk_index]))
-        parts.append(trial_batch(rsc, rng, n))
+        parts.append(trial_batch(rsc, rng, n, should_stop))
         done += n
         chunk_index += 1
         if progress is not None:
@@ -156,12 +159,13 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
 
 
 def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
-                 progress: Progress | None = None) -> dict:
+                 progress: Progress | None = None, should_stop: Callable[[], bool] | None = None) -> dict:
     """The whole table: one result per row (or one row for a scenario without rows)."""
     n = trials if trials is not None else sc.campaign.trials
     s = seed if seed is not None else sc.campaign.seed
     rows: list[RowCfg | None] = list(sc.rows) or [None]
     out = []
     for i, row in enumerate(rows):
-        out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows)))
+        out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows),
+                           should_stop=should_stop))
     return {"scenario": sc.scenario.name, "seed": s, "rows": out}

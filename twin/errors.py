@@ -42,6 +42,12 @@ class EstopEngaged(InterlockError):
     kind = "estop"
 
 
+class Stopped(TwinError):
+    """A batch run stopped on request (a campaign cancelled while it runs)."""
+
+    kind = "cancelled"
+
+
 class StrategyError(TwinError):
     """A sensing strategy could not complete (e.g. the spiral found no hole)."""
 

@@ -7,12 +7,13 @@ commit the new state, emit events (batch of one only)."""
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from . import motion
-from .errors import EstopEngaged
+from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
@@ -74,12 +75,14 @@ def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
 
 class Executor:
     def __init__(self, model: CellModel, truth: CellTruth, state: CellState, rng: np.random.Generator,
-                 sink: Sink | None = None, pacer: Pacer | None = None, per_trial: bool = False):
+                 sink: Sink | None = None, pacer: Pacer | None = None, per_trial: bool = False,
+                 should_stop: Callable[[], bool] | None = None):
         """`per_trial` (campaigns): a trial that an interlock or a failed step refuses
         stops where it is, with its reason in `state.refused`, and the others go
         on; otherwise (the interactive cell) the refusal is raised and nothing moves."""
         self.model, self.truth, self.st, self.rng = model, truth, state, rng
         self.per_trial = per_trial
+        self.should_stop = should_stop  # asked at every committed motion (a campaign's cancel)
         self.sink, self.pacer = sink, pacer
         sc = model.scenario
         self.sc = sc
@@ -257,6 +260,8 @@ class Executor:
     # ---- committing ----------------------------------------------------
     def _finish(self, module: int, seg: motion.Segment, sense: _Sense, p1: np.ndarray, cat: str,
                 s_cut: np.ndarray | None = None, settle: bool = True) -> Moved:
+        if self.should_stop is not None and self.should_stop():
+            raise Stopped("stopped on request")
         st = self.st
         t0 = st.clock[:, module].copy()
         full = s_cut is None

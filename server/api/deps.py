@@ -9,11 +9,12 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from server.errors import Unauthorized
+from server.errors import Unauthorized, problem_for
 from server.hosting.bus import EventBus
 from server.hosting.host import CellHost
 from server.hosting.jobs import JobRunner
 from server.settings import Settings
+from twin.errors import TwinError
 
 _bearer = HTTPBearer(auto_error=False, description="required for POST and DELETE when the server has a token")
 
@@ -74,5 +75,18 @@ AnyCaller = Annotated[dict[str, Any], Depends(_anyone)]
 
 
 async def run_command(runner: JobRunner, name: str, params: dict[str, Any], caller: dict[str, Any]) -> dict:
-    """Run a cell command now in the worker thread (409 when the cell is busy)."""
-    return await asyncio.wrap_future(runner.call(name, params, caller))
+    """Run a cell command now in the worker thread (409 when the cell is busy: a
+    refusal that is recorded too)."""
+    try:
+        fut = runner.call(name, params, caller)
+    except TwinError as err:
+        refused(runner.bus, runner.host, name, params, caller, err)
+        raise
+    return await asyncio.wrap_future(fut)
+
+
+def refused(bus: EventBus, host: CellHost, name: str, params: dict[str, Any], caller: dict[str, Any],
+            err: Exception) -> None:
+    """Put a command refused at the door on the stream (and so in the recording)."""
+    bus.publish({"type": "refused", "t_s": host.cell.t_s, "command": name, "params": params, "caller": caller,
+                 "problem": problem_for(err)})

@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.errors import Unauthorized, problem, problem_for
+from server.errors import TooManyJobs, Unauthorized, problem, problem_for
 from twin.errors import TwinError
 
 log = logging.getLogger("workcell.server")
@@ -29,6 +29,8 @@ def response(body: dict[str, Any], headers: dict[str, str] | None = None) -> JSO
 def _headers(exc: BaseException) -> dict[str, str] | None:
     if isinstance(exc, Unauthorized):
         return {"WWW-Authenticate": 'Bearer realm="workcell"'}
+    if isinstance(exc, TooManyJobs):
+        return {"Retry-After": str(exc.retry_after_s)}
     return None
 
 

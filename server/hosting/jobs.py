@@ -6,9 +6,13 @@ is busy; a job (an insertion) waits in line. Campaigns do not touch the cell:
 each runs in a small pool of its own threads.
 
 A job is queued | running | succeeded | failed | cancelled. DELETE cancels: a
-queued job never starts; a running campaign stops at its next progress
-callback; a running cell job is stopped as an e-stop would stop it (the motion
-is cut where it is), without latching the e-stop."""
+queued job never starts; a running campaign stops at its next motion (within a
+fraction of a second); a running cell job is stopped as an e-stop would stop
+it (the motion is cut where it is), without latching the e-stop.
+
+At most `max_queued` jobs wait or run at once (more: 429 with Retry-After);
+a finished job is forgotten `ttl_s` after it ended, or when more than
+`max_jobs` are kept."""
 
 from __future__ import annotations
 
@@ -24,12 +28,12 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
-from server.errors import Cancelled, CellBusy, JobFinished, problem_for
+from server.errors import Cancelled, CellBusy, JobFinished, TooManyJobs, problem_for
 from server.hosting.bus import EventBus
 from server.hosting.host import CellHost
 from server.hosting.jsonable import jsonable
 from twin.campaign import run_campaign
-from twin.errors import UnknownName
+from twin.errors import Stopped, UnknownName
 from twin.scenario import Scenario
 
 log = logging.getLogger("workcell.server")
@@ -72,8 +76,10 @@ class _Stop(Exception):
 
 
 class JobRunner:
-    def __init__(self, host: CellHost, bus: EventBus, max_jobs: int = 1000, campaign_workers: int = 2):
+    def __init__(self, host: CellHost, bus: EventBus, max_jobs: int = 1000, campaign_workers: int = 2,
+                 max_queued: int = 64, ttl_s: float = 3600.0):
         self.host, self.bus, self.max_jobs = host, bus, max_jobs
+        self.max_queued, self.ttl_s = max_queued, ttl_s
         self._jobs: OrderedDict[str, Job] = OrderedDict()
         self._lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
@@ -117,6 +123,7 @@ class JobRunner:
     # ---- the registry ----------------------------------------------------------
     def get(self, job_id: str) -> Job:
         with self._lock:
+            self._expire()
             job = self._jobs.get(job_id)
             valid = list(self._jobs)[-20:]
         if job is None:
@@ -125,12 +132,24 @@ class JobRunner:
 
     def list(self) -> list[Job]:
         with self._lock:
+            self._expire()
             return list(self._jobs.values())
+
+    def _expire(self) -> None:
+        """Forget finished jobs older than ttl_s (under the lock)."""
+        old = time.time() - self.ttl_s
+        for k in [k for k, j in self._jobs.items() if j.status in TERMINAL and (j.finished_at or 0) < old]:
+            del self._jobs[k]
 
     def _add(self, job: Job) -> None:
         with self._lock:
             if self._stopping:
                 raise CellBusy("the server is shutting down")
+            self._expire()
+            live = sum(1 for j in self._jobs.values() if j.status not in TERMINAL)
+            if live >= self.max_queued:
+                raise TooManyJobs(f"{live} jobs are queued or running, the most this server takes "
+                                  f"({self.max_queued}); wait for some to end, or cancel them (DELETE /api/jobs)")
             self._jobs[job.id] = job
             while len(self._jobs) > self.max_jobs:
                 old = next((k for k, j in self._jobs.items() if j.status in TERMINAL), None)
@@ -260,8 +279,9 @@ class JobRunner:
 
         try:
             p = job.params
-            result = jsonable(run_campaign(sc, trials=p["trials"], seed=p["seed"], progress=progress))
-        except _Stop:
+            result = jsonable(run_campaign(sc, trials=p["trials"], seed=p["seed"], progress=progress,
+                                           should_stop=job.cancel.is_set))
+        except (_Stop, Stopped):
             err = problem_for(Cancelled(f"campaign cancelled after {job.progress.get('done_trials')} trials"))
             self._finish(job, "cancelled", error=err)
         except Exception as exc:
@@ -287,6 +307,16 @@ class JobRunner:
         if job.kind != "campaign":  # running: cut its motion where it is
             self.host.stop_current()
         return job
+
+    def cancel_all(self, reason: str = "cancelled by DELETE /api/jobs") -> list[str]:
+        """Cancel every job still queued or running; their ids."""
+        out = []
+        for job in self.list():
+            if job.status not in TERMINAL:
+                with contextlib.suppress(JobFinished):  # it may end meanwhile
+                    self.cancel(job.id, reason)
+                    out.append(job.id)
+        return out
 
     def estop(self) -> list[str]:
         """The e-stop cancels every cell job still waiting; the running one stops on its own."""

@@ -26,8 +26,8 @@ from twin.truth import true_xy
 
 EPS = 1e-9
 LOG_LINES = 40
-MARKER_TYPES = frozenset({"command", "estimate", "insertion_result", "insertion", "error", "estop", "estop_stop",
-                          "reset", "calibration", "pick"})
+MARKER_TYPES = frozenset({"command", "estimate", "insertion_result", "insertion", "error", "refused", "estop",
+                          "estop_stop", "reset", "calibration", "pick"})
 MAX_MARKERS = 2000
 
 
@@ -72,6 +72,8 @@ def describe(ev: dict) -> str:
         return f"e-stop {'ENGAGED' if ev.get('engaged') else 'released'}"
     if k == "estop_stop":
         return f"{ev.get('module')} stopped by the e-stop"
+    if k == "refused":
+        return f"refused {ev.get('command')}: {(ev.get('problem') or {}).get('detail', '')}"
     if k == "grasp":
         return f"gripper holds {ev.get('holding')} (believes {ev.get('believed')})"
     if k == "reset":

@@ -38,7 +38,7 @@ from twin.scenario import Scenario
 
 IGNORED_KEYS = frozenset({"seq", "command_id", "job_id", "started_at", "ended_at", "created_at", "finished_at",
                           "elapsed_s"})
-NOT_THE_CELLS = frozenset({"job", "job_progress", "estop", "history_gap"})
+NOT_THE_CELLS = frozenset({"job", "job_progress", "estop", "history_gap", "refused"})  # (the server's, not the cell's)
 MOVEMENTS = frozenset({"motion", "dwell", "path"})
 REL_TOL = 1e-9
 _T_RE = re.compile(r"t = (-?[0-9.]+) s")
@@ -214,6 +214,10 @@ class Verdict:
 
 def verify(path: str | Path) -> Verdict:
     rec = read(path)
+    if rec.damaged_line is not None:  # an audit trail with a corrupt line is not to be trusted past it
+        return Verdict(False, 0, rec, None, None, None,
+                       [f"line {rec.damaged_line} is damaged (not a JSON event): the recording cannot be "
+                        f"trusted from there on ({len(rec.events)} events before it)"])
     with tempfile.TemporaryDirectory(prefix="workcell-verify-") as tmp:
         again = rerun(rec, Path(tmp))
     want = [(i, e) for i, e in enumerate(rec.events) if comparable(e)]

@@ -249,3 +249,82 @@ def _refusal(fn) -> Exception:
 async def test_recover_over_http(client):
     r = await client.post("/api/cell/recover", json={"home": True})
     assert r.status_code == 200 and r.json()["did"] == ["homed both modules"]
+
+
+# ---- 5 and 6: campaigns that stop when asked, a queue with a bound ------------------------------------
+CAMPAIGN = {"scenario": "paper-1993", "trials": 200_000, "set": {"rows": []}}
+
+
+async def test_a_running_campaign_stops_within_a_second_of_its_delete(app_with, job_done):
+    async with app_with(max_campaign_trials=1_000_000) as c:
+        loc = (await c.post("/api/campaigns", json=CAMPAIGN)).headers["location"]
+        await job_done(c, loc, until=lambda j: j["status"] == "running")
+        t0 = time.monotonic()
+        r = await c.delete(loc)
+        took = time.monotonic() - t0
+        assert r.status_code == 200 and r.json()["status"] == "cancelled", r.text
+        assert took < 1.0, took
+
+
+async def test_the_queue_is_bounded_and_delete_all_cancels_everything(app_with, problem):
+    async with app_with(max_queued_jobs=2, max_campaign_trials=1_000_000) as c:
+        for _ in range(2):
+            assert (await c.post("/api/campaigns", json=CAMPAIGN)).status_code == 202
+        r = await c.post("/api/campaigns", json=CAMPAIGN)
+        body = problem(r, 429, "too-many-jobs")
+        assert int(r.headers["retry-after"]) > 0 and "DELETE /api/jobs" in body["detail"]
+        r = await c.delete("/api/jobs")
+        assert r.status_code == 200 and [j["status"] for j in r.json()["jobs"]] == ["cancelled", "cancelled"]
+        assert (await c.post("/api/campaigns", json={**CAMPAIGN, "trials": 10})).status_code == 202
+
+
+async def test_finished_jobs_expire(app_with, job_done, problem):
+    async with app_with(job_ttl_s=0.2) as c:
+        loc = (await c.post("/api/campaigns", json={**CAMPAIGN, "trials": 10})).headers["location"]
+        await job_done(c, loc)
+        await _sleep(0.3)
+        problem(await c.get(loc), 404, "not-found")
+        assert (await c.get("/api/jobs")).json()["jobs"] == []
+
+
+async def _sleep(s: float) -> None:
+    import asyncio
+    await asyncio.sleep(s)
+
+
+# ---- 11: recordings as an audit trail ---------------------------------------------------------------
+def test_verify_fails_on_a_corrupt_middle_line(tmp_path):
+    from pathlib import Path
+
+    from server.sessions.verify import verify
+
+    golden = Path(__file__).resolve().parents[1] / "golden" / "insert.jsonl"
+    lines = golden.read_bytes().split(b"\n")
+    lines[len(lines) // 2] = b'{"type": "motion", "t_s": 1.0, garbage'
+    bad = tmp_path / "bad.jsonl"
+    bad.write_bytes(b"\n".join(lines))
+    v = verify(bad)
+    assert not v.ok and "damaged" in v.diffs[0]
+
+
+async def test_session_events_stop_at_a_damaged_line(app_with, tmp_path):
+    from pathlib import Path
+
+    golden = Path(__file__).resolve().parents[1] / "golden" / "insert.jsonl"
+    async with app_with(data_dir=tmp_path) as c:
+        lines = golden.read_bytes().split(b"\n")
+        lines[5] = b"not json"
+        (tmp_path / "recordings" / "bad.jsonl").write_bytes(b"\n".join(lines))
+        r = await c.get("/api/sessions/bad/events")
+        assert r.status_code == 200 and r.headers["x-workcell-damaged-line"] == "6"
+        assert len(r.text.splitlines()) == 5 and b"not json" not in r.content
+
+
+async def test_refused_commands_are_on_the_stream(client):
+    """A command refused at the door (the cell busy, an insertion that cannot start)
+    is an event of its own, so the recording keeps it."""
+    r = await client.post("/api/insertions", json={"hole": 1})  # not calibrated: refused at the door
+    assert r.status_code == 409
+    hist = (await client.get("/api/events/history")).json()["events"]
+    ref = [e for e in hist if e["type"] == "refused"]
+    assert ref and ref[0]["command"] == "insert" and ref[0]["problem"]["status"] == 409

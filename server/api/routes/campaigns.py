@@ -12,7 +12,8 @@ from server.api.schemas import LOCATION, CampaignRequest, Job
 router = APIRouter(prefix="/api/campaigns", tags=["campaigns"])
 
 
-@router.post("", status_code=202, response_model=Job, responses={**LOCATION, **responses(401, 404, 409, 422)},
+@router.post("", status_code=202, response_model=Job,
+             responses={**LOCATION, **responses(401, 404, 409, 422, 429)},
              summary="Run a campaign; its result is what `workcell run --json` prints")
 async def campaign(body: CampaignRequest, response: Response, host: HostDep, runner: RunnerDep,
                    settings: SettingsDep, caller: Caller):

@@ -4,21 +4,27 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response
 
-from server.api.deps import Caller, HostDep, RunnerDep
+from server.api.deps import Caller, HostDep, RunnerDep, refused
 from server.api.problems import responses
 from server.api.schemas import LOCATION, InsertionRequest, Job
+from twin.errors import TwinError
 
 router = APIRouter(prefix="/api/insertions", tags=["insertions"])
 
 
-@router.post("", status_code=202, response_model=Job, responses={**LOCATION, **responses(401, 404, 409, 422)},
+@router.post("", status_code=202, response_model=Job,
+             responses={**LOCATION, **responses(401, 404, 409, 422, 429)},
              summary="Insert a peg into a hole: the whole cycle, as a job")
 async def insert(body: InsertionRequest, response: Response, host: HostDep, runner: RunnerDep, caller: Caller):
     """Localizes the sniffer first if that has not been done since the last reset,
     sniffs the hole, picks a peg from the bin, localizes it in passing and inserts.
     The job's result is the outcome, every estimate beside the truth and the
     cycle's time split (s). Answers 202 with `Location: /api/jobs/{id}`."""
-    host.precheck_insert(body.hole, idle=runner.busy is None)
-    job = runner.submit("insertion", "insert", {"hole": body.hole}, caller)
+    try:
+        host.precheck_insert(body.hole, idle=runner.busy is None)
+        job = runner.submit("insertion", "insert", {"hole": body.hole}, caller)
+    except TwinError as err:  # refused at the door: recorded too
+        refused(runner.bus, host, "insert", {"hole": body.hole}, caller, err)
+        raise
     response.headers["Location"] = f"/api/jobs/{job.id}"
     return job.public()

@@ -1,4 +1,4 @@
-"""GET /api/jobs, GET /api/jobs/{id}, DELETE /api/jobs/{id}."""
+"""GET /api/jobs, DELETE /api/jobs (cancel all), GET /api/jobs/{id}, DELETE /api/jobs/{id}."""
 
 from __future__ import annotations
 
@@ -16,6 +16,17 @@ router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 @router.get("", response_model=JobList, summary="Every job the server remembers, oldest first")
 async def list_jobs(runner: RunnerDep):
     return {"jobs": [j.public() for j in runner.list()]}
+
+
+@router.delete("", response_model=JobList, responses=responses(401),
+               summary="Cancel every job still queued or running")
+async def cancel_all(runner: RunnerDep, caller: Caller):
+    """As DELETE /api/jobs/{id} for each job not yet ended; answers the jobs as
+    they stand once each has ended or 2 s have passed."""
+    ids = runner.cancel_all()
+    jobs = [runner.get(i) for i in ids]
+    await asyncio.to_thread(lambda: [j.done.wait(2.0) for j in jobs])
+    return {"jobs": [j.public() for j in jobs]}
 
 
 @router.get("/{job_id}", response_model=Job, responses=responses(404),

@@ -102,9 +102,16 @@ async def get_session(session_id: str, recorder: RecorderDep):
           "description": "the recording's lines: the header, then one event per line"}, **responses(404)},
     summary="The recording itself, streamed line by line (whole lines only)")
 async def session_events(session_id: str, recorder: RecorderDep):
+    """Up to a damaged line, never past it: the header `X-Workcell-Damaged-Line`
+    then names it (the recording cannot be trusted from there on)."""
     path = recorder.store.path(session_id)
-    return StreamingResponse(whole_lines(path), media_type="application/x-ndjson",
-                             headers={"Content-Disposition": f'inline; filename="{session_id}.jsonl"'})
+    headers = {"Content-Disposition": f'inline; filename="{session_id}.jsonl"'}
+    rec = await run_in_threadpool(read, path)
+    lines = whole_lines(path)
+    if rec.damaged_line is not None:
+        headers["X-Workcell-Damaged-Line"] = str(rec.damaged_line)
+        lines = (line for n, line in enumerate(whole_lines(path), start=1) if n < rec.damaged_line)
+    return StreamingResponse(lines, media_type="application/x-ndjson", headers=headers)
 
 
 @router.get("/{session_id}/export", response_class=Response, responses={
