@@ -61,7 +61,8 @@ async def lifespan(app: FastAPI):
     bus = EventBus(settings.history)
     host = CellHost(bus, ScenarioRegistry(settings.scenario_dir),
                     None if settings.instant else float(settings.time_scale), settings.max_motion_s)
-    recorder = Recorder(settings.data_dir / "recordings")
+    recorder = Recorder(settings.data_dir / "recordings", settings.recordings_max_bytes,
+                        None if settings.recordings_max_age_days is None else settings.recordings_max_age_days * 86400)
     recorder.attach(bus, host)  # before the first reset, which starts the first recording
     host.reset_cell(settings.scenario, settings.seed)
     runner = JobRunner(host, bus, settings.max_jobs, settings.campaign_workers, settings.max_queued_jobs,

@@ -67,6 +67,10 @@ class Settings(BaseModel):
     campaign_workers: Annotated[int, Field(ge=1, le=16)] = 2
     max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
         1_000_000, description="most trials per row a campaign request may ask for")
+    recordings_max_bytes: Annotated[int, Field(ge=1 << 20)] | None = Field(
+        5 << 30, description="retention: the oldest recordings go while the folder holds more (None: no limit)")
+    recordings_max_age_days: Annotated[float, Field(gt=0)] | None = Field(
+        None, description="retention: recordings older than this go (None: no limit)")
     allow_hosts: tuple[str, ...] = Field(
         (), description="Host names the API answers to besides the loopback names and `host` (DNS rebinding)")
     allow_origins: tuple[str, ...] = Field(

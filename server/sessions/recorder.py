@@ -30,13 +30,18 @@ from typing import Any
 
 from server.errors import SessionInUse
 from server.sessions.format import RecordingWriter, SessionStore, make_header, new_id
+from server.sessions.index import SessionIndex, prune
 
 log = logging.getLogger("workcell.recorder")
 
 
 class Recorder:
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, max_bytes: int | None = None, max_age_s: float | None = None):
+        """`max_bytes`, `max_age_s`: retention; at each new recording the oldest go
+        until the folder is within both (None: no limit)."""
         self.store = SessionStore(folder)
+        self.index = SessionIndex(self.store)
+        self.max_bytes, self.max_age_s = max_bytes, max_age_s
         self._lock = threading.RLock()
         self._writer: RecordingWriter | None = None
         self._held: list[dict] | None = None  # a reset's `command` event, and what came after it
@@ -132,6 +137,10 @@ class Recorder:
                 return
             for e in pending:
                 self._record(e)
+            if self.max_bytes is not None or self.max_age_s is not None:
+                for gone in prune(self.store, self.max_bytes, self.max_age_s, keep=rec_id):
+                    log.info("retention: deleted recording %s", gone)
+                    self.index.forget(gone)
 
     def _close_writer(self, reason: str) -> None:
         if self._writer is not None:
@@ -157,3 +166,4 @@ class Recorder:
                 raise SessionInUse(f"session {rec_id} is being recorded now; reset the cell to end it, "
                                    "then delete it")
             path.unlink()
+            self.index.forget(rec_id)

@@ -164,3 +164,51 @@ def test_a_format_1_recording_plays_and_exports():
     assert end["insertions"] and end["holding"] in ("none", "peg")
     data, info = to_mcap(read(V1))
     assert data[:8] == b"\x89MCAP0\r\n" and info["topics"]["/scene"] > 3
+
+
+# ---- the sessions index and retention -------------------------------------------------------------
+def _many(folder, n):
+    from server.sessions.format import RecordingWriter, make_header
+
+    for i in range(n):
+        w = RecordingWriter(folder / f"20260101-000000.{i:03d}-aaaaaa.jsonl",
+                            make_header(Scenario(), i, "test", f"r{i}"))
+        w.append({"type": "reset", "t_s": 0.0, "scenario": "test", "seed": i, "seq": 1})
+        w.close("test")
+
+
+def test_the_index_reads_each_recording_once_across_restarts(tmp_path):
+    from server.sessions.format import SessionStore
+    from server.sessions.index import SessionIndex
+
+    _many(tmp_path, 40)
+    first = SessionIndex(SessionStore(tmp_path))
+    listed = first.summaries()
+    assert len(listed) == 40 and first.reads == 40 and all(s["event_count"] == 1 for s in listed)
+    again = SessionIndex(SessionStore(tmp_path))  # a restarted server: the index on disk
+    assert again.summaries() == listed and again.reads == 0
+    victim = tmp_path / "20260101-000000.007-aaaaaa.jsonl"
+    victim.write_text(victim.read_text() + "")  # same content, new mtime: read again
+    with victim.open("a") as f:
+        f.write('{"type":"reset","t_s":0.0,"seq":2}\n')
+    assert [s["event_count"] for s in again.summaries()][7] == 1 and again.reads == 1  # (after the end line)
+    victim.unlink()
+    assert len(again.summaries()) == 39
+
+
+def test_retention_deletes_the_oldest_but_never_the_current(tmp_path):
+    import os
+
+    from server.sessions.format import SessionStore
+    from server.sessions.index import prune
+
+    _many(tmp_path, 10)
+    store = SessionStore(tmp_path)
+    size = sum((tmp_path / f"{i}.jsonl").stat().st_size for i in store.ids())
+    one = size // 10
+    gone = prune(store, max_bytes=4 * one + one // 2, max_age_s=None, keep=store.ids()[0])
+    assert store.ids()[0] == "20260101-000000.000-aaaaaa" and len(store.ids()) == 4
+    assert gone[0] == "20260101-000000.001-aaaaaa"
+    old = tmp_path / f"{store.ids()[1]}.jsonl"
+    os.utime(old, (0, 0))
+    assert prune(store, None, max_age_s=3600, keep=None) == [old.stem]

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict
 from server.api.deps import Caller
 from server.api.problems import responses
 from server.sessions.export import FORMATS, export
-from server.sessions.format import RecordingError, read, summary, whole_lines
+from server.sessions.format import read, whole_lines
 from server.sessions.recorder import Recorder
 
 log = logging.getLogger("workcell.server")
@@ -50,22 +50,9 @@ class SessionDetail(SessionSummary):
     header: dict[str, Any] | None = None
 
 
-#: summaries by file, while the file's (mtime, size) is unchanged
-_cache: dict[str, tuple[tuple[int, int], dict]] = {}
-CACHE_MAX = 2000
-
-
-def _summary(recorder: Recorder, rec_id: str) -> dict:
-    """A recording's summary, cached while its file is unchanged."""
-    path = recorder.store.path(rec_id)
-    st = path.stat()
-    key, hit = str(path), _cache.get(str(path))
-    if hit is None or hit[0] != (st.st_mtime_ns, st.st_size):
-        hit = ((st.st_mtime_ns, st.st_size), summary(read(path)))
-        if len(_cache) > CACHE_MAX:
-            _cache.clear()
-        _cache[key] = hit
-    out = dict(hit[1])
+def _summary(recorder: Recorder, rec_id: str, base: dict | None = None) -> dict:
+    """A recording's summary (from the sessions index while its file is unchanged)."""
+    out = dict(base) if base is not None else recorder.index.summary(rec_id)
     out["live"] = rec_id == recorder.current_id
     if out["live"]:
         out["cut"] = False  # still being written: not cut, only not ended yet
@@ -75,14 +62,7 @@ def _summary(recorder: Recorder, rec_id: str) -> dict:
 @router.get("", response_model=SessionList, summary="Every recorded session, oldest first")
 async def list_sessions(recorder: RecorderDep):
     def build() -> list[dict]:
-        out = []
-        for rec_id in recorder.store.ids():
-            try:
-                out.append(_summary(recorder, rec_id))
-            except (RecordingError, OSError) as err:
-                log.warning("session %s is not readable: %s", rec_id, err)
-                out.append({"id": rec_id, "error": str(err)})
-        return out
+        return [s if "error" in s else _summary(recorder, s["id"], s) for s in recorder.index.summaries()]
     sessions = await run_in_threadpool(build)
     return {"recording": recorder.current_id, "folder": str(recorder.folder), "sessions": sessions}
 
@@ -133,5 +113,4 @@ async def export_session(session_id: str, recorder: RecorderDep,
                summary="Delete a recorded session (not the one being recorded)")
 async def delete_session(session_id: str, recorder: RecorderDep, caller: Caller):
     await run_in_threadpool(recorder.delete, session_id)
-    _cache.pop(str(recorder.store.new_path(session_id)), None)
     return Response(status_code=204)
