@@ -28,6 +28,16 @@ from .problems import response
 
 STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 ESTOP = "/api/estop"
+EVENT_STREAM = "/api/events"  # never ends: no HEAD by way of GET
+
+
+def _headers_only(send):
+    """A send that passes the response's start (status, headers) and drops its body."""
+    async def wrapped(message):
+        if message["type"] == "http.response.body":
+            message = {**message, "body": b""}
+        await send(message)
+    return wrapped
 
 
 def _hostname(netloc: str) -> str:
@@ -59,6 +69,8 @@ class RequestGuard:
             return await response(problem(status, kind, title, detail, path))(scope, receive, send)
         if method in STATE_CHANGING and "content-length" not in headers and path != ESTOP:
             receive = self._limited(receive)
+        if method == "HEAD" and path != EVENT_STREAM:  # a GET without its body
+            scope, send = {**scope, "method": "GET"}, _headers_only(send)
         return await self.app(scope, receive, send)
 
     def _refusal(self, headers: dict[str, str], method: str, path: str) -> tuple[int, str, str, str] | None:

@@ -56,7 +56,30 @@ async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         title = "HTTP error"
     body = problem(exc.status_code, "http-" + str(exc.status_code), title, str(exc.detail), request.url.path)
     body["type"] = "about:blank"
-    return response(body, dict(exc.headers) if exc.headers else None)
+    headers = dict(exc.headers) if exc.headers else {}
+    if exc.status_code == 405:  # every method of the path, not only the first route's
+        headers["Allow"] = ", ".join(allowed_methods(request.app, request.url.path))
+    return response(body, headers or None)
+
+
+def allowed_methods(app, path: str) -> list[str]:
+    """The methods some route of `app` takes at `path` (HEAD wherever GET is)."""
+    methods: set[str] = set()
+
+    def walk(routes) -> None:
+        for route in routes:
+            inner = getattr(route, "original_router", None)  # (an included router, in newer FastAPI)
+            if inner is not None:
+                walk(inner.routes)
+                continue
+            regex, ms = getattr(route, "path_regex", None), getattr(route, "methods", None)
+            if regex is not None and ms and regex.match(path):
+                methods.update(ms)
+
+    walk(app.routes)
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
 
 
 class ProblemMiddleware:

@@ -7,6 +7,7 @@ and tested in test_events.py and test_uvicorn.py."""
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
@@ -24,7 +25,8 @@ APP = create_app(Settings(time_scale="instant", viewer=False, seed=3, static_dir
                           allow_hosts=("testserver", "localhost"),
                           data_dir=Path(_tmp.name)))
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP).exclude(path="/api/events")
-EXAMPLES = 20  # per operation: several hundred requests in all
+#: per operation: several hundred requests in all; WORKCELL_FUZZ_EXAMPLES=150 runs over 5,000
+EXAMPLES = int(os.environ.get("WORKCELL_FUZZ_EXAMPLES", "20"))
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -328,3 +328,21 @@ async def test_refused_commands_are_on_the_stream(client):
     hist = (await client.get("/api/events/history")).json()["events"]
     ref = [e for e in hist if e["type"] == "refused"]
     assert ref and ref[0]["command"] == "insert" and ref[0]["problem"]["status"] == 409
+
+
+# ---- 12: the small ones -------------------------------------------------------------------------------
+async def test_head_answers_as_get_without_a_body_and_405_names_every_method(client, problem):
+    r = await client.head("/api/cell")
+    assert r.status_code == 200 and r.content == b"" and r.headers["content-type"].startswith("application/json")
+    body = problem(await client.put("/api/estop"), 405)
+    assert body["status"] == 405
+    r = await client.put("/api/estop")
+    assert r.headers["allow"] == "GET, HEAD, POST"
+    r = await client.head("/api/modules/gripper/jog")
+    assert r.status_code == 405 and r.headers["allow"] == "POST"
+
+
+async def test_scenario_errors_do_not_show_where_the_server_keeps_its_files(client, problem):
+    r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "set": {"hole.clearance_um": -1}})
+    body = problem(r, 422)
+    assert "/scenarios/" not in body["detail"] and "paper-1993" in body["detail"]
