@@ -267,3 +267,14 @@ def test_command_table_has_run_and_schema():
     assert {c.name for c in cli.COMMANDS} >= {"run", "schema"}
     from workcell.cli import COMMANDS
     assert {c.name for c in COMMANDS} == {c.name for c in cli.COMMANDS} | {"serve", "replay", "export"}
+
+
+def test_workers_give_the_same_result_byte_for_byte():
+    """Chunks of 8000 trials each draw from their own stream: 1, 2 or 3 worker
+    processes give the same JSON (16,000 trials in all: the pool is used)."""
+    out = [workcell("run", "paper-1993", "--trials", "8000", "--set", "rows=[{label='a'}, {label='b'}]",
+                    "--json", "--no-progress", "--workers", w) for w in ("1", "2", "3")]
+    for p in out:
+        assert p.returncode == 0, p.stderr
+    assert out[0].stdout == out[1].stdout == out[2].stdout
+    assert json.loads(out[0].stdout)["rows"][1]["attempted"] == 8000

@@ -7,14 +7,16 @@ is one object of `workcell run --json`."""
 from __future__ import annotations
 
 import math
+import multiprocessing
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
 from . import oracle
 from .batch import trials_of_cells
 from .cycle import insertion_cycle, setup
-from .errors import TwinError
+from .errors import Stopped, TwinError
 from .executor import Executor
 from .model import GRIPPER, compile_model
 from .scenario import RowCfg, Scenario, row_scenario
@@ -112,21 +114,30 @@ def _mean(x: np.ndarray) -> float | None:
     return round(float(x.mean()), 4) if x.size else None
 
 
+def _chunks(trials: int) -> list[int]:
+    """The chunk sizes of a row: CHUNK trials each, the last one what is left."""
+    return [min(CHUNK, trials - i) for i in range(0, trials, CHUNK)]
+
+
+def _chunk(rsc: Scenario, seed: int, row_index: int, chunk_index: int, n: int,
+           should_stop: Callable[[], bool] | None = None) -> dict[str, np.ndarray]:
+    """One chunk of a row: its own random stream, so any worker gives the same draws."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, row_index, chunk_index]))
+    return trial_batch(rsc, rng, n, should_stop)
+
+
 def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed: int,
             progress: Progress | None = None, done_before: int = 0, grand_total: int | None = None,
-            should_stop: Callable[[], bool] | None = None) -> dict:
+            should_stop: Callable[[], bool] | None = None, parts: list[dict] | None = None) -> dict:
+    """One row: its chunks run here in turn (or, given `parts`, already run elsewhere)."""
     rsc = row_scenario(sc, row) if row is not None else sc
-    parts: list[dict] = []
-    done = 0
-    chunk_index = 0
-    while done < trials:
-        n = min(CHUNK, trials - done)
-        rng = np.random.default_rng(np.random.SeedSequence([seed, row_index, chunk_index]))
-        parts.append(trial_batch(rsc, rng, n, should_stop))
-        done += n
-        chunk_index += 1
-        if progress is not None:
-            progress(done_before + done, grand_total or trials)
+    if parts is None:
+        parts, done = [], 0
+        for chunk_index, n in enumerate(_chunks(trials)):
+            parts.append(_chunk(rsc, seed, row_index, chunk_index, n, should_stop))
+            done += n
+            if progress is not None:
+                progress(done_before + done, grand_total or trials)
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     refused = _counts(cat["refused"])
     if sum(refused.values()) == trials:
@@ -158,14 +169,51 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
     }
 
 
+#: below this many trials in all a campaign runs in this process: starting workers costs more
+POOL_MIN_TRIALS = 2 * CHUNK
+
+
 def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
-                 progress: Progress | None = None, should_stop: Callable[[], bool] | None = None) -> dict:
-    """The whole table: one result per row (or one row for a scenario without rows)."""
+                 progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
+                 workers: int = 1) -> dict:
+    """The whole table: one result per row (or one row for a scenario without rows).
+    `workers` > 1 runs the chunks in a process pool; each chunk has its own random
+    stream, so the result is the same, byte for byte, for any number of workers.
+    (`should_stop` is asked in this process only: with workers, between chunks.)"""
     n = trials if trials is not None else sc.campaign.trials
     s = seed if seed is not None else sc.campaign.seed
     rows: list[RowCfg | None] = list(sc.rows) or [None]
+    if workers > 1 and n * len(rows) >= POOL_MIN_TRIALS:
+        return _run_pooled(sc, rows, n, s, progress, should_stop, workers)
     out = []
     for i, row in enumerate(rows):
         out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows),
                            should_stop=should_stop))
     return {"scenario": sc.scenario.name, "seed": s, "rows": out}
+
+
+def _run_pooled(sc: Scenario, rows: list[RowCfg | None], n: int, seed: int, progress: Progress | None,
+                should_stop: Callable[[], bool] | None, workers: int) -> dict:
+    scenarios = [row_scenario(sc, row) if row is not None else sc for row in rows]
+    jobs = [(i, c, size) for i in range(len(rows)) for c, size in enumerate(_chunks(n))]
+    ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        futures = {job: pool.submit(_chunk, scenarios[job[0]], seed, job[0], job[1], job[2]) for job in jobs}
+        sizes = {f: job[2] for job, f in futures.items()}
+        done = 0
+        try:
+            for fut in as_completed(futures.values()):
+                fut.result()  # (a failure is raised here, as soon as it happens)
+                done += sizes[fut]
+                if progress is not None:
+                    progress(done, n * len(rows))
+                if should_stop is not None and should_stop():
+                    raise Stopped("stopped on request")
+        except BaseException:
+            for f in futures.values():
+                f.cancel()
+            raise
+        parts = {job: futures[job].result() for job in jobs}
+    out = [run_row(sc, row, i, n, seed, parts=[parts[(i, c, size)] for c, size in enumerate(_chunks(n))])
+           for i, row in enumerate(rows)]
+    return {"scenario": sc.scenario.name, "seed": seed, "rows": out}

@@ -251,6 +251,9 @@ def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object on stdout instead of a table")
     p.add_argument("--no-progress", action="store_true", help="never draw the progress bar")
+    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
+                   help="worker processes for the chunks of 8000 trials (default: the number of cores, "
+                        f"{os.cpu_count() or 1} here); the same seed gives the same result for any N")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -265,7 +268,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.no_progress and (_isatty(sys.stderr) or total > PROGRESS_MIN_TRIALS):
         progress = Progress(sys.stderr, _isatty(sys.stderr))
     try:
-        result = run_campaign(sc, trials=trials, seed=seed, progress=progress)
+        result = run_campaign(sc, trials=trials, seed=seed, progress=progress, workers=args.workers)
     finally:
         if progress is not None:
             progress.close()

@@ -186,13 +186,13 @@ def whole_lines(path: Path) -> Iterator[bytes]:
 
 def _check_header(header: Any, path: Path) -> dict:
     if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise RecordingError(f"{str(path)!r} is not a workcell recording (no header line)")
+        raise RecordingError(f"{path.name!r} is not a workcell recording (no header line)")
     v = header.get("format_version")
     if not isinstance(v, int) or v > FORMAT_VERSION:
-        raise RecordingError(f"{str(path)!r} has format version {v!r}; this twin reads up to {FORMAT_VERSION}")
+        raise RecordingError(f"{path.name!r} has format version {v!r}; this twin reads up to {FORMAT_VERSION}")
     for key in ("scenario", "seed"):
         if key not in header:
-            raise RecordingError(f"{str(path)!r}: the header has no {key!r}")
+            raise RecordingError(f"{path.name!r}: the header has no {key!r}")
     return header
 
 
@@ -241,18 +241,18 @@ def read(path: str | Path) -> Recording:
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        raise RecordingError(f"no recording {str(path)!r}") from None
+        raise RecordingError(f"no recording {path.name!r}") from None
     except (IsADirectoryError, PermissionError) as err:
-        raise RecordingError(f"cannot read recording {str(path)!r}: {err.strerror or err}") from None
+        raise RecordingError(f"cannot read recording {path.name!r}: {err.strerror or err}") from None
     lines = data.split(b"\n")
     truncated = lines[-1] != b""  # the file does not end with a newline
     lines = lines[:-1]
     if not lines:
-        raise RecordingError(f"{str(path)!r} is empty or has no whole header line")
+        raise RecordingError(f"{path.name!r} is empty or has no whole header line")
     try:
         header = _check_header(json.loads(lines[0]), path)
     except (json.JSONDecodeError, UnicodeDecodeError):
-        raise RecordingError(f"{str(path)!r} is not a workcell recording (its first line is not JSON)") from None
+        raise RecordingError(f"{path.name!r} is not a workcell recording (its first line is not JSON)") from None
     rec = Recording(path, header, truncated=truncated, size_bytes=len(data))
     for n, raw in enumerate(lines[1:], start=2):
         try:

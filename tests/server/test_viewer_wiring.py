@@ -54,6 +54,17 @@ async def test_the_viewer_is_wired(app_with, fake_view):
     assert view.closed
 
 
+async def test_the_viewers_stay_on_loopback_when_the_api_is_exposed(app_with, fake_view):
+    """The 3D viewers have no token: with the API on 0.0.0.0 behind one, the viewer
+    still binds to 127.0.0.1 (and so does a playback's), unless told otherwise."""
+    async with app_with(viewer=True, viewer_port=0, host="0.0.0.0", token="t0ken") as c:
+        assert fake_view.made[0].host == "127.0.0.1"
+        assert c.app.state.playback.host == "127.0.0.1"
+    fake_view.made.clear()
+    async with app_with(viewer=True, viewer_port=0, host="0.0.0.0", token="t0ken", viewer_host="0.0.0.0"):
+        assert fake_view.made[0].host == "0.0.0.0"
+
+
 async def test_no_viewer_when_disabled(app_with, fake_view):
     async with app_with(viewer=False) as c:
         assert (await c.get("/api/health")).json()["viewer_url"] is None

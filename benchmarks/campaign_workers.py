@@ -1,0 +1,58 @@
+"""Campaign throughput with 1 and with N worker processes, in one run
+(`workcell run --workers`): the same campaign (paper-1993's first row, a fresh
+cell per trial, the default) timed with `run_campaign(..., workers=1)` and then
+`workers=N`; the two results must be identical, byte for byte, and the ratio of
+the rates is printed (the target on a 2-core machine: >= 1.7x with 2 workers).
+Numbers are wall-clock on a shared machine: compare the ratio of one run.
+
+    .venv/bin/python benchmarks/campaign_workers.py                 # 64,000 trials, 2 workers
+    .venv/bin/python benchmarks/campaign_workers.py --trials 32000 --workers 4
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from twin.campaign import run_campaign  # noqa: E402
+from twin.scenario import apply_overrides, load, validate  # noqa: E402
+
+TARGET_RATIO_2 = 1.7
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=64_000, help="trials (default 64000; at most 1e6)")
+    ap.add_argument("--workers", type=int, default=2, help="workers of the second run (default 2)")
+    args = ap.parse_args()
+    n, w = max(16_000, min(args.trials, 1_000_000)), max(2, min(args.workers, 64))
+    base = load(REPO / "scenarios" / "paper-1993.toml")
+    sc = validate(apply_overrides(base.model_dump(), {"rows": [base.rows[0].model_dump()]}))
+    runs = {}
+    for workers in (1, w):
+        t0 = time.perf_counter()
+        result = run_campaign(sc, trials=n, seed=1993, workers=workers)
+        runs[workers] = (n / (time.perf_counter() - t0), json.dumps(result))
+    same = runs[1][1] == runs[w][1]
+    print(f"{n} trials of paper-1993 '{base.rows[0].label}', a fresh cell per trial, {os.cpu_count()} cores")
+    for workers, (rate, _) in runs.items():
+        print(f"  workers {workers:>2}: {rate:>9.0f} trials/s")
+    ratio = runs[w][0] / runs[1][0]
+    print(f"  ratio {ratio:.2f}x with {w} workers; results identical: {same}")
+    if w == 2:
+        print(f"  target >= {TARGET_RATIO_2}x: {'met' if ratio >= TARGET_RATIO_2 else 'NOT met'}")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
