@@ -278,3 +278,27 @@ def test_workers_give_the_same_result_byte_for_byte():
         assert p.returncode == 0, p.stderr
     assert out[0].stdout == out[1].stdout == out[2].stdout
     assert json.loads(out[0].stdout)["rows"][1]["attempted"] == 8000
+
+
+def test_the_dask_executor_gives_the_same_result_on_a_cluster():
+    """--executor dask: on a LocalCluster of 2 workers that the command starts, and
+    on a cluster of our own at --scheduler ADDRESS (on loopback), the JSON is
+    byte-identical to one process's."""
+    distributed = pytest.importorskip("distributed")  # in the test extra: CI has it
+    args = ("run", "paper-1993", "--trials", "8000", "--set", "rows=[{label='a'}, {label='b'}]", "--json",
+            "--no-progress")
+    local = workcell(*args, "--workers", "1")
+    assert local.returncode == 0, local.stderr
+    own = workcell(*args, "--executor", "dask", "--workers", "2")
+    assert own.returncode == 0, own.stderr
+    assert own.stdout == local.stdout
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+        remote = workcell(*args, "--executor", "dask", "--scheduler", cluster.scheduler_address)
+    assert remote.returncode == 0, remote.stderr
+    assert remote.stdout == local.stdout
+
+
+def test_scheduler_without_dask_executor_is_a_usage_error():
+    p = workcell("run", "paper-1993", "--trials", "10", "--scheduler", "tcp://127.0.0.1:1")
+    assert p.returncode == 2 and "--scheduler is for --executor dask" in p.stderr

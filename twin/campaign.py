@@ -10,6 +10,7 @@ import math
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -171,20 +172,59 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
 
 #: below this many trials in all a campaign runs in this process: starting workers costs more
 POOL_MIN_TRIALS = 2 * CHUNK
+EXECUTORS = ("process", "dask")
+
+
+@contextmanager
+def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
+    """(submit(fn, *args) -> future, as_completed(futures)) of a pool of workers:
+    a local process pool, or a dask.distributed cluster (the optional extra
+    `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
+    of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
+    if executor == "process":
+        ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
+        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+            yield pool.submit, as_completed
+        return
+    if executor != "dask":
+        raise TwinError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    try:
+        from distributed import Client, LocalCluster
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise TwinError("the dask executor needs dask.distributed: pip install -e '.[distributed]'") from None
+    cluster = None
+    try:
+        if scheduler:
+            client = Client(scheduler, timeout="30s")
+        else:
+            cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+    except OSError as err:
+        raise TwinError(f"cannot reach the dask scheduler {scheduler!r}: {err}") from None
+    try:
+        yield (lambda fn, *args: client.submit(fn, *args, pure=False)), dask_completed
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
                  progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
-                 workers: int = 1) -> dict:
+                 workers: int = 1, executor: str = "process", scheduler: str | None = None) -> dict:
     """The whole table: one result per row (or one row for a scenario without rows).
-    `workers` > 1 runs the chunks in a process pool; each chunk has its own random
-    stream, so the result is the same, byte for byte, for any number of workers.
-    (`should_stop` is asked in this process only: with workers, between chunks.)"""
+    `workers` > 1 runs the chunks in a process pool; `executor="dask"` on a
+    dask.distributed cluster (at `scheduler`, or a LocalCluster of `workers`).
+    Each chunk has its own random stream, so the result is the same, byte for
+    byte, wherever and in however many workers the chunks run. (`should_stop` is
+    asked in this process only: with workers, between chunks.)"""
     n = trials if trials is not None else sc.campaign.trials
     s = seed if seed is not None else sc.campaign.seed
     rows: list[RowCfg | None] = list(sc.rows) or [None]
-    if workers > 1 and n * len(rows) >= POOL_MIN_TRIALS:
-        return _run_pooled(sc, rows, n, s, progress, should_stop, workers)
+    if executor == "dask" or (workers > 1 and n * len(rows) >= POOL_MIN_TRIALS):
+        return _run_pooled(sc, rows, n, s, progress, should_stop, workers, executor, scheduler)
     out = []
     for i, row in enumerate(rows):
         out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows),
@@ -193,12 +233,12 @@ def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = Non
 
 
 def _run_pooled(sc: Scenario, rows: list[RowCfg | None], n: int, seed: int, progress: Progress | None,
-                should_stop: Callable[[], bool] | None, workers: int) -> dict:
+                should_stop: Callable[[], bool] | None, workers: int, executor: str = "process",
+                scheduler: str | None = None) -> dict:
     scenarios = [row_scenario(sc, row) if row is not None else sc for row in rows]
     jobs = [(i, c, size) for i in range(len(rows)) for c, size in enumerate(_chunks(n))]
-    ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = {job: pool.submit(_chunk, scenarios[job[0]], seed, job[0], job[1], job[2]) for job in jobs}
+    with chunk_runner(executor, min(workers, len(jobs)), scheduler) as (submit, as_completed):
+        futures = {job: submit(_chunk, scenarios[job[0]], seed, job[0], job[1], job[2]) for job in jobs}
         sizes = {f: job[2] for job, f in futures.items()}
         done = 0
         try:

@@ -254,6 +254,12 @@ def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes for the chunks of 8000 trials (default: the number of cores, "
                         f"{os.cpu_count() or 1} here); the same seed gives the same result for any N")
+    p.add_argument("--executor", choices=["process", "dask"], default="process",
+                   help="where the chunks run: local worker processes, or a dask.distributed cluster "
+                        "(pip install -e '.[distributed]')")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --executor dask: the scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster "
+                        "of --workers processes on this machine)")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -268,7 +274,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.no_progress and (_isatty(sys.stderr) or total > PROGRESS_MIN_TRIALS):
         progress = Progress(sys.stderr, _isatty(sys.stderr))
     try:
-        result = run_campaign(sc, trials=trials, seed=seed, progress=progress, workers=args.workers)
+        if args.scheduler and args.executor != "dask":
+            raise ScenarioError("--scheduler is for --executor dask")
+        result = run_campaign(sc, trials=trials, seed=seed, progress=progress, workers=args.workers,
+                              executor=args.executor, scheduler=args.scheduler)
     finally:
         if progress is not None:
             progress.close()

@@ -346,3 +346,14 @@ async def test_scenario_errors_do_not_show_where_the_server_keeps_its_files(clie
     r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "set": {"hole.clearance_um": -1}})
     body = problem(r, 422)
     assert "/scenarios/" not in body["detail"] and "paper-1993" in body["detail"]
+
+
+# ---- 5: one request cannot take the machine ---------------------------------------------------------
+@pytest.mark.parametrize("over,word", [
+    ({"strategy.spiral_step_mm": 3e-6}, "spiral_step_mm"), ({"strategy.spiral_step_mm": 1e-12}, "spiral_step_mm"),
+    ({"strategy.spiral_max_radius_mm": 100.0, "strategy.spiral_step_mm": 0.01}, "vertices"),
+    ({"hole.clearance_um": True}, "not true/false")])
+async def test_a_campaign_that_would_size_arrays_without_bound_is_a_422(client, problem, over, word):
+    r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 1,
+                                                  "set": {**over, "rows": []}})
+    assert word in problem(r, 422)["detail"]
