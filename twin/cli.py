@@ -251,6 +251,10 @@ def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object on stdout instead of a table")
     p.add_argument("--no-progress", action="store_true", help="never draw the progress bar")
+    _configure_workers(p)
+
+
+def _configure_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes for the chunks of 8000 trials (default: the number of cores, "
                         f"{os.cpu_count() or 1} here); the same seed gives the same result for any N")
@@ -260,6 +264,44 @@ def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --executor dask: the scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster "
                         "of --workers processes on this machine)")
+
+
+def configure_sweep(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file, or a name in scenarios/")
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=START:STOP:N|KEY=V1,V2",
+                   help="an axis of the grid (repeatable; default: the scenario's [sweep] table)")
+    p.add_argument("--trials", type=_positive_int, metavar="N", help="trials per point (default: the "
+                   "scenario's sweep.trials, else campaign.trials)")
+    p.add_argument("--seed", type=_non_negative_int, metavar="S", help="the seed of every point")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a parameter of the base scenario (repeatable)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="where sweep.json, sweep.csv and sweep.png go "
+                   "(default: ./sweep-SCENARIO)")
+    p.add_argument("--no-progress", action="store_true", help="never draw the progress bar")
+    _configure_workers(p)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import axes_of, run_sweep, write
+
+    sc = load_scenario(args.scenario, parse_sets(args.sets))
+    axes = axes_of(sc, args.vary)
+    trials = args.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
+    seed = args.seed if args.seed is not None else sc.campaign.seed
+    out = args.out or Path(f"sweep-{sc.scenario.name}")
+    progress = None if args.no_progress else Progress(sys.stderr, _isatty(sys.stderr))
+    if args.scheduler and args.executor != "dask":
+        raise ScenarioError("--scheduler is for --executor dask")
+    try:
+        result = run_sweep(sc, axes, trials, seed, progress, workers=args.workers, executor=args.executor,
+                           scheduler=args.scheduler)
+    finally:
+        if progress is not None:
+            progress.close()
+    paths = write(result, out)
+    n = len(result["points"])
+    sys.stdout.write(f"{n} points x {trials} trials: {', '.join(str(p) for p in paths.values())}\n")
+    return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -331,6 +373,8 @@ COMMANDS: list[Command] = [
     Command("run", "run a Monte Carlo campaign of a scenario and print its table", configure_run, cmd_run),
     Command("budget", "which error term dominates the insertion error (each term off, and alone)",
             configure_budget, cmd_budget),
+    Command("sweep", "a campaign at every point of a grid of parameters: sweep.json, .csv and .png",
+            configure_sweep, cmd_sweep),
 ]
 
 

@@ -253,6 +253,15 @@ class RowCfg(Strict):
     paper: PaperFigure | None = None
 
 
+class SweepCfg(Strict):
+    """A grid of parameter values for `workcell sweep` (twin.sweep): each key a
+    dotted parameter path, each value "START:STOP:N" or a list of values."""
+
+    vary: dict[str, str | list[Any]] = Field(default_factory=dict)
+    trials: Annotated[int, Field(ge=1, le=10_000_000)] | None = Field(
+        None, description="trials per point (default: campaign.trials)")
+
+
 class ScenarioMeta(Strict):
     name: str = "unnamed"
     description: str = ""
@@ -275,6 +284,7 @@ class Scenario(Strict):
     faults: FaultsCfg = FaultsCfg()
     campaign: CampaignCfg = CampaignCfg()
     rows: Annotated[list[RowCfg], Field(max_length=200)] = Field(default_factory=list)
+    sweep: SweepCfg | None = None
 
     @model_validator(mode="after")
     def _geometry(self) -> Scenario:

@@ -116,6 +116,18 @@ class CampaignRequest(Request):
         return v
 
 
+class SweepRequest(CampaignRequest):
+    """A campaign at every point of a grid (as `workcell sweep`): `vary` holds the
+    axes, each "KEY=START:STOP:N" or "KEY=V1,V2,..."; none: the scenario's [sweep]."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"scenario": "paper-1993", "trials": 500,
+         "vary": ["hole.clearance_um=10:40:4", "strategy.hole_pattern=paper,two_diameters"]}]})
+    vary: list[Annotated[str, Field(max_length=2000)]] = Field(default_factory=list, max_length=8)
+    trials: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+        None, description="trials per point (default: the scenario's sweep.trials, else campaign.trials)")
+
+
 def _check_value(path: str, v: Any, depth: int) -> None:
     if depth > 3:
         raise ValueError(f"set.{path}: nested too deep")
@@ -235,7 +247,7 @@ class Job(Open):
         "progress": {"events": 12, "t_s": 3.2, "phase": "transport"}, "result": None, "error": None,
         "location": "/api/jobs/3f2c9a1b0d4e5f60"}]})
     job_id: str
-    kind: Literal["insertion", "campaign"]
+    kind: Literal["insertion", "campaign", "sweep"]
     status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     params: dict[str, Any]
     progress: dict[str, Any]

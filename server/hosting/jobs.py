@@ -26,6 +26,7 @@ from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from server.errors import Cancelled, CellBusy, JobFinished, TooManyJobs, problem_for
@@ -260,13 +261,31 @@ class JobRunner:
         self._pool.submit(self._run_campaign, job, scenario)
         return job
 
-    def _run_campaign(self, job: Job, sc: Scenario) -> None:
+    def submit_sweep(self, scenario: Scenario, axes: list, params: dict[str, Any], caller: dict[str, Any],
+                     out: Path) -> Job:
+        """A sweep (twin.sweep) as a job; its files go to `out`/<job id>/."""
+        job = Job("sweep", "sweep", params, caller)
+        job.progress = {"done_trials": 0, "total_trials": None, "fraction": 0.0}
+        self._add(job)
+        self._pool.submit(self._run_campaign, job, scenario, lambda progress: self._sweep(job, scenario, axes,
+                                                                                          progress, out))
+        return job
+
+    def _sweep(self, job: Job, sc: Scenario, axes: list, progress, out: Path) -> dict:
+        from twin.sweep import run_sweep, write
+
+        p = job.params
+        result = run_sweep(sc, axes, p["trials"], p["seed"], progress, should_stop=job.cancel.is_set)
+        paths = write(result, out / job.id)
+        return {**result, "files": {k: f"/api/sweeps/{job.id}/{v.name}" for k, v in paths.items()}}
+
+    def _run_campaign(self, job: Job, sc: Scenario, run=None) -> None:
         with self._lock:
             if job.status != "queued":
                 return
             job.status, job.started_at = "running", time.time()
         self._event(job)
-        base = {"command": "campaign", "job_id": job.id, "command_id": None}
+        base = {"command": job.kind, "job_id": job.id, "command_id": None}
         self.bus.publish({"type": "command", "t_s": self.host.cell.t_s, **base, "params": job.params,
                           "caller": job.caller})
 
@@ -279,8 +298,11 @@ class JobRunner:
 
         try:
             p = job.params
-            result = jsonable(run_campaign(sc, trials=p["trials"], seed=p["seed"], progress=progress,
-                                           should_stop=job.cancel.is_set))
+            if run is not None:  # a sweep
+                result = jsonable(run(progress))
+            else:
+                result = jsonable(run_campaign(sc, trials=p["trials"], seed=p["seed"], progress=progress,
+                                               should_stop=job.cancel.is_set))
         except (_Stop, Stopped):
             err = problem_for(Cancelled(f"campaign cancelled after {job.progress.get('done_trials')} trials"))
             self._finish(job, "cancelled", error=err)

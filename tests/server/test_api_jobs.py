@@ -180,3 +180,21 @@ async def test_cancel_a_running_campaign(client, job_done):
     assert job["status"] == "cancelled" and job["result"] is None
     assert job["progress"]["done_trials"] < job["progress"]["total_trials"] == 9000
     assert "campaign cancelled" in job["error"]["detail"]
+
+
+async def test_a_sweep_job_writes_its_files(client, job_done):
+    r = await client.post("/api/sweeps", json={"scenario": "paper-1993", "trials": 40,
+                                               "vary": ["hole.clearance_um=15,30"]})
+    assert r.status_code == 202, r.text
+    job = await job_done(client, r.headers["location"])
+    assert job["status"] == "succeeded" and job["kind"] == "sweep", job
+    res = job["result"]
+    assert [p["settings"]["hole.clearance_um"] for p in res["points"]] == [15, 30]
+    png = await client.get(res["files"]["png"])
+    assert png.status_code == 200 and png.headers["content-type"] == "image/png" and png.content[:4] == b"\x89PNG"
+    assert (await client.get(res["files"]["csv"])).text.startswith("hole.clearance_um,success_rate")
+
+
+async def test_a_sweep_with_a_bad_axis_is_refused_at_the_door(client, problem):
+    problem(await client.post("/api/sweeps", json={"scenario": "paper-1993", "vary": ["hole.clearance_um"]}), 422)
+    problem(await client.post("/api/sweeps", json={"scenario": "paper-1993", "vary": []}), 422)

@@ -301,7 +301,8 @@ def test_scenario_files_state_only_the_physics_defaults(path):
     raw = tomllib.loads(path.read_text(encoding="utf-8"))
     defaults = scn.Scenario().model_dump()
     own = {"scenario", "campaign", "rows", "strategy.kind", "strategy.cylinder_fit", "strategy.hole_pattern",
-           "sniffer.mount", "fixture.guess", "bin.guess"}  # (the guesses: what the controller is told)
+           "sniffer.mount", "fixture.guess", "bin.guess",  # (the guesses: what the controller is told)
+           "sweep"}
     for key, value in _leaves({k: v for k, v in raw.items() if k not in own}):
         if key in own:
             continue

@@ -14,8 +14,9 @@ from . import (
     playback,
     scenarios,
     sessions,
+    sweeps,
 )
 
 ROUTERS = [health.router, cell.router, scenarios.router, modules.router, calibration.router, localize.router,
-           insertions.router, campaigns.router, jobs.router, estop.router, events.router, sessions.router,
-           playback.router]
+           insertions.router, campaigns.router, sweeps.router, jobs.router, estop.router, events.router,
+           sessions.router, playback.router]
