@@ -302,3 +302,60 @@ def test_the_dask_executor_gives_the_same_result_on_a_cluster():
 def test_scheduler_without_dask_executor_is_a_usage_error():
     p = workcell("run", "paper-1993", "--trials", "10", "--scheduler", "tcp://127.0.0.1:1")
     assert p.returncode == 2 and "--scheduler is for --executor dask" in p.stderr
+
+
+def _children(pid: int) -> set[int]:
+    """Every descendant of pid (from /proc)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        kids = {c for c, pp in parent.items() if pp == p}
+        out |= kids
+        todo.extend(kids)
+    return out
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
+    """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
+    run whose chunks are in worker processes: the command ends (status 130, one
+    line) and none of its workers is left behind."""
+    import signal
+    import time
+
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "workcell", "run", "paper-1993", "--trials", "400000",
+                             "--workers", "2", "--no-progress"], env=env, cwd="/", stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        kids: set[int] = set()
+        while time.monotonic() < deadline and len(kids) < 2:
+            kids = _children(proc.pid)
+            time.sleep(0.2)
+        assert len(kids) >= 2, "the workers did not start"
+        time.sleep(1.0)  # at work on their chunks
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    time.sleep(1.0)
+    alive = {k for k in kids if Path(f"/proc/{k}").exists() and "zombie" not in _state(k)}
+    assert not alive, f"workers left behind: {alive}"
+
+
+def _state(pid: int) -> str:
+    try:
+        return {"Z": "zombie"}.get((Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[0], "")
+    except OSError:
+        return "zombie"
