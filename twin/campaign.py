@@ -16,13 +16,14 @@ import numpy as np
 
 from . import oracle
 from .batch import trials_of_cells
+from .calibration import calibrate
 from .cycle import insertion_cycle, setup
 from .errors import Stopped, TwinError
 from .executor import Executor
 from .model import GRIPPER, compile_model
 from .scenario import RowCfg, Scenario, row_scenario
 from .state import initial_state
-from .strategy import calibrate, run
+from .strategy import run
 from .truth import draw
 
 CHUNK = 8_000  # trials per batch (cache-sized arrays); fixed, so a seed means the same draws at any size

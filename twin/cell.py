@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from . import motion, oracle
+from .calibration import calibrate
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
 from .events import CellEvent, Estimate, Event, InsertionResult, Listener, Pacer, Reset, to_dict
@@ -29,8 +30,8 @@ from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
-from .strategy import calibrate, localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
 from .strategy import home as home_op
+from .strategy import localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
 
 DEG_PER_RAD = 180.0 / np.pi

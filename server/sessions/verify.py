@@ -30,7 +30,7 @@ from server.hosting.bus import EventBus
 from server.hosting.commands import COMMANDS
 from server.hosting.host import CellHost
 from server.hosting.pacing import WallPacer
-from server.sessions.format import TRUTH, Recording, normalize, read, scenario_of
+from server.sessions.format import Recording, normalize, read, scenario_of
 from server.sessions.recorder import Recorder
 from twin.errors import UnknownName
 from twin.events import Interrupted
@@ -242,7 +242,4 @@ def verify(path: str | Path) -> Verdict:
         note = f"the recording was cut: compared the {n} events before the cut"
     elif rec.cut:
         note = "the recording was cut (no end line)"
-    truths = sum(1 for _, e in want if e.get("type") == TRUTH)
-    if truths:
-        note = (note + "; " if note else "") + f"{truths} hidden-truth line(s) checked"
     return Verdict(True, n, rec, note=note)

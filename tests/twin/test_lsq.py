@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from twin import oracle
+from twin.calibration import calibrate
 from twin.executor import Executor
 from twin.model import SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
 from twin.state import TOOL_SNIFFER, initial_state
-from twin.strategy import calibrate, pass_beams, run
+from twin.strategy import pass_beams, run
 from twin.truth import draw
 
 NOISELESS = {"crossbeam.edge_noise_um": 0.0, "modules.pass_jitter_um": 0.0, "modules.repeatability_um": 0.0,

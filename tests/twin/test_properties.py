@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from twin import oracle
+from twin.calibration import calibrate
 from twin.campaign import trial_batch
 from twin.cycle import insertion_cycle, setup
 from twin.executor import Executor
@@ -26,7 +27,7 @@ from twin.scenario import Scenario, apply_overrides, validate
 from twin.search import spiral_vertices
 from twin.spiral import spiral
 from twin.state import TOOL_HELD, TOOL_SNIFFER, initial_state
-from twin.strategy import calibrate, pass_beams, pass_z, pass_zone, pick, rise, run, sniff_hole
+from twin.strategy import pass_beams, pass_z, pass_zone, pick, rise, run, sniff_hole
 from twin.truth import draw, true_xy
 
 UM = 1e-3

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from twin.calibration import APERTURE_MARGIN_MM, CROSSING_HALF_MM, crossing_spans
 from twin.cycle import WAIT, schedule, sensing_failures
 from twin.errors import InterlockError, StrategyError
 from twin.executor import Executor
@@ -17,9 +18,6 @@ from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
 from twin.state import HELD_NONE, HELD_PEG, TOOL_HELD, TOOL_SNIFFER, initial_state, tools_on
 from twin.strategy import (
-    APERTURE_MARGIN_MM,
-    CROSSING_HALF_MM,
-    crossing_spans,
     gripper_at_c,
     insert,
     latency_shift,

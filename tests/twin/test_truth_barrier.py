@@ -1,5 +1,5 @@
-"""The truth barrier: nothing under the strategy (twin.strategy, twin.search,
-twin.localize, twin.cycle) reads the hidden truth, except through the sensor
+"""The truth barrier: nothing under the strategy (twin.strategy, twin.calibration,
+twin.search, twin.localize, twin.cycle) reads the hidden truth, except through the sensor
 physics, the gripper's and the outcome's rules, which the executor and the
 physics modules run on its behalf.
 
@@ -27,7 +27,7 @@ from twin.scenario import Scenario, apply_overrides, validate
 from twin.state import CellState
 from twin.truth import CellTruth
 
-STRATEGY = {"twin.strategy", "twin.search", "twin.localize", "twin.cycle"}
+STRATEGY = {"twin.strategy", "twin.calibration", "twin.search", "twin.localize", "twin.cycle"}
 HIDDEN_STATE = {"p_true", "eps", "grasp", "held", "hidden", "beam_noise", "sniff_noise"}
 READS: list[tuple[str, str, int]] = []
 
