@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import inspect
 import logging
+import os
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import RedirectResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 
 import twin
@@ -116,9 +118,21 @@ def _openapi(app: FastAPI):
     return build
 
 
+def operation_id(route: APIRoute) -> str:
+    """A short, stable OpenAPI operation id (what a generated client names its
+    functions): the route's function name, prefixed by its tag where the name
+    alone does not say the resource (`cell_reset`, `estop_engage`, but `get_job`)."""
+    tag, name = (route.tags[0] if route.tags else ""), route.name
+    stem = str(tag).rstrip("s")
+    if not tag or stem in name or len(os.path.commonprefix([stem, name])) >= 6:
+        return name
+    return f"{tag}_{name}"
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
-    app = FastAPI(title="Workcell Twin", version=twin.__version__, description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(title="Workcell Twin", version=twin.__version__, description=DESCRIPTION, lifespan=lifespan,
+                  generate_unique_id_function=operation_id)
     app.state.settings = settings
     app.state.view = None
     problems.install(app)

@@ -1,0 +1,28 @@
+"""The OpenAPI document's operation ids: short, stable names a generated client
+can call its functions by (FastAPI's default, `get_job_api_jobs__job_id__get`,
+is neither)."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+pytestmark = pytest.mark.anyio
+
+STABLE = [  # renaming one breaks every generated client: change it on purpose only
+    "health", "get_cell", "cell_reset", "cell_recover", "list_scenarios", "get_scenario", "modules_jog",
+    "modules_pick", "modules_put_back", "calibrate", "get_calibration", "localize_sniffer", "localize_peg",
+    "localize_hole", "insert", "campaign", "sweep", "sweep_file", "list_jobs", "jobs_cancel_all", "get_job",
+    "cancel_job", "get_estop", "estop_engage", "estop_release", "events", "events_history", "list_sessions",
+    "get_session", "delete_session", "session_events", "export_session", "playback_get_state", "playback_start",
+    "playback_timeline", "playback_pause", "playback_resume", "playback_seek", "playback_step", "playback_speed",
+    "playback_loop", "playback_stop"]
+
+
+async def test_operation_ids_are_short_unique_and_stable(client):
+    doc = (await client.get("/openapi.json")).json()
+    ids = [op["operationId"] for item in doc["paths"].values() for op in item.values()]
+    assert len(set(ids)) == len(ids)
+    assert all(re.fullmatch(r"[a-z][a-z_]{2,24}", i) for i in ids), ids
+    assert sorted(ids) == sorted(STABLE)
