@@ -44,12 +44,6 @@ class SessionInUse(ServerError):
     kind = "session-in-use"
 
 
-class BodyTooLarge(ServerError):
-    """A request body beyond the server's limit (server.api.guard)."""
-
-    kind = "body-too-large"
-
-
 class TooManyJobs(ServerError):
     """The job queue is full (server.hosting.jobs); try again later."""
 
@@ -67,7 +61,6 @@ class NoPlayback(ServerError):
 #: `type` is the class's own `kind` (a plain ValueError: "invalid-request")
 TABLE: list[tuple[type[BaseException], int, str]] = [
     (Unauthorized, 401, "A bearer token is required"),
-    (BodyTooLarge, 413, "Request body too large"),
     (TooManyJobs, 429, "Too many jobs queued"),
     (UnknownName, 404, "No such thing"),
     (EstopEngaged, 409, "Stopped: the e-stop is engaged"),

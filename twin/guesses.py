@@ -15,16 +15,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .localize import line_crossing
 from .model import CellModel
 from .truth import CellTruth
 
 
 def true_crossing(truth: CellTruth) -> np.ndarray:
     """Where beams N and P truly cross on the work surface, (B, 2) mm."""
-    tn, tp = np.tan(truth.beam_angle[:, 1]), np.tan(truth.beam_angle[:, 2])
-    pn, pp = truth.beam_point[:, 1], truth.beam_point[:, 2]
-    x = (pp[:, 1] - pn[:, 1] + tn * pn[:, 0] - tp * pp[:, 0]) / (tn - tp)
-    return np.stack([x, pn[:, 1] + tn * (x - pn[:, 0])], axis=-1)
+    return line_crossing(truth.beam_angle, truth.beam_point)
 
 
 def draw_guesses(model: CellModel, truth: CellTruth, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -27,11 +27,7 @@ class BeamCalibration:
     @property
     def crossing(self) -> np.ndarray:
         """Where N and P cross: the origin of the cross-beam frame C, (B, 2)."""
-        tn, tp = np.tan(self.angle[:, N]), np.tan(self.angle[:, P])
-        pn, pp = self.point[:, N], self.point[:, P]
-        # pn.y + tn (x - pn.x) = pp.y + tp (x - pp.x)
-        x = (pp[:, 1] - pn[:, 1] + tn * pn[:, 0] - tp * pp[:, 0]) / (tn - tp)
-        return np.stack([x, pn[:, 1] + tn * (x - pn[:, 0])], axis=-1)
+        return line_crossing(self.angle, self.point)
 
     @property
     def m_offset(self) -> np.ndarray:
@@ -39,6 +35,16 @@ class BeamCalibration:
         c = self.crossing
         pm = self.point[:, M]
         return pm[:, 1] + np.tan(self.angle[:, M]) * (c[:, 0] - pm[:, 0]) - c[:, 1]
+
+
+def line_crossing(angle: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Where lines N and P cross, (B, 2), from the beams' angles (B, 3) and a point
+    on each (B, 3, 2): the fitted lines (C's origin) or the true ones alike."""
+    tn, tp = np.tan(angle[:, N]), np.tan(angle[:, P])
+    pn, pp = point[:, N], point[:, P]
+    # pn.y + tn (x - pn.x) = pp.y + tp (x - pp.x)
+    x = (pp[:, 1] - pn[:, 1] + tn * pn[:, 0] - tp * pp[:, 0]) / (tn - tp)
+    return np.stack([x, pn[:, 1] + tn * (x - pn[:, 0])], axis=-1)
 
 
 def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

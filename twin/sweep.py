@@ -73,7 +73,7 @@ def axes_of(sc: Scenario, vary: list[str]) -> list[tuple[str, list[Any]]]:
         return [parse_axis(v) for v in vary]
     if sc.sweep is None or not sc.sweep.vary:
         raise ScenarioError("nothing to sweep: give --vary KEY=START:STOP:N, or a [sweep] table in the scenario")
-    return [parse_axis(f"{k}={v if isinstance(v, str) else ','.join(map(str, v))}") for k, v in sc.sweep.vary.items()]
+    return [parse_axis(f"{k}={v}") if isinstance(v, str) else (k, list(v)) for k, v in sc.sweep.vary.items()]
 
 
 def run_sweep(sc: Scenario, axes: list[tuple[str, list[Any]]], trials: int, seed: int,

@@ -12,8 +12,9 @@ does against other web pages and DNS rebinding.
   that another page submits ("simple" cross-site request) cannot be one.
 - The e-stop (POST /api/estop) is the safe direction: anyone who reaches the
   server may stop the cell, from any origin, with any or no body.
-- Bodies larger than `max_body_bytes` are refused (413) before they are read
-  whole, so a huge upload cannot hold the server (or the e-stop) up.
+- Bodies larger than `max_body_bytes` are refused (413): by their Content-Length
+  before they are read, a chunked one as soon as it passes the limit, so a huge
+  upload cannot hold the server (or the e-stop) up.
 
 Every refusal is an RFC 9457 problem body."""
 
@@ -21,7 +22,7 @@ from __future__ import annotations
 
 from urllib.parse import urlsplit
 
-from server.errors import BodyTooLarge, problem
+from server.errors import problem
 from server.settings import Settings, is_loopback
 
 from .problems import response
@@ -68,7 +69,12 @@ class RequestGuard:
             status, kind, title, detail = refuse
             return await response(problem(status, kind, title, detail, path))(scope, receive, send)
         if method in STATE_CHANGING and "content-length" not in headers and path != ESTOP:
-            receive = self._limited(receive)
+            receive = await self._buffered(receive)  # a chunked body: count it whole first
+            if receive is None:
+                limit = self.settings.max_body_bytes
+                return await response(problem(413, "body-too-large", "Request body too large",
+                                              f"request bodies are limited to {limit} bytes", path))(
+                    scope, self._drained, send)
         if method == "HEAD" and path != EVENT_STREAM:  # a GET without its body
             scope, send = {**scope, "method": "GET"}, _headers_only(send)
         return await self.app(scope, receive, send)
@@ -103,16 +109,25 @@ class RequestGuard:
             return False  # "null" (a sandboxed page or a file)
         return o.netloc.lower() == host.strip().lower() or o.netloc.lower() in self.settings.allow_origins
 
-    def _limited(self, receive):
-        """A body without a Content-Length (chunked): count it as it comes."""
-        limit, seen = self.settings.max_body_bytes, 0
-
-        async def wrapped():
-            nonlocal seen
+    async def _buffered(self, receive):
+        """Read a body without a Content-Length whole (it may be at most
+        max_body_bytes): a receive that replays it, or None beyond the limit."""
+        limit, messages, seen = self.settings.max_body_bytes, [], 0
+        while True:
             message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > limit:
-                    raise BodyTooLarge(f"request bodies are limited to {limit} bytes")
-            return message
-        return wrapped
+            messages.append(message)
+            if message["type"] != "http.request":
+                break
+            seen += len(message.get("body", b""))
+            if seen > limit:
+                return None
+            if not message.get("more_body", False):
+                break
+
+        async def replay():
+            return messages.pop(0) if messages else await receive()
+        return replay
+
+    @staticmethod
+    async def _drained():
+        return {"type": "http.disconnect"}

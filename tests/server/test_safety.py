@@ -357,3 +357,15 @@ async def test_a_campaign_that_would_size_arrays_without_bound_is_a_422(client, 
     r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 1,
                                                   "set": {**over, "rows": []}})
     assert word in problem(r, 422)["detail"]
+
+
+async def test_a_chunked_body_beyond_the_limit_is_refused_as_it_comes(app_with, problem):
+    """Without a Content-Length the guard counts the body as it arrives."""
+    async with app_with(max_body_bytes=4096) as c:
+        async def chunks():
+            yield b'{"dx_mm": 1.0, "pad": "'
+            for _ in range(10):
+                yield b"x" * 1000
+            yield b'"}'
+        problem(await c.post("/api/modules/gripper/jog", content=chunks(),
+                             headers={"Content-Type": "application/json"}), 413, "body-too-large")

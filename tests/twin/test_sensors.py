@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 
 from twin import sensors
+from twin.guesses import true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
 from twin.sensors import beam_events, chord, first_entry, sniff_events
@@ -394,10 +395,7 @@ def test_beam_level_noise_is_as_specified():
     off = truth.sniffer_offset
     rad = np.full(n, model.sniffer_radius_mm)
     from twin.truth import reported_for_true
-    tn, tp = truth.beam_angle[:, 1], truth.beam_angle[:, 2]
-    pn, pp = truth.beam_point[:, 1], truth.beam_point[:, 2]
-    x = (pp[:, 1] - pn[:, 1] + np.tan(tn) * pn[:, 0] - np.tan(tp) * pp[:, 0]) / (np.tan(tn) - np.tan(tp))
-    c = np.stack([x, pn[:, 1] + np.tan(tn) * (x - pn[:, 0])], -1)  # the true N/P crossing
+    c = true_crossing(truth)  # the true N/P crossing
     a = reported_for_true(truth, SNIFFER, c + [0.0, -35.0], off)
     b = reported_for_true(truth, SNIFFER, c + [0.0, 35.0], off)
     verts = np.stack([a, b, a], axis=1)
