@@ -17,26 +17,6 @@ from server.sessions.format import read
 SCHEMAS = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/workcell/events": "workcell.Event"}
 
 
-def check(obj, schema, where="message"):
-    """Required keys present, and no key the schema does not name (a small JSON Schema check)."""
-    if schema.get("type") == "object":
-        assert isinstance(obj, dict), where
-        for k in schema.get("required", []):
-            assert k in obj, f"{where}: missing {k}"
-        if not schema.get("additionalProperties", False):
-            extra = set(obj) - set(schema["properties"])
-            assert not extra, f"{where}: {extra} not in {schema['title']}"
-        for k, v in obj.items():
-            if k in schema.get("properties", {}):
-                check(v, schema["properties"][k], f"{where}.{k}")
-    elif schema.get("type") == "array":
-        assert isinstance(obj, list), where
-        for j, v in enumerate(obj):
-            check(v, schema["items"], f"{where}[{j}]")
-    elif schema.get("type") == "number":
-        assert isinstance(obj, (int, float)) and not isinstance(obj, bool), where
-
-
 @pytest.mark.parametrize("name", ["insert", "estop"])
 def test_mcap_reads_back_with_topics_schemas_and_count(golden, name):
     rec = read(golden(name))
@@ -60,12 +40,11 @@ def test_mcap_reads_back_with_topics_schemas_and_count(golden, name):
     assert meta["workcell.recording"]["seed"] == str(rec.seed)
     n, last, seen_beam_change = 0, -1, False
     events = []
-    for schema, channel, msg in reader.iter_messages(log_time_order=False):
+    for _, channel, msg in reader.iter_messages(log_time_order=False):
         n += 1
         assert msg.log_time >= last  # written in simulated-time order
         last = msg.log_time
-        body = json.loads(msg.data)
-        check(body, json.loads(schema.data), channel.topic)
+        body = json.loads(msg.data)  # valid against its schema: test_foxglove_schemas.py
         if channel.topic == "/workcell/events":
             events.append(body)
             assert msg.log_time == round(body["t_s"] * 1e9)  # log_time from sim time

@@ -10,8 +10,10 @@ Topics (every message's log_time is its simulated time, t_s x 1e9 ns):
                                                 sampled at `fps` per simulated second and at every motion's end
     /workcell/events  workcell.Event            every recorded line, as recorded
 
-The schemas are the parts of Foxglove's own (foxglove-sdk schemas/jsonschema)
-that these messages use; Foxglove recognises the messages by schema name.
+The Foxglove channels carry Foxglove's own JSON schemas, unchanged from the npm
+package @foxglove/schemas 2.1.0 (`foxglove_schemas/`), and every message
+validates against them (tests/recording/test_foxglove_schemas.py); Foxglove
+recognises the messages by schema name.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import io
 import json
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,52 +35,24 @@ from twin.observe import Look
 from twin.truth import true_xy
 
 M = 1e-3
-NUM = {"type": "number"}
+SCHEMA_DIR = Path(__file__).with_name("foxglove_schemas")  # @foxglove/schemas 2.1.0, unchanged (its README)
 
 
-def _obj(title: str, props: dict[str, Any], required: list[str] | None = None) -> dict:
-    return {"title": title, "type": "object", "properties": props, "required": required or list(props)}
+def foxglove_schema(name: str) -> bytes:
+    """The official JSON schema of a Foxglove message, as the package ships it."""
+    return (SCHEMA_DIR / f"{name}.json").read_bytes()
 
 
-TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0},
-                     "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
-DURATION = _obj("duration", {"sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0}})
-VEC3 = _obj("foxglove.Vector3", {k: NUM for k in "xyz"})
-QUAT = _obj("foxglove.Quaternion", {k: NUM for k in "xyzw"})
-POSE = _obj("foxglove.Pose", {"position": VEC3, "orientation": QUAT})
-COLOR_S = _obj("foxglove.Color", {k: NUM for k in "rgba"})
-POINT3 = _obj("foxglove.Point3", {k: NUM for k in "xyz"})
-SHAPE = {"pose": POSE, "size": VEC3, "color": COLOR_S}
-SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
-    "deletions": {"type": "array", "items": _obj("foxglove.SceneEntityDeletion", {
-        "timestamp": TIME, "type": {"type": "integer", "enum": [0, 1]}, "id": {"type": "string"}})},
-    "entities": {"type": "array", "items": _obj("foxglove.SceneEntity", {
-        "timestamp": TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": DURATION,
-        "frame_locked": {"type": "boolean"},
-        "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair", {"key": {"type": "string"},
-                                                                              "value": {"type": "string"}})},
-        "cubes": {"type": "array", "items": _obj("foxglove.CubePrimitive", SHAPE)},
-        "spheres": {"type": "array", "items": _obj("foxglove.SpherePrimitive", SHAPE)},
-        "cylinders": {"type": "array", "items": _obj("foxglove.CylinderPrimitive", {
-            **SHAPE, "bottom_scale": NUM, "top_scale": NUM})},
-        "lines": {"type": "array", "items": _obj("foxglove.LinePrimitive", {
-            "type": {"type": "integer", "enum": [0, 1, 2]}, "pose": POSE, "thickness": NUM,
-            "scale_invariant": {"type": "boolean"}, "points": {"type": "array", "items": POINT3},
-            "color": COLOR_S}, ["type", "pose", "thickness", "scale_invariant", "points", "color"])},
-        "texts": {"type": "array", "items": _obj("foxglove.TextPrimitive", {
-            "pose": POSE, "billboard": {"type": "boolean"}, "font_size": NUM, "scale_invariant": {"type": "boolean"},
-            "color": COLOR_S, "text": {"type": "string"}})},
-    }, ["timestamp", "frame_id", "id", "lifetime", "frame_locked"])},
-}, ["entities"])
-FRAME_TRANSFORMS = _obj("foxglove.FrameTransforms", {"transforms": {"type": "array", "items": _obj(
-    "foxglove.FrameTransform", {"timestamp": TIME, "parent_frame_id": {"type": "string"},
-                                "child_frame_id": {"type": "string"}, "translation": VEC3, "rotation": QUAT})}})
 EVENT = {"title": "workcell.Event", "description": "One line of a Workcell Twin recording (an event of the cell's "
          "stream: type, simulated time t_s, fields with their units in their names)", "type": "object",
-         "properties": {"type": {"type": "string"}, "t_s": NUM, "seq": {"type": "integer"}},
+         "properties": {"type": {"type": "string"}, "t_s": {"type": "number"}, "seq": {"type": "integer"}},
          "required": ["type", "t_s"], "additionalProperties": True}
-TOPICS = {"/scene": ("foxglove.SceneUpdate", SCENE_UPDATE), "/tf": ("foxglove.FrameTransforms", FRAME_TRANSFORMS),
-          "/workcell/events": ("workcell.Event", EVENT)}
+#: topic -> (schema name, schema as the MCAP file carries it)
+TOPICS = {"/scene": ("foxglove.SceneUpdate", foxglove_schema("foxglove.SceneUpdate")),
+          "/tf": ("foxglove.FrameTransforms", foxglove_schema("foxglove.FrameTransforms")),
+          "/workcell/events": ("workcell.Event", json.dumps(EVENT).encode())}
+#: every primitive list of a foxglove.SceneEntity: the schema requires each, so an entity sends [] for what it lacks
+PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
 
 
 def _ns(t_s: float) -> int:
@@ -103,8 +78,11 @@ def _c(rgb, a: float = 1.0) -> dict:
 
 
 def _entity(t: float, eid: str, frame: str = "cell", **prims) -> dict:
+    unknown = set(prims) - set(PRIMITIVES)
+    if unknown:
+        raise ValueError(f"not a primitive of foxglove.SceneEntity: {sorted(unknown)}")
     return {"timestamp": _stamp(t), "frame_id": frame, "id": eid, "lifetime": {"sec": 0, "nsec": 0},
-            "frame_locked": frame != "cell", "metadata": [], **prims}
+            "frame_locked": frame != "cell", "metadata": [], **{k: prims.get(k, []) for k in PRIMITIVES}}
 
 
 def _box(p_mm, size_mm, rgb, a=1.0, yaw=0.0) -> dict:
@@ -120,7 +98,8 @@ def _cyl(p_mm, r_mm, h_mm, rgb, a=1.0) -> dict:
 
 def _line(pts_mm, rgb, loop=False, thickness=2.0) -> dict:
     return {"type": 1 if loop else 0, "pose": _pose(), "thickness": thickness, "scale_invariant": True,
-            "points": [_v(*(np.asarray(p) * M)) for p in pts_mm], "color": _c(rgb)}
+            "points": [_v(*(np.asarray(p) * M)) for p in pts_mm], "color": _c(rgb),
+            "colors": [], "indices": []}  # one colour for the whole line; points in order (the schema's defaults)
 
 
 def _text(p_mm, text: str) -> dict:
@@ -226,7 +205,7 @@ def to_mcap(rec: Recording, fps: float = 20.0) -> tuple[bytes, dict[str, Any]]:
     w.start(profile="", library="workcell-twin")
     channels = {}
     for topic, (name, schema) in TOPICS.items():
-        sid = w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+        sid = w.register_schema(name=name, encoding="jsonschema", data=schema)
         channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
     h = rec.header
     w.add_metadata("workcell.recording", {"id": rec.id, "scenario": rec.scenario_name, "seed": str(rec.seed),
