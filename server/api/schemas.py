@@ -241,29 +241,6 @@ class Calibration(Open):
     calibration: dict[str, Any] | None
 
 
-class Job(Open):
-    model_config = ConfigDict(extra="allow", json_schema_extra={"examples": [{
-        "job_id": "3f2c9a1b0d4e5f60", "kind": "insertion", "status": "running", "params": {"hole": 1},
-        "progress": {"events": 12, "t_s": 3.2, "phase": "transport"}, "result": None, "error": None,
-        "location": "/api/jobs/3f2c9a1b0d4e5f60"}]})
-    job_id: str
-    kind: Literal["insertion", "campaign", "sweep"]
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
-    params: dict[str, Any]
-    progress: dict[str, Any]
-    result: Any = None
-    error: dict[str, Any] | None = None
-    created_at: str | None = None
-    started_at: str | None = None
-    finished_at: str | None = None
-    elapsed_s: float | None = None
-    location: str
-
-
-class JobList(Open):
-    jobs: list[Job]
-
-
 class ScenarioSummary(Open):
     name: str
     valid: bool

@@ -1,6 +1,6 @@
-"""The OpenAPI document's operation ids: short, stable names a generated client
-can call its functions by (FastAPI's default, `get_job_api_jobs__job_id__get`,
-is neither)."""
+"""The OpenAPI document: short, stable operation ids a generated client can call
+its functions by (FastAPI's default, `get_job_api_jobs__job_id__get`, is
+neither), and jobs typed by their kind."""
 
 from __future__ import annotations
 
@@ -26,3 +26,22 @@ async def test_operation_ids_are_short_unique_and_stable(client):
     assert len(set(ids)) == len(ids)
     assert all(re.fullmatch(r"[a-z][a-z_]{2,24}", i) for i in ids), ids
     assert sorted(ids) == sorted(STABLE)
+
+
+async def test_a_job_is_typed_by_its_kind(client):
+    """GET /api/jobs/{id} answers one of three job models, told apart by `kind`,
+    each with its own result schema (not an untyped dict)."""
+    doc = (await client.get("/openapi.json")).json()
+    schema = doc["paths"]["/api/jobs/{job_id}"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    mapping = schema["discriminator"]["mapping"]
+    assert schema["discriminator"]["propertyName"] == "kind"
+    assert set(mapping) == {"insertion", "campaign", "sweep"}
+    models = doc["components"]["schemas"]
+    results = {}
+    for kind, ref in mapping.items():
+        job = models[ref.rsplit("/", 1)[1]]
+        assert job["properties"]["kind"]["const"] == kind
+        results[kind] = [alt.get("$ref", "").rsplit("/", 1)[-1] for alt in job["properties"]["result"]["anyOf"]]
+    assert results == {"insertion": ["InsertionResult", ""], "campaign": ["CampaignResult", ""],
+                       "sweep": ["SweepResult", ""]}
+    assert {"inserted", "radial_error_um"} <= set(models["Outcome"]["properties"])

@@ -7,12 +7,13 @@ from fastapi.concurrency import run_in_threadpool
 
 from server.api.deps import Caller, HostDep, RunnerDep, SettingsDep
 from server.api.problems import responses
-from server.api.schemas import LOCATION, CampaignRequest, Job
+from server.api.results import CampaignJob
+from server.api.schemas import LOCATION, CampaignRequest
 
 router = APIRouter(prefix="/api/campaigns", tags=["campaigns"])
 
 
-@router.post("", status_code=202, response_model=Job,
+@router.post("", status_code=202, response_model=CampaignJob,
              responses={**LOCATION, **responses(401, 404, 409, 422, 429)},
              summary="Run a campaign; its result is what `workcell run --json` prints")
 async def campaign(body: CampaignRequest, response: Response, host: HostDep, runner: RunnerDep,

@@ -6,13 +6,14 @@ from fastapi import APIRouter, Response
 
 from server.api.deps import Caller, HostDep, RunnerDep, refused
 from server.api.problems import responses
-from server.api.schemas import LOCATION, InsertionRequest, Job
+from server.api.results import InsertionJob
+from server.api.schemas import LOCATION, InsertionRequest
 from twin.errors import TwinError
 
 router = APIRouter(prefix="/api/insertions", tags=["insertions"])
 
 
-@router.post("", status_code=202, response_model=Job,
+@router.post("", status_code=202, response_model=InsertionJob,
              responses={**LOCATION, **responses(401, 404, 409, 422, 429)},
              summary="Insert a peg into a hole: the whole cycle, as a job")
 async def insert(body: InsertionRequest, response: Response, host: HostDep, runner: RunnerDep, caller: Caller):

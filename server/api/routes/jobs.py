@@ -8,7 +8,7 @@ from fastapi import APIRouter, Response
 
 from server.api.deps import Caller, RunnerDep
 from server.api.problems import responses
-from server.api.schemas import Job, JobList
+from server.api.results import Job, JobList
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 

@@ -11,7 +11,8 @@ from fastapi.responses import FileResponse
 
 from server.api.deps import Caller, HostDep, RunnerDep, SettingsDep
 from server.api.problems import responses
-from server.api.schemas import LOCATION, Job, SweepRequest
+from server.api.results import SweepJob
+from server.api.schemas import LOCATION, SweepRequest
 from twin.errors import UnknownName
 from twin.sweep import axes_of, grid
 
@@ -19,7 +20,7 @@ router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png": "image/png"}
 
 
-@router.post("", status_code=202, response_model=Job,
+@router.post("", status_code=202, response_model=SweepJob,
              responses={**LOCATION, **responses(401, 404, 409, 422, 429)},
              summary="Run a sweep: a campaign at every point of a grid of parameter values")
 async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: RunnerDep, settings: SettingsDep,
