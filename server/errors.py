@@ -51,6 +51,12 @@ class TooManyJobs(ServerError):
     retry_after_s = 5
 
 
+class ViewerMissing(ServerError):
+    """The 3D viewer's client page is not installed (GET /viewer/)."""
+
+    kind = "viewer-missing"
+
+
 class NoPlayback(ServerError):
     """A playback control with no recording loaded (server.playback)."""
 
@@ -63,6 +69,7 @@ TABLE: list[tuple[type[BaseException], int, str]] = [
     (Unauthorized, 401, "A bearer token is required"),
     (TooManyJobs, 429, "Too many jobs queued"),
     (UnknownName, 404, "No such thing"),
+    (ViewerMissing, 404, "The 3D viewer is not available"),
     (EstopEngaged, 409, "Stopped: the e-stop is engaged"),
     (CellBusy, 409, "The cell is busy with another command"),
     (Cancelled, 409, "Cancelled"),

@@ -67,6 +67,7 @@ class Cell:
             self._listeners.add(sink)
         self.pacer = pacer
         self.last: dict[str, Any] = {}
+        self.insertions: list[dict[str, Any]] = []  # every insertion's report since the reset, in order
         self.reset(scenario, seed)
 
     @classmethod
@@ -91,7 +92,7 @@ class Cell:
         self.truth = draw(self.model, self.rng, 1)
         self.state = initial_state(self.model, self.truth, self.rng)
         self.ex = Executor(self.model, self.truth, self.state, self.rng, sink=self._emit, pacer=self.pacer)
-        self.last = {}
+        self.last, self.insertions = {}, []
         self._emit(Reset(0.0, self.scenario.scenario.name, self.seed))
         return self.snapshot()
 
@@ -100,13 +101,15 @@ class Cell:
         """A copy of everything a command changes (state, beliefs, random stream,
         time split); `restore` puts it back, e.g. after an unexpected fault."""
         return {"state": copy.deepcopy(self.state), "rng": copy.deepcopy(self.rng.bit_generator.state),
-                "last": copy.deepcopy(self.last), "spent": {k: v.copy() for k, v in self.ex.spent.items()}}
+                "last": copy.deepcopy(self.last), "insertions": list(self.insertions),
+                "spent": {k: v.copy() for k, v in self.ex.spent.items()}}
 
     def restore(self, cp: dict) -> None:
         self.state = cp["state"]
         self.ex.st = self.state
         self.rng.bit_generator.state = copy.deepcopy(cp["rng"])
         self.last = copy.deepcopy(cp["last"])
+        self.insertions = list(cp["insertions"])
         self.ex.spent.clear()
         self.ex.spent.update({k: v.copy() for k, v in cp["spent"].items()})
 
@@ -324,6 +327,8 @@ class Cell:
                         "attempted": bool(out["attempted"][0]),
                         "declined": res["reason"][0] or None,
                         "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
+                        # the peg's axis minus the hole's, truly (what the paper's Fig. 8 plots)
+                        "miss_um": [round(float(v * 1e3), 4) for v in out["miss"][0]],
                         "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
                         "clearance_um": self.scenario.hole.clearance_um},
             "target": beside(res["target"][0], ideal),
@@ -334,6 +339,7 @@ class Cell:
             rep["peg_estimate"] = self._report_peg(res["peg"])
             rep["sniffer_estimate"] = self.last.get("sniffer")
         self.last["insertion"] = rep
+        self.insertions.append(rep)
         self._emit(InsertionResult(self.t_s, rep))
         return rep
 
@@ -367,11 +373,11 @@ class Cell:
         holder), and, with `home`, send both modules home. What it did is reported."""
         self.ex.sync()
         did: list[str] = []
-        for m in (GRIPPER, SNIFFER):
-            if self.state.r[0, m, 2] < self.scenario.modules.safe_z_mm - 1e-9:
-                run(rise(self.ex, m, "recover"))
-                did.append(f"raised the {MODULES[m]}")
-        held = HELD_NAMES[int(self.state.gripped[0])]
+        left = self.left_mid_cycle()
+        for name in left["lowered"]:
+            run(rise(self.ex, MODULES.index(name), "recover"))
+            did.append(f"raised the {name}")
+        held = left["holding"]
         if held == "peg":
             run(put_back(self.ex))
             did.append("put the peg back in the bin")
@@ -385,6 +391,14 @@ class Cell:
             did.append("homed both modules")
         return {"did": did or ["nothing: the cell was clear"], **{MODULES[m]: self.module_pose(m)
                                                                   for m in (GRIPPER, SNIFFER)}}
+
+    def left_mid_cycle(self) -> dict[str, Any]:
+        """What a stopped cycle leaves for `recover`: the tools below the safe
+        height, and the part the gripper (the controller believes it) holds."""
+        safe = self.scenario.modules.safe_z_mm - 1e-9
+        lowered = [MODULES[m] for m in (GRIPPER, SNIFFER) if self.state.r[0, m, 2] < safe]
+        held = HELD_NAMES[int(self.state.gripped[0])]
+        return {"lowered": lowered, "holding": held, "needed": bool(lowered) or held != "none"}
 
     def _need_calibration(self) -> None:
         if "calibration" not in self.state.estimates:
@@ -429,6 +443,7 @@ class Cell:
                        "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius_mm, 6)}
                       for i in range(m.n_holes)],
             "estimates": self.last,
+            "recovery": self.left_mid_cycle(),
         }
 
 

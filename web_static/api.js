@@ -3,7 +3,8 @@
  * WorkcellApi.call(method, path, body, {onUnauthorized}) sends JSON with the bearer token
  * of this tab (sessionStorage "workcell-token") on anything but GET, and answers
  * {data, res}; an error answer (an RFC 9457 problem) or an unreachable server throws
- * WorkcellApi.ApiError, whose .problem is the problem body. */
+ * WorkcellApi.ApiError, whose .problem is the problem body. WorkcellApi.viewerFrame(url)
+ * is the address at which to embed a 3D view. */
 (() => {
   "use strict";
 
@@ -35,5 +36,47 @@
     return { data, res };
   }
 
-  window.WorkcellApi = { call, ApiError };
+  const LOOPBACK = ["127.0.0.1", "localhost", "::1", "[::1]"];
+
+  // The address of a 3D view to embed, for the viser server at `url` (what the API reports).
+  // It is viser's own page, served by this server at /viewer/ with the console's key handler
+  // added (Escape engages the e-stop from inside the view too), connected to that viser server.
+  // On this machine it is loaded under the other loopback name (localhost <-> 127.0.0.1):
+  // another site, so the browser renders it in a process of its own and a busy 3D view
+  // (software WebGL) cannot slow the console's buttons, e-stop included. A console opened
+  // from another machine reaches both on the host it came from.
+  // Where WebGL runs in software (no GPU: SwiftShader, llvmpipe), every pixel of every frame of
+  // a motion costs CPU; the view then renders at this fraction of the window's pixel ratio
+  // (viser's own `fixedDpr`), which keeps it responsive while a module moves.
+  const SOFTWARE_DPR = 0.5;
+  let software;
+
+  function softwareWebGL() {
+    if (software === undefined) {
+      try {
+        const gl = document.createElement("canvas").getContext("webgl");
+        const ext = gl && gl.getExtension("WEBGL_debug_renderer_info");
+        const name = gl ? String(gl.getParameter(ext ? ext.UNMASKED_RENDERER_WEBGL : gl.RENDERER)) : "";
+        software = /swiftshader|llvmpipe|softpipe|software/i.test(name);
+        gl && gl.getExtension("WEBGL_lose_context")?.loseContext();
+      } catch { software = false; }
+    }
+    return software;
+  }
+
+  function viewerFrame(url) {
+    try {
+      const v = new URL(url);
+      const here = location.hostname;
+      const host = LOOPBACK.includes(here) ? (here === "localhost" ? "127.0.0.1" : "localhost") : here;
+      if (LOOPBACK.includes(v.hostname) || !LOOPBACK.includes(here)) v.hostname = host;
+      const page = new URL("/viewer/", location.href);
+      page.hostname = host;
+      page.searchParams.set("websocket", `${v.protocol === "https:" ? "wss" : "ws"}://${v.host}`);
+      if (softwareWebGL()) page.searchParams.set("fixedDpr", String(SOFTWARE_DPR * (window.devicePixelRatio || 1)));
+      return page.toString();
+    } catch { return url; }
+  }
+
+  window.WorkcellApi = { call, ApiError, viewerFrame };
 })();

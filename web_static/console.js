@@ -27,6 +27,8 @@
     clearance: 25, margin: 12.5,
     step: { gripper: 1, sniffer: 1 },
     refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
+    jobNames: {}, jobCounts: {}, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
+    resetArmed: null, scenarioRows: {},
   };
 
   // ---- the API ---------------------------------------------------------------------------
@@ -34,34 +36,34 @@
   const api = (method, path, body) =>
     window.WorkcellApi.call(method, path, body, { onUnauthorized: () => { T("token-box").hidden = false; } });
 
-  // ---- messages ----------------------------------------------------------------------------
-  function say(kind, title, detail) {
-    const box = T("messages");
-    const el = document.createElement("div");
-    el.className = `message ${kind}`;
-    el.dataset.testid = "message";
-    el.dataset.kind = kind;
-    const when = new Date().toLocaleTimeString();
-    el.innerHTML = `<b>${esc(title)}</b><span class="detail">${esc(detail || "")}</span><span class="when">${when}</span><button title="dismiss">×</button>`;
-    el.querySelector("button").onclick = () => el.remove();
-    box.prepend(el);
-    while (box.children.length > 3) box.lastChild.remove();
-    if (kind !== "error") setTimeout(() => el.remove(), 6000);
+  // ---- messages: the alarm bar (alarms.js) and notes beside fields --------------------------
+  const Alarms = window.WorkcellAlarms;
+  const say = (kind, title, detail, near) => Alarms.say(kind, title, detail, { near });
+
+  // the API's words for a client (which request to send) become the console's (which button)
+  function plainDetail(p) {
+    let d = String(p.detail || "");
+    if (String(p.type || "").endsWith("/estop")) {
+      d = d.replace(/;?\s*(motion is refused until POST|release it \(POST)[^]*$/, "");
+      d += `${d ? "; " : ""}press Release to allow motion again, then Recover if a cycle was left part way`;
+    }
+    return d;
   }
 
-  function problem(context, p) {
+  function problem(context, p, near) {
     const title = p.title || "Error";
-    say("error", context ? `${context}: ${title}` : title, p.detail || "");
+    say("error", context ? `${context}: ${title}` : title, plainDetail(p), near);
   }
 
-  async function command(label, method, path, body) {
+  async function command(label, method, path, body, near) {
     setBusy(label);
     try {
       const { data } = await api(method, path, body);
       S.cmdGen += 1; // a snapshot requested before this answer may be older than it
+      if (near) Alarms.clearNear(near);
       return data;
     } catch (err) {
-      if (err.problem) problem(label, err.problem); else say("error", label, String(err));
+      if (err.problem) problem(label, err.problem, near); else say("error", label, String(err), near);
       return null;
     } finally {
       setBusy(null);
@@ -69,11 +71,17 @@
     }
   }
 
-  async function job(label, path, body, onProgress, onDone) {
-    const j = await command(label, "POST", path, body);
+  async function job(label, path, body, onProgress, onDone, near, onStart) {
+    const j = await command(label, "POST", path, body, near);
     if (!j) return null;
+    if (onStart) onStart(j);
+    say("info", `${label}: queued as ${jobName(j)}`, "");
+    return follow(label, j, onProgress, onDone, near);
+  }
+
+  // poll a job at its Location until it ends; its result goes to onDone
+  async function follow(label, j, onProgress, onDone, near) {
     const loc = j.location || `/api/jobs/${j.job_id}`;
-    say("info", `${label}: job ${j.job_id} queued`, "");
     for (;;) {
       let cur;
       try { cur = (await api("GET", loc)).data; } catch (err) { problem(label, err.problem || { title: String(err) }); return "lost"; }
@@ -81,7 +89,7 @@
       showJob(cur);
       if (TERMINAL.includes(cur.status)) {
         if (cur.status === "succeeded") onDone(cur.result);
-        else problem(`${label} ${cur.status}`, cur.error || { title: `the job ${cur.status}`, detail: "" });
+        else problem(`${label} ${cur.status}`, cur.error || { title: `the job ${cur.status}`, detail: "" }, near);
         refreshSoon();
         return cur.status;
       }
@@ -98,12 +106,25 @@
     T("busy").textContent = busy ? (moving ? `${busy}: ${moving}` : busy) : (moving || "idle");
   }
 
+  // a job's name for people: "insertion 3", "campaign 1" (its id stays in the event log's tooltips)
+  function jobName(j) {
+    const kind = j.kind || S.jobKind[j.job_id] || "job";
+    if (!S.jobNames[j.job_id]) {
+      S.jobCounts[kind] = (S.jobCounts[kind] || 0) + 1;
+      S.jobNames[j.job_id] = `${kind} ${S.jobCounts[kind]}`;
+    }
+    return S.jobNames[j.job_id];
+  }
+
   function showJob(j) {
-    const pct = j.progress && j.progress.fraction != null ? ` ${(100 * j.progress.fraction).toFixed(0)}%` : "";
-    T("job-status").textContent = `${j.kind} ${String(j.job_id).slice(0, 8)}: ${j.status}${pct}`;
+    const p = j.progress || {};
+    const frac = p.fraction;
+    const pct = frac != null ? ` ${(100 * frac).toFixed(0)}%` : "";
+    const phase = p.phase ? ` · ${p.phase}` : "";
+    T("job-status").textContent = `${jobName(j)}: ${j.status}${pct}${phase}`;
     const bar = T("job-progress");
     bar.hidden = TERMINAL.includes(j.status);
-    bar.value = (j.progress && j.progress.fraction) || 0;
+    if (frac != null) bar.value = frac; else bar.removeAttribute("value"); // no fraction: indeterminate
   }
 
   // ---- the whole state -------------------------------------------------------------------
@@ -151,40 +172,26 @@
     T("pegs-left").textContent = c.parts.pegs_left;
     T("holes-state").textContent = c.holes.map((h) => `${h.hole} ${h.filled ? "filled" : "empty"}`).join(" · ");
     T("calibrated").textContent = c.calibration ? `yes (${c.calibration.module})` : "no";
+    S.recovery = c.recovery || null;
     setEstop(c.estop && c.estop.engaged);
     if (!c.busy) S.moving = null;
     showBusy(c.busy);
-    if (c.holes.length !== S.holes) {
-      S.holes = c.holes.length;
-      const sel = T("hole-select");
-      const keep = sel.value;
-      sel.innerHTML = c.holes.map((h) => `<option value="${h.hole}">${h.hole}</option>`).join("");
-      if (keep && Number(keep) < S.holes) sel.value = keep;
-    }
+    const sel = T("hole-select");
+    const fresh = c.holes.length !== S.holes;
+    const keep = fresh ? null : sel.value;
+    S.holes = c.holes.length;
+    sel.innerHTML = c.holes.map((h) => `<option value="${h.hole}">hole ${h.hole} (${h.filled ? "filled" : "empty"})</option>`).join("");
+    const firstEmpty = c.holes.find((h) => !h.filled);
+    if (keep !== null && keep !== "" && Number(keep) < S.holes) sel.value = keep;
+    else if (firstEmpty) sel.value = String(firstEmpty.hole);
+    nextStep(c);
     if (c.viewer_url !== S.viewerUrl) { // first load, or a restarted server with its viewer elsewhere
       S.viewerUrl = c.viewer_url;
       T("viewer-note").hidden = Boolean(c.viewer_url);
-      T("viewer").src = c.viewer_url ? viewerAddress(c.viewer_url) : "about:blank";
+      T("viewer").src = c.viewer_url ? window.WorkcellApi.viewerFrame(c.viewer_url) : "about:blank";
     }
     renderLocalizations(c.estimates || {});
     renderCalibration(c.calibration);
-  }
-
-  function viewerAddress(url) {
-    // The app reports the viewer's bind address. A console opened from another machine
-    // reaches the viewer on the host it came from. On this machine, the viewer is loaded
-    // under the other loopback name (localhost <-> 127.0.0.1): another site, so the
-    // browser renders it in a process of its own and a busy 3D view (software WebGL)
-    // cannot slow the console's buttons, e-stop included.
-    try {
-      const u = new URL(url);
-      const loop = (h) => ["127.0.0.1", "localhost", "::1", "[::1]"].includes(h);
-      if (loop(u.hostname)) {
-        if (!loop(location.hostname)) u.hostname = location.hostname;
-        else u.hostname = location.hostname === "localhost" ? "127.0.0.1" : "localhost";
-      }
-      return u.toString();
-    } catch { return url; }
   }
 
   function renderPose(m, p) {
@@ -211,10 +218,64 @@
     el.textContent = String(r).replace(/_/g, " ");
   }
 
+  // ---- the e-stop: the latched alarm, greyed controls, then recovery ------------------------
+  const ESTOP_REASON = "greyed: the e-stop is engaged (press Release first)";
+
   function setEstop(on) {
+    if (on && !S.estop) S.stoppedMidCycle = true; // whatever was running may be left part way
+    S.estop = Boolean(on);
     const el = T("estop-state");
     el.dataset.engaged = on ? "true" : "false";
-    el.textContent = on ? "E-STOP ENGAGED: motion refused" : "e-stop released";
+    el.textContent = on ? "E-STOP ENGAGED" : "e-stop released";
+    document.body.dataset.estop = String(S.estop);
+    // every control that moves the cell is greyed, and says why
+    document.querySelectorAll("[data-motion]").forEach((b) => {
+      if (b.closest(".latched")) return;
+      b.disabled = S.estop;
+      if (S.estop) { b.dataset.title ??= b.title || ""; b.title = ESTOP_REASON; } else if (b.dataset.title !== undefined) {
+        b.title = b.dataset.title; delete b.dataset.title;
+      }
+    });
+    showLatched();
+  }
+
+  function leftWords(r) {
+    const parts = [];
+    for (const m of r.lowered || []) {
+      const z = S.cell && S.cell.modules[m] ? ` (z ${f2(S.cell.modules[m].reported_mm.z)} mm)` : "";
+      parts.push(`the ${m} is down${z}`);
+    }
+    if (r.holding && r.holding !== "none") parts.push(`the gripper holds a ${r.holding}`);
+    return parts.join(", ");
+  }
+
+  function showLatched() {
+    const box = T("estop-alarm"), r = S.recovery || {};
+    const recover = !S.estop && S.stoppedMidCycle && r.needed;
+    box.hidden = !S.estop && !recover;
+    box.dataset.state = S.estop ? "engaged" : "recover";
+    const left = r.needed ? leftWords(r) : "";
+    if (S.estop) {
+      T("estop-alarm-title").textContent = "E-STOP ENGAGED";
+      T("estop-alarm-detail").textContent = `every motion stopped; jogs and operations are greyed until you press Release` +
+        (left ? `. Left mid-cycle: ${left}.` : ".");
+    } else if (recover) {
+      T("estop-alarm-title").textContent = "Released: a cycle was left part way";
+      T("estop-alarm-detail").textContent = `${left}. Recover raises both tools and puts the part back; ` +
+        "Abort and home also sends both modules home.";
+    }
+    T("estop-alarm-release").hidden = !S.estop;
+    for (const id of ["recover", "recover-home", "recovery-dismiss"]) T(id).hidden = S.estop || !recover;
+  }
+
+  async function recover(home) {
+    const label = home ? "Abort and home" : "Recover";
+    const r = await command(label, "POST", "/api/cell/recover", { home }, T("recover"));
+    if (r) {
+      S.stoppedMidCycle = false;
+      say("ok", `${label}: done`, (r.did || []).join("; "));
+      showLatched();
+    }
   }
 
   function errCell(e) {
@@ -287,6 +348,7 @@
         }
         S.reconnecting = false;
         refreshSoon();
+        loadHistory(); // a restarted server has its own
         return;
       } catch {
         wait = Math.min(5000, wait * 1.6);
@@ -296,6 +358,7 @@
 
   function onEvent(ev) {
     if (ev.seq) S.lastSeq = Math.max(S.lastSeq, ev.seq);
+    window.dispatchEvent(new CustomEvent("workcell:event", { detail: ev })); // the playback panel listens
     log(ev);
     if (typeof ev.t_s === "number") T("sim-time").textContent = ev.t_s.toFixed(2);
     switch (ev.type) {
@@ -315,11 +378,13 @@
         break;
       case "estop":
         setEstop(ev.engaged);
-        if (ev.engaged) say("error", "E-stop engaged", "every motion stopped; motion is refused until you release it");
+        if (ev.engaged) say("error", "E-stop engaged", "every motion stopped; press Release to allow motion again");
         else say("ok", "E-stop released", "motion is allowed again");
+        refreshSoon();
         break;
       case "estop_stop":
         S.moving = null;
+        S.stoppedMidCycle = true;
         say("error", `${ev.module} stopped by the e-stop`, `at ${ev.at_mm.map(f3).join(", ")} mm, t = ${f2(ev.t_s)} s`);
         refreshSoon();
         break;
@@ -330,16 +395,13 @@
       case "job_progress":
         showJob({ ...ev, kind: S.jobKind[ev.job_id] || "job", status: "running" });
         break;
-      case "insertion":
-        S.shots.push({ hole: ev.hole, x: ev.miss_um[0], y: ev.miss_um[1], inserted: ev.inserted });
-        if (ev.margin_um) S.margin = ev.margin_um;
-        drawPlots();
-        break;
       case "insertion_result":
         addInsertion(ev);
         break;
       case "reset":
         S.blocked = { gripper: {}, sniffer: {} };
+        S.stoppedMidCycle = false;
+        clearInsertions(); // a new cell: the last one's insertions are not its own
         say("info", "Cell reset", `scenario ${ev.scenario}, seed ${ev.seed}`);
         refreshSoon();
         break;
@@ -389,29 +451,72 @@
   }
 
   // ---- insertions and plots ----------------------------------------------------------------
-  function addInsertion(rep) {
-    const key = `${rep.hole}|${rep.target && JSON.stringify(rep.target.estimate)}`;
+  function insertionRow(rep, n) {
+    const o = rep.outcome;
+    const tr = document.createElement("tr");
+    tr.dataset.testid = "insertion-row";
+    const radial = (e) => (e && e.error_um ? f2(e.error_um.radial) : "–");
+    const why = o.declined ? ` title="declined: ${esc(o.declined)}"` : "";
+    const word = o.inserted ? "inserted" : (o.attempted === false ? "declined" : "missed");
+    tr.innerHTML = `<td>${n}</td><td>${rep.hole}</td>` +
+      `<td class="${o.inserted ? "ok" : "bad"}" data-testid="insertion-outcome"${why}>${word}</td>` +
+      `<td>${f2(o.radial_error_um)}</td><td>${f2(o.margin_um)}</td><td>${radial(rep.target)}</td>` +
+      `<td>${radial(rep.hole_estimate)}</td><td>${radial(rep.peg_estimate)}</td><td>${radial(rep.sniffer_estimate)}</td>` +
+      `<td>${rep.cycle_s ? f2(rep.cycle_s.total) : "–"}</td><td class="split">${window.WorkcellSplit.bar(rep.cycle_s)}</td>`;
+    return tr;
+  }
+
+  function keyOf(rep) { return `${rep.hole}|${rep.target && JSON.stringify(rep.target.estimate)}`; }
+
+  // one insertion's report: a row, a shot on the scatter, the histograms; `quiet` for history
+  function addInsertion(rep, quiet = false) {
+    const key = keyOf(rep);
     if (S.seenInsertions.has(key)) return;
     S.seenInsertions.add(key);
     S.insertions.push(rep);
     const o = rep.outcome;
     if (o.clearance_um) S.clearance = o.clearance_um;
     if (o.margin_um) S.margin = o.margin_um;
+    if (o.miss_um && o.miss_um[0] != null) S.shots.push({ hole: rep.hole, x: o.miss_um[0], y: o.miss_um[1], inserted: o.inserted });
     const body = T("insertion-results").tBodies[0];
     body.querySelectorAll("tr.empty").forEach((e) => e.remove());
-    const tr = document.createElement("tr");
-    tr.dataset.testid = "insertion-row";
-    tr.className = "fresh";
-    const radial = (e) => (e && e.error_um ? f2(e.error_um.radial) : "–");
-    tr.innerHTML = `<td>${S.insertions.length}</td><td>${rep.hole}</td>` +
-      `<td class="${o.inserted ? "ok" : "bad"}" data-testid="insertion-outcome">${o.inserted ? "inserted" : "missed"}</td>` +
-      `<td>${f2(o.radial_error_um)}</td><td>${f2(o.margin_um)}</td><td>${radial(rep.target)}</td>` +
-      `<td>${radial(rep.hole_estimate)}</td><td>${radial(rep.peg_estimate)}</td><td>${radial(rep.sniffer_estimate)}</td>` +
-      `<td>${rep.cycle_s ? f2(rep.cycle_s.total) : "–"}</td>`;
+    const tr = insertionRow(rep, S.insertions.length);
+    if (!quiet) tr.className = "fresh";
     body.prepend(tr);
-    say(o.inserted ? "ok" : "error", `Insertion into hole ${rep.hole}: ${o.inserted ? "inserted" : "missed"}`,
-      `peg axis ${f2(o.radial_error_um)} um from the hole's (margin ${f2(o.margin_um)} um)`);
+    if (!quiet) {
+      say(o.inserted ? "ok" : "error", `Insertion into hole ${rep.hole}: ${o.inserted ? "inserted" : (o.declined ? "declined" : "missed")}`,
+        o.declined ? `the strategy declined: ${o.declined}` : `peg axis ${f2(o.radial_error_um)} µm from the hole's (margin ${f2(o.margin_um)} µm)`);
+    }
     drawPlots();
+  }
+
+  function clearInsertions() {
+    S.insertions = []; S.shots = []; S.seenInsertions = new Set();
+    T("insertion-results").tBodies[0].innerHTML =
+      `<tr class="empty"><td colspan="11">no insertion yet: calibrate the beams, pick a hole, press Insert</td></tr>`;
+    drawPlots();
+  }
+
+  // everything a panel shows that lives on the server, read again: after a load, a reset, a reconnect
+  async function loadHistory() {
+    try {
+      const { data } = await api("GET", "/api/insertions");
+      clearInsertions();
+      for (const rep of data.insertions) addInsertion(rep, true);
+    } catch (err) {
+      if (err.problem) problem("Reading the insertions", err.problem);
+    }
+    try {
+      const { data } = await api("GET", "/api/jobs");
+      const campaigns = data.jobs.filter((j) => j.kind === "campaign");
+      campaigns.forEach(jobName);
+      const done = campaigns.filter((j) => j.status === "succeeded").pop();
+      if (done) { renderTable1(done.result); campaignStatus(done); }
+      const running = campaigns.find((j) => !TERMINAL.includes(j.status));
+      if (running && !S.campaignJob) followCampaign(running);
+    } catch (err) {
+      if (err.problem) problem("Reading the jobs", err.problem);
+    }
   }
 
   function svgOpen(w, h, label, grow = 1.4) {
@@ -543,7 +648,7 @@
   function buildPad(pad) {
     const m = pad.dataset.module;
     const key = (axis, sign, label, col, row) =>
-      `<button data-testid="jog-${m}-${axis}${sign}" data-axis="${axis}" data-sign="${sign}" style="grid-column:${col};grid-row:${row}" title="${axis} ${sign} one step">${label}</button>`;
+      `<button data-motion data-testid="jog-${m}-${axis}${sign}" data-axis="${axis}" data-sign="${sign}" style="grid-column:${col};grid-row:${row}" title="${axis} ${sign} one step">${label}</button>`;
     pad.innerHTML = `<h4>${m} <span data-testid="jog-${m}-pos">–</span></h4>` +
       `<div class="keys">${key("y", "+", "+Y", 2, 1)}${key("x", "-", "−X", 1, 2)}${key("x", "+", "+X", 3, 2)}${key("y", "-", "−Y", 2, 3)}` +
       `${key("z", "+", "+Z", 5, 1)}${key("z", "-", "−Z", 5, 3)}</div>` +
@@ -552,7 +657,7 @@
       `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
       `<div class="goto"><label>go to</label>${["x", "y", "z"].map((k) =>
         `<input type="number" step="any" data-testid="jog-${m}-goto-${k}" placeholder="${k} mm">`).join("")}` +
-      `<button data-testid="jog-${m}-go">Go</button></div>`;
+      `<button data-motion data-testid="jog-${m}-go">Go</button></div>`;
     pad.querySelectorAll("[data-step]").forEach((b) => {
       b.onclick = () => {
         S.step[m] = Number(b.dataset.step);
@@ -571,7 +676,7 @@
         const v = T(`jog-${m}-goto-${k}`).value;
         if (v !== "") body[`${k}_mm`] = Number(v);
       }
-      if (!Object.keys(body).length) { say("error", `Go to (${m})`, "type at least one coordinate (x, y or z in mm)"); return; }
+      if (!Object.keys(body).length) { say("error", `Go to (${m})`, "type at least one coordinate (x, y or z in mm)", T(`jog-${m}-go`)); return; }
       jog(m, body, `Move ${m} to ${Object.entries(body).map(([k, v]) => `${k[0]} ${v}`).join(", ")}`);
     };
   }
@@ -579,7 +684,7 @@
   async function jog(m, body, label) {
     const speed = T(`jog-${m}-speed`).value;
     if (speed !== "") body.speed_mm_s = Number(speed);
-    const pose = await command(label, "POST", `/api/modules/${m}/jog`, body);
+    const pose = await command(label, "POST", `/api/modules/${m}/jog`, body, T(`jog-${m}`));
     if (pose && pose.reported_mm) renderPose(m, pose);
   }
 
@@ -597,45 +702,72 @@
       const r = await command("Release the e-stop", "POST", "/api/estop/release");
       if (r) setEstop(false);
     };
+    // Escape engages the e-stop from anywhere on the console; inside the 3D view its own
+    // frame script does the same (web_static/viewer-frame.js) and tells us here
     document.addEventListener("keydown", (e) => {
-      if (e.key === "Escape") T("estop").click();
+      if (e.key === "Escape" && !e.repeat) T("estop").click();
+    }, true);
+    window.addEventListener("message", (e) => {
+      const frame = T("viewer").src && new URL(T("viewer").src, location.href).origin;
+      if (e.origin !== frame || !e.data || e.data.workcell !== "estop") return;
+      setEstop(true);
+      say("error", "E-stop from the 3D view", "Escape pressed inside the view");
     });
+    T("estop-alarm-release").onclick = () => T("estop-release").click();
+    T("recover").onclick = () => recover(false);
+    T("recover-home").onclick = () => recover(true);
+    T("recovery-dismiss").onclick = () => { S.stoppedMidCycle = false; showLatched(); };
     T("calibrate").onclick = async () => {
       const pts = T("calibrate-points").value;
       const body = { module: T("calibrate-module").value };
       if (pts !== "") body.points_per_beam = Number(pts);
-      const rep = await command("Calibrate beams", "POST", "/api/calibration/beams", body);
+      const rep = await command("Calibrate beams", "POST", "/api/calibration/beams", body, T("calibrate"));
       if (rep) say("ok", "Beams calibrated", BEAMS.map((b) => `${b}: ${rep.beams[b].angle_error_mrad.toFixed(3)} mrad, ${f2(rep.beams[b].offset_error_um)} um`).join(" · "));
     };
-    T("localize-sniffer").onclick = async () => localizationSaid("Localize sniffer", await command("Localize sniffer", "POST", "/api/localize/sniffer"));
-    T("localize-peg").onclick = async () => localizationSaid("Localize peg", await command("Localize peg", "POST", "/api/localize/peg"));
+    T("localize-sniffer").onclick = async () => localizationSaid("Localize sniffer", await command("Localize sniffer", "POST", "/api/localize/sniffer", undefined, T("localize-sniffer")));
+    T("localize-peg").onclick = async () => localizationSaid("Localize peg", await command("Localize peg", "POST", "/api/localize/peg", undefined, T("localize-peg")));
     T("localize-hole").onclick = async () => {
       const hole = Number(T("hole-select").value);
-      localizationSaid(`Localize hole ${hole}`, await command(`Localize hole ${hole}`, "POST", "/api/localize/hole", { hole }));
+      localizationSaid(`Localize hole ${hole}`, await command(`Localize hole ${hole}`, "POST", "/api/localize/hole", { hole }, T("localize-hole")));
     };
-    T("put-back").onclick = () => command("Put back", "POST", "/api/modules/gripper/put-back");
+    T("put-back").onclick = () => command("Put back", "POST", "/api/modules/gripper/put-back", undefined, T("put-back"));
     T("insert").onclick = () => {
       const hole = Number(T("hole-select").value);
-      job(`Insert into hole ${hole}`, "/api/insertions", { hole }, () => {}, (res) => res && addInsertion(res));
+      job(`Insert into hole ${hole}`, "/api/insertions", { hole }, () => {}, (res) => res && addInsertion(res), T("insert"));
     };
     T("campaign-run").onclick = () => {
       let set;
-      try { set = parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message); return; }
+      try { set = parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message, T("campaign-set")); return; }
       const body = { scenario: T("campaign-scenario").value, set };
       if (T("campaign-trials").value !== "") body.trials = Number(T("campaign-trials").value);
       if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
       T("campaign-progress").value = 0;
       T("campaign-status").textContent = "starting…";
-      job(`Campaign ${body.scenario}`, "/api/campaigns", body, (j) => {
-        const p = j.progress || {};
-        T("campaign-progress").value = p.fraction || 0;
-        T("campaign-status").textContent = `${j.status}: ${p.done_trials ?? 0} / ${p.total_trials ?? "?"} trials` + (j.elapsed_s != null ? ` · ${f2(j.elapsed_s)} s` : "");
-      }, (res) => { renderTable1(res); say("ok", "Campaign done", `${(res.rows || []).length} row(s)`); })
-        .then((status) => { if (status === null) T("campaign-status").textContent = "refused (see the message above)"; });
+      job(`Campaign ${body.scenario}`, "/api/campaigns", body, campaignStatus, campaignDone, T("campaign-run"),
+        (j) => { S.campaignJob = j; T("campaign-cancel").disabled = false; })
+        .then((status) => {
+          S.campaignJob = null;
+          T("campaign-cancel").disabled = true;
+          if (status === null) T("campaign-status").textContent = "refused (see the note above)";
+        });
     };
+    T("campaign-cancel").onclick = async () => {
+      const j = S.campaignJob;
+      if (j) await command(`Cancel ${jobName(j)}`, "DELETE", `/api/jobs/${j.job_id}`, undefined, T("campaign-cancel"));
+    };
+    for (const id of ["campaign-trials", "campaign-scenario"]) T(id).addEventListener("input", campaignTotal);
+    // a reset loses the cell (its truth, calibration, insertions): the first press arms it, the second confirms
     T("reset").onclick = async () => {
+      const b = T("reset");
+      if (!S.resetArmed) {
+        b.textContent = "Confirm reset";
+        b.classList.add("armed");
+        S.resetArmed = setTimeout(disarmReset, 5000);
+        return;
+      }
+      disarmReset();
       const seed = T("reset-seed").value;
-      const r = await command("Reset", "POST", "/api/cell/reset", seed === "" ? {} : { seed: Number(seed) });
+      const r = await command("Reset", "POST", "/api/cell/reset", seed === "" ? {} : { seed: Number(seed) }, b);
       if (r) render(r);
     };
     T("log-clear").onclick = () => { T("event-log").innerHTML = ""; };
@@ -647,18 +779,72 @@
     };
   }
 
+  function disarmReset() {
+    clearTimeout(S.resetArmed);
+    S.resetArmed = null;
+    T("reset").textContent = "Reset cell";
+    T("reset").classList.remove("armed");
+  }
+
+  function campaignStatus(j) {
+    const p = j.progress || {};
+    if (p.fraction != null) T("campaign-progress").value = p.fraction;
+    const done = p.done_trials ?? (j.status === "succeeded" ? p.total_trials : 0);
+    T("campaign-status").textContent = `${jobName(j)} ${j.status}: ${done ?? 0} / ${p.total_trials ?? "?"} trials in all` +
+      (j.elapsed_s != null ? ` · ${f2(j.elapsed_s)} s` : "");
+  }
+
+  function campaignDone(res) {
+    renderTable1(res);
+    say("ok", "Campaign done", `${(res.rows || []).length} row(s)`);
+  }
+
+  // reload while a campaign runs: follow it again, with its Cancel
+  function followCampaign(j) {
+    S.campaignJob = j;
+    T("campaign-cancel").disabled = false;
+    follow(`Campaign ${j.params && j.params.scenario}`, j, campaignStatus, campaignDone).then(() => {
+      S.campaignJob = null;
+      T("campaign-cancel").disabled = true;
+    });
+  }
+
+  function campaignTotal() {
+    const rows = S.scenarioRows[T("campaign-scenario").value] || 1;
+    const n = Number(T("campaign-trials").value) || 0;
+    T("campaign-total").textContent = rows > 1 ? `× ${rows} rows = ${(rows * n).toLocaleString()} trials` : "";
+  }
+
+  // what to do next, from the cell's state
+  function nextStep(c) {
+    const empty = c.holes.filter((h) => !h.filled);
+    let text;
+    if (S.estop) text = "The e-stop is engaged: press Release, then Recover if a cycle was left part way.";
+    else if (!c.calibration) text = "Start here: Calibrate beams (the gripper carries its pin through the cross-beam).";
+    else if (!empty.length) text = "Every hole is filled: Reset cell for a new one, or run a campaign.";
+    else if (c.parts.pegs_left === 0) text = "The bin is empty: Reset cell, or run a campaign.";
+    else text = `Next: pick an empty hole (${empty.map((h) => h.hole).join(", ")}) and press Insert; ` +
+      "the sniffer is localized and the hole sniffed on the way.";
+    T("next-step").textContent = text;
+  }
+
   async function loadScenarios() {
     try {
       const { data } = await api("GET", "/api/scenarios");
       const sel = T("campaign-scenario");
-      sel.innerHTML = data.scenarios.filter((s) => s.valid).map((s) => `<option>${esc(s.name)}</option>`).join("");
+      const valid = data.scenarios.filter((x) => x.valid);
+      for (const x of valid) S.scenarioRows[x.name] = Math.max(1, (x.rows || []).length);
+      sel.innerHTML = valid.map((x) => `<option>${esc(x.name)}</option>`).join("");
       sel.value = data.current || data.default;
+      campaignTotal();
     } catch (err) {
       if (err.problem) problem("Listing scenarios", err.problem);
     }
   }
 
   async function start() {
+    Alarms.build();
+    T("split-legend").innerHTML = window.WorkcellSplit.legend();
     wire();
     drawPlots();
     try {
@@ -670,7 +856,8 @@
     }
     connect(S.lastSeq);
     await refresh();
-    loadScenarios();
+    await loadScenarios();
+    loadHistory();
     setInterval(() => { if (!S.es) refreshSoon(); }, 3000);
   }
 

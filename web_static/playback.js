@@ -41,7 +41,10 @@
     <div class="pb-timeline" data-testid="pb-timeline">
       <div class="pb-markers" data-testid="pb-markers"></div>
       <input type="range" data-testid="pb-scrubber" min="0" max="1" step="0.001" value="0" disabled>
+      <div class="pb-lanes" data-testid="pb-lanes"></div>
     </div>
+    <div class="pb-legend" data-testid="pb-legend"></div>
+    <div class="pb-legend" data-testid="pb-lane-legend"></div>
     <div class="pb-message" data-testid="pb-message" hidden></div>
     <div class="pb-body">
       <div class="pb-frame"><iframe data-testid="pb-viewer" title="3D view of the recording" src="about:blank"></iframe>
@@ -127,12 +130,52 @@
   }
 
   // ---- rendering -----------------------------------------------------------------------------
+  // markers closer than this fraction of the timeline are one marker, with their count
+  const CLUSTER = 0.006;
+  const KINDS = { command: "command", estimate: "estimate", calibration: "estimate", insertion: "insertion",
+    insertion_result: "insertion", error: "error", refused: "error", estop: "e-stop", estop_stop: "e-stop",
+    reset: "reset", pick: "pick" };
+
+  function clusters(markers, dur) {
+    const out = [];
+    for (const m of markers) {
+      const last = out[out.length - 1];
+      if (last && (m.t_s - last.t0) / dur <= CLUSTER) last.items.push(m);
+      else out.push({ t0: m.t_s, items: [m] });
+    }
+    return out;
+  }
+
   function renderMarkers(tl) {
     const box = $("pb-markers");
     const dur = tl.duration_s || 1;
-    box.innerHTML = tl.markers.map((m) => `<span class="pb-mark" data-type="${esc(m.type)}" data-t="${m.t_s}" style="left:${(100 * m.t_s) / dur}%" title="${f3(m.t_s)} s: ${esc(m.label)}"></span>`).join("");
+    const groups = clusters(tl.markers, dur);
+    box.innerHTML = groups.map((g) => {
+      const kinds = [...new Set(g.items.map((m) => KINDS[m.type] || "other"))];
+      const kind = ["error", "e-stop", "insertion"].find((k) => kinds.includes(k)) || kinds[0];
+      const title = g.items.slice(0, 8).map((m) => `${f3(m.t_s)} s: ${m.label}`).join("\n") + (g.items.length > 8 ? `\n+${g.items.length - 8} more` : "");
+      const last = g.items[g.items.length - 1].t_s; // a click seeks past all of them
+      return `<span class="pb-mark" data-kind="${esc(kind)}" data-type="${esc(g.items[0].type)}" data-t="${last}" data-n="${g.items.length}" ` +
+        `style="left:${(100 * g.t0) / dur}%" title="${esc(title)}">${g.items.length > 1 ? `<i>${g.items.length}</i>` : ""}</span>`;
+    }).join("");
     box.dataset.count = String(tl.markers.length);
     for (const el of box.querySelectorAll(".pb-mark")) el.onclick = () => act("POST", "/api/playback/seek", { t_s: Number(el.dataset.t) });
+    const seen = [...new Set(tl.markers.map((m) => KINDS[m.type] || "other"))];
+    $("pb-legend").innerHTML = seen.length ? "markers: " + seen.map((k) => `<span class="pb-key" data-kind="${esc(k)}"></span>${esc(k)}`).join(" ") : "";
+    renderLanes(tl, dur);
+  }
+
+  // one lane per module: when it moved, and for what (the cycle's split, as it happened)
+  function renderLanes(tl, dur) {
+    const box = $("pb-lanes");
+    const lanes = tl.lanes || {};
+    const cats = new Set();
+    box.innerHTML = Object.entries(lanes).map(([m, spans]) => `<div class="pb-lane" data-testid="pb-lane-${esc(m)}"><span class="pb-lane-name">${esc(m)}</span><div class="pb-lane-track">` +
+      spans.map(([a, b, c]) => {
+        cats.add(c);
+        return `<span class="pb-span" data-cat="${esc(c)}" style="left:${(100 * a) / dur}%;width:${Math.max(0.15, (100 * (b - a)) / dur)}%" title="${esc(m)} ${esc(c)}: ${f2(a)}–${f2(b)} s"></span>`;
+      }).join("") + "</div></div>").join("");
+    $("pb-lane-legend").innerHTML = cats.size ? "lanes: " + [...cats].map((c) => `<span class="pb-span-key" data-cat="${esc(c)}"></span>${esc(c.replace(/_/g, " "))}`).join(" ") : "";
   }
 
   function render(st) {
@@ -157,7 +200,7 @@
     const url = st.viewer_url || null;
     if (url !== P.viewer) {
       P.viewer = url;
-      $("pb-viewer").src = url || "about:blank";
+      $("pb-viewer").src = url ? window.WorkcellApi.viewerFrame(url) : "about:blank";
     }
     $("pb-viewer-note").hidden = !!url;
     if (loaded && !url) $("pb-viewer-note").textContent = st.viewer_error ? `No 3D view: ${st.viewer_error}` : "No 3D view (the server runs without a viewer).";
@@ -204,7 +247,7 @@
         renderMarkers(P.timeline);
       } else if (st.status === "stopped" && P.timeline) {
         P.timeline = null;
-        renderMarkers({ duration_s: 1, markers: [] });
+        renderMarkers({ duration_s: 1, markers: [], lanes: {} });
       }
     } catch (err) {
       message(err.message);
@@ -246,6 +289,12 @@
     await act("POST", "/api/playback/seek", { t_s: Math.min(Number(sc.value), Number(sc.max)) });
     P.dragging = false;
   });
+
+  // a reset starts a new recording: list it (console.js passes on the live events)
+  window.addEventListener("workcell:event", (e) => {
+    if (e.detail && e.detail.type === "reset") setTimeout(() => listSessions(), 300);
+  });
+  setInterval(() => { if (!P.state || P.state.status !== "playing") listSessions(); }, 15000);
 
   listSessions();
   refresh();

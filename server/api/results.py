@@ -60,6 +60,7 @@ class Outcome(Open):
     attempted: bool = Field(description="false when the strategy declined to insert")
     declined: str | None = Field(description="why the strategy declined, if it did")
     radial_error_um: float | None = Field(description="the peg's true offset from the hole's axis at insertion")
+    miss_um: list[float | None] | None = Field(None, description="the peg's axis minus the hole's, truly: [x, y]")
     margin_um: float = Field(description="the radial offset that still inserts")
     clearance_um: float
 
@@ -84,6 +85,10 @@ class InsertionResult(Open):
     hole_estimate: Estimate | None = None
     peg_estimate: Estimate | None = None
     sniffer_estimate: Estimate | None = None
+
+
+class InsertionList(Open):
+    insertions: list[InsertionResult] = Field(description="every insertion since the cell's reset, oldest first")
 
 
 # ---- a campaign and a sweep -----------------------------------------------------------

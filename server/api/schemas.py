@@ -226,6 +226,8 @@ class CellState(Open):
     parts: dict[str, Any]
     holes: list[dict[str, Any]]
     estimates: dict[str, Any]
+    recovery: dict[str, Any] = Field(description="what POST /api/cell/recover would clear: tools below the safe "
+                                     "height (`lowered`), the part held (`holding`), and whether any (`needed`)")
     estop: EstopState
     busy: str | None
     viewer_url: str | None

@@ -196,7 +196,7 @@ class Playback:
         with self._lock:
             tl = self._need()
             return {"session": self.session, "duration_s": round(tl.duration_s, 6), "event_count": len(tl.events),
-                    "markers": tl.markers(), "cut": tl.rec.cut}
+                    "markers": tl.markers(), "lanes": tl.lanes(), "cut": tl.rec.cut}
 
     # ---- the view -------------------------------------------------------------------------------------
     def _open_scene(self) -> None:

@@ -70,7 +70,8 @@ class PlaybackScene:
             self.view.server.gui.add_markdown(f"**Playback** of session `{self.tl.rec.id}` "
                                               f"(scenario {self.tl.rec.scenario_name}, seed {self.tl.rec.seed})")
         else:
-            self.view.set_cell(self.cell)
+            self.view.clock.playhead = 0.0  # (set_cell draws a frame: at the start, not the old playhead,
+            self.view.set_cell(self.cell)   # or the trails would begin where the playhead was)
         self.fed = 0
         self.shown = 0.0
 

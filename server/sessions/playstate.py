@@ -29,6 +29,10 @@ LOG_LINES = 40
 MARKER_TYPES = frozenset({"command", "estimate", "insertion_result", "insertion", "error", "refused", "estop",
                           "estop_stop", "reset", "calibration", "pick"})
 MAX_MARKERS = 2000
+#: not in the playhead's log: a job's progress ticks say nothing of the cell
+LOG_QUIET = frozenset({"job_progress"})
+#: a lane's busy spans closer than this (s) and of one category are drawn as one
+LANE_MERGE_S = 0.15
 
 
 def _f(v: Any, default: float = 0.0) -> float:
@@ -101,6 +105,12 @@ class Timeline:
         self.rec = rec
         self.events = [e for e in rec.events if isinstance(e, dict)]
         self.times = [_f(e.get("t_s")) for e in self.events]
+        # what came before the cell's `reset` (the command that made it) is at its start: a
+        # recording of before 0.2 stamped it with the previous cell's clock
+        first = next((i for i, e in enumerate(self.events) if e.get("type") == "reset"), None)
+        if first is not None:
+            for i in range(first):
+                self.times[i] = min(self.times[i], self.times[first])
         n = len(self.events)
         # feeding a view in file order: event i is due once the playhead reaches the
         # least time of it and everything after it (so no event is fed late)
@@ -112,7 +122,7 @@ class Timeline:
         self.keys = keys
         self.order = sorted(range(n), key=lambda i: (self.times[i], i))
         self.sorted_times = [self.times[i] for i in self.order]
-        self.duration_s = max([0.0] + [_end_time(e) for e in self.events])
+        self.duration_s = max([0.0] + [t + _end_time(e) - _f(e.get("t_s")) for t, e in zip(self.times, self.events)])
         self.cell = Cell(scenario_of(rec.header), rec.seed)  # the recorded start: home poses, the hidden truth
         snap = self.cell.snapshot()
         self.home = {m: np.array([snap["modules"][m]["reported_mm"][k] for k in "xyz"]) for m in MODULES}
@@ -158,6 +168,23 @@ class Timeline:
             out = sorted(key + rest[::step], key=lambda m: m["index"])[:MAX_MARKERS]
         return out
 
+    def lanes(self) -> dict[str, list[list]]:
+        """Each module's busy spans, [t0, t1, category], in time order: its motions,
+        paths and dwells (what the timeline draws as one lane per module)."""
+        out: dict[str, list[list]] = {m: [] for m in MODULES}
+        for t, ev in zip(self.times, self.events):
+            mod = ev.get("module")
+            if ev.get("type") not in ("motion", "path", "dwell") or mod not in out:
+                continue
+            t1 = t + _end_time(ev) - _f(ev.get("t_s"))
+            cat = str(ev.get("category") or ev.get("type"))
+            spans = out[mod]
+            if spans and spans[-1][2] == cat and t - spans[-1][1] <= LANE_MERGE_S:
+                spans[-1][1] = max(spans[-1][1], t1)
+            else:
+                spans.append([t, t1, cat])
+        return {m: [[round(a, 4), round(b, 4), c] for a, b, c in spans] for m, spans in out.items()}
+
     # ---- the state at t ----------------------------------------------------------------------------------
     def module_pose(self, module: str, t: float) -> dict:
         r = self.tracks[module].at(t)
@@ -191,7 +218,8 @@ class Timeline:
         insertions = look.insertions
         log = [{"index": i, "t_s": self.times[i], "type": self.events[i].get("type"),
                 "text": describe(self.events[i])}
-               for i in sorted(done)[-log_lines:] if self.events[i].get("type") not in RECORDER_TYPES]
+               for i in [j for j in sorted(done) if self.events[j].get("type") not in RECORDER_TYPES | LOG_QUIET]
+               [-log_lines:]]
         return {"t_s": round(t, 6), "duration_s": round(self.duration_s, 6), "events_done": len(done),
                 "event_count": len(self.events),
                 "modules": {m: self.module_pose(m, t) for m in MODULES},

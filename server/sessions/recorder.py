@@ -97,7 +97,9 @@ class Recorder:
             cmd, *others = self._held
             for e in others:  # they happened before the new cell existed
                 self._record(e)
-            first.append(cmd)
+            # the command that made the new cell opens its recording, on the new cell's clock
+            # (its own time is the old cell's; kept as `prev_cell_t_s`)
+            first.append({**cmd, "t_s": reset_ev.get("t_s", 0.0), "prev_cell_t_s": cmd.get("t_s")})
             self._held = None
         self._pending = first + [reset_ev]
 

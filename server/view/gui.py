@@ -31,6 +31,7 @@ def build_gui(server: viser.ViserServer) -> Gui:
     gui = server.gui
     gui.configure_theme(control_width="small", show_logo=False, show_share_button=False)
     gui.main_panel.dock_right()  # beside the scene, not over it (the console embeds the view small)
+    gui.main_panel.minimize()  # collapsed to a strip until opened: the scene gets the whole frame
     with gui.add_folder("View"):
         belief = gui.add_checkbox("Controller belief", False,
                                   hint="Ghosts at the reported positions, the drawing's holes, the calibrated "
@@ -62,11 +63,13 @@ def camera_presets(model: CellModel, truth: CellTruth) -> dict[str, tuple[tuple,
     }
 
 
-def on_camera(gui: Gui, presets: Callable[[], dict]) -> None:
+def on_camera(gui: Gui, presets: Callable[[], dict], picked: Callable[[str], None] = lambda _: None) -> None:
+    """A preset button moves the clicking client's camera; `picked(name)` hears which."""
     @gui.camera.on_click
     def _(event) -> None:
         if event.client is None:
             return
+        picked(gui.camera.value)
         pos, look = presets()[gui.camera.value]
         with event.client.atomic():
             event.client.camera.position = pos

@@ -40,7 +40,7 @@ import viser
 
 from server.view.estimates import draw_c_estimate, draw_calibration, draw_hole_estimate, fill_hole
 from server.view.gui import build_gui, camera_presets, errors_markdown, on_camera, status_markdown, target_svg
-from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3
+from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3, show_labels
 from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from server.view.trail import Trail
 from twin.model import BEAMS, MODULES
@@ -68,6 +68,10 @@ class CellView:
         estimates it from event arrivals. `animate=False` runs no frame thread
         (tests call `step`)."""
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        # no shadow pass and no environment map: each frame of a motion renders the scene
+        # once, which halves its cost where WebGL runs in software (the console's test machine)
+        self.server.scene.configure_default_lights(cast_shadow=False)
+        self.server.scene.configure_environment_map(None)
         self.host, self.port = host, self.server.get_port()
         self.url = f"http://{host}:{self.port}"
         self._wall = clock
@@ -83,7 +87,7 @@ class CellView:
         self.gui.trails.on_update(lambda _: self._set_trails(self.gui.trails.value))
         self.gui.clear.on_click(lambda _: self._inbox.append((self._wall(), "clear", None, None)))
         self._presets: dict = {}
-        on_camera(self.gui, lambda: self._presets)
+        on_camera(self.gui, lambda: self._presets, self._labels_for)
         self._stop = threading.Event()
         self._period = 1.0 / fps
         self._thread: threading.Thread | None = None
@@ -346,6 +350,11 @@ class CellView:
     def _reading(self, t: float) -> str:
         sm = MODULES[self.model.sniffer_module]
         return self.look.sniffer_reading(self.model, float(self.tracks[sm].at(t)[2]))
+
+    def _labels_for(self, preset: str) -> None:
+        with self._lock:
+            if hasattr(self, "nodes"):
+                show_labels(self.nodes, preset)
 
     def _set_belief(self, on: bool) -> None:
         with self._lock:

@@ -75,6 +75,7 @@ class ModuleNodes:
     tool: viser.FrameHandle
     ghost: viser.FrameHandle
     ghost_tool: viser.FrameHandle
+    label: viser.LabelHandle | None = None
     peg: viser.CylinderHandle | None = None
     pin: viser.CylinderHandle | None = None
 
@@ -99,7 +100,16 @@ class Nodes:
     trail: viser.FrameHandle
     c_marks: dict[str, viser.IcosphereHandle]
     tray_peg: viser.CylinderHandle
+    labels: dict[str, list]  # camera preset -> the labels shown with it (`show_labels`)
     extra: list = field(default_factory=list)
+
+
+def show_labels(nodes: Nodes, preset: str) -> None:
+    """The labels of one camera preset, the others hidden."""
+    shown = {id(h) for h in nodes.labels.get(preset, nodes.labels["Overview"])}
+    for group in nodes.labels.values():
+        for h in group:
+            h.visible = id(h) in shown
 
 
 def _module(scene: viser.SceneApi, name: str, model: CellModel, r, p_true) -> ModuleNodes:
@@ -108,7 +118,7 @@ def _module(scene: viser.SceneApi, name: str, model: CellModel, r, p_true) -> Mo
     frame = scene.add_frame(f"/cell/{name}", show_axes=False, position=mm3(p_true[0], p_true[1]))
     scene.add_box(f"/cell/{name}/forcer", color=COLOR[name], dimensions=mm3(fp, fp, FORCER_H_MM),
                   position=mm3(0, 0, PLATEN_Z_MM - 1.0 - FORCER_H_MM / 2), opacity=0.85)
-    scene.add_label(f"/cell/{name}/label", name, position=mm3(0, 0, PLATEN_Z_MM - FORCER_H_MM - 8))
+    label = scene.add_label(f"/cell/{name}/label", name, position=mm3(0, 0, PLATEN_Z_MM - FORCER_H_MM - 8))
     tool = scene.add_frame(f"/cell/{name}/tool", show_axes=False, position=mm3(0, 0, r[2]))
     quill_len = PLATEN_Z_MM - FORCER_H_MM - 35.0
     scene.add_cylinder(f"/cell/{name}/tool/quill", radius=8 * M, height=quill_len * M, color=COLOR["quill"],
@@ -120,7 +130,17 @@ def _module(scene: viser.SceneApi, name: str, model: CellModel, r, p_true) -> Mo
     scene.add_icosphere(f"/cell/belief/{name}/tool/axis", radius=1.5 * M, color=COLOR["belief"])
     scene.add_line_segments(f"/cell/belief/{name}/tool/quill", np.array([[[0, 0, 0], [0, 0, 0.2]]]),
                             COLOR["belief"], thickness=1.5, thickness_units="screen")
-    return ModuleNodes(frame, tool, ghost, ghost_tool)
+    return ModuleNodes(frame, tool, ghost, ghost_tool, label)
+
+
+GRID_MM = 100.0
+
+
+def grid_lines(sx: float, sy: float, step: float, z: float) -> np.ndarray:
+    """(N, 2, 3) m: the lines of a `step` grid over an sx x sy mm rectangle at height z."""
+    xs, ys = np.arange(0.0, sx + 1e-9, step), np.arange(0.0, sy + 1e-9, step)
+    seg = [[[x, 0, z], [x, sy, z]] for x in xs] + [[[0, y, z], [sx, y, z]] for y in ys]
+    return np.asarray(seg, dtype=float) * M
 
 
 def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict) -> Nodes:
@@ -128,22 +148,24 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     sc = model.scenario
     pl, cb, fx = sc.platen, sc.crossbeam, sc.fixture
     scene.remove_by_name("/cell")  # a rebuild: drop the whole earlier cell (no-op the first time)
+    labels: dict[str, list] = {"Overview": [], "Cross-beam": [], "Fixture": []}  # shown with each camera preset
     scene.add_frame("/cell", show_axes=False)
     belief = scene.add_frame("/cell/belief", show_axes=False, visible=False)
     trail = scene.add_frame("/cell/trail", show_axes=False)
     sx, sy = pl.size_x_mm, pl.size_y_mm
     # platen (overhead, outline and grid) and the work surface
     # the platen as an outline and a 100 mm grid only: a surface overhead would veil the cell below
-    scene.add_grid("/cell/platen/grid", width=sx * M, height=sy * M, cell_size=0.1, section_size=0.1,
-                   position=mm3(sx / 2, sy / 2, PLATEN_Z_MM), cell_color=(190, 198, 214),
-                   section_color=(160, 172, 195), shadow_opacity=0.0, fade_distance=50.0)
+    # (plain lines and a flat box, not viser's shader grids: a software-rendered view
+    # pays for every fragment of those, each frame of a motion)
+    scene.add_line_segments("/cell/platen/grid", grid_lines(sx, sy, GRID_MM, PLATEN_Z_MM), (190, 198, 214),
+                            thickness=1.0, thickness_units="screen")
     corners = np.array([[0, 0], [sx, 0], [sx, sy], [0, sy], [0, 0]], dtype=float)
     outline = np.column_stack([corners, np.full(5, PLATEN_Z_MM)]) * M
     scene.add_line_segments("/cell/platen/outline", np.stack([outline[:-1], outline[1:]], axis=1),
                             COLOR["platen"], thickness=2.5, thickness_units="screen")
-    scene.add_grid("/cell/surface", width=sx * M, height=sy * M, cell_size=0.1, section_size=0.1,
-                   position=mm3(sx / 2, sy / 2, -0.2), plane_color=(236, 238, 242), plane_opacity=1.0,
-                   cell_color=(210, 214, 222), section_color=(200, 204, 214), fade_distance=50.0)
+    scene.add_box("/cell/surface", color=(236, 238, 242), dimensions=mm3(sx, sy, 1.0),
+                  position=mm3(sx / 2, sy / 2, -0.7))
+
     # cross-beam array: true beams between their heads
     cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
     beams, belief_beams = {}, {}
@@ -160,7 +182,8 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
             scene.add_box(f"/cell/crossbeam/head/{b}{k}", color=COLOR["head"],
                           dimensions=mm3(14, 14, cb.head_clear_z_mm),
                           position=mm3(e[0], e[1], cb.head_clear_z_mm / 2), wxyz=z_quat(ang))
-        scene.add_label(f"/cell/crossbeam/label/{b}", b, position=mm3(ends[1][0] + 12, ends[1][1], cb.head_clear_z_mm))
+        labels["Cross-beam"].append(scene.add_label(f"/cell/crossbeam/label/{b}", b, visible=False,
+                                                    position=mm3(ends[1][0] + 12, ends[1][1], cb.head_clear_z_mm)))
     # fixture plate (it moves rigidly with its holes) and the holes in it
     holes = truth.holes[0]
     centre = holes.mean(axis=0)
@@ -179,7 +202,7 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
                            position=mm3(0, 0, 0.05), cast_shadow=False)
         scene.add_line_segments(f"{base}/rim", circle(0, 0, model.hole_r_eff_mm, 0.25), COLOR["rim"], thickness=1.0,
                                 thickness_units="screen")
-        scene.add_label(f"{base}/label", f"hole {i}", position=mm3(0, -9, 1))
+        labels["Fixture"].append(scene.add_label(f"{base}/label", f"hole {i}", position=mm3(0, -9, 1), visible=False))
         fit = scene.add_line_segments(f"{base}/fit", circle(0, 0, 1.0, 0.4), COLOR["fit"], thickness=2.0,
                                       thickness_units="screen", visible=False)
         edges = [scene.add_icosphere(f"{base}/edge{k}", radius=0.25 * M, color=COLOR["edge"], position=mm3(0, 0, 0.4),
@@ -244,5 +267,13 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     c = n + st[0] * dn
     scene.add_icosphere("/cell/crossbeam/C", radius=0.5 * M, color=(255, 255, 255), position=mm3(c[0], c[1],
                                                                                                model.beam_z_mm))
-    scene.add_label("/cell/crossbeam/C/label", "C", position=(0.0, 0.0, 0.004))
-    return Nodes(mods, beams, belief_beams, hole_nodes, tip, spot, belief, trail, c_marks, tray_peg)
+    labels["Cross-beam"].append(scene.add_label("/cell/crossbeam/C/label", "C", position=(0.0, 0.0, 0.004),
+                                                visible=False))
+    # the overview names the groups only: fewer labels (each is drawn every frame) that do not overlap
+    labels["Overview"] += [mods[m].label for m in MODULES] + [
+        scene.add_label("/cell/labels/crossbeam", "cross-beam M N P",
+                        position=mm3(c[0], c[1] - 30, cb.head_clear_z_mm + 10)),
+        scene.add_label("/cell/labels/fixture", f"fixture: holes 0-{len(holes) - 1}",
+                        position=mm3(centre[0], centre[1] - hs[1] - 10, top + 5))]
+    labels["Bin"] = labels["Overview"]
+    return Nodes(mods, beams, belief_beams, hole_nodes, tip, spot, belief, trail, c_marks, tray_peg, labels)

@@ -28,14 +28,20 @@ def test_console_shows_the_3d_view(page: Page, instant_server: LiveServer):
     viewer_url = instant_server.cell()["viewer_url"]
     assert viewer_url
     port = viewer_url.rsplit(":", 1)[1].strip("/")
-    # the viewer under the other loopback name: its own renderer process (see console.js)
-    expect(page.locator(tid("viewer"))).to_have_attribute("src", f"http://localhost:{port}/")
+    # viser's page served by this server under the other loopback name (its own renderer
+    # process: see api.js), connected to the viewer's websocket under that name too
+    src = page.locator(tid("viewer")).get_attribute("src")
+    frame_page = f"http://localhost:{instant_server.settings.port}/viewer/"
+    assert src.startswith(f"{frame_page}?websocket=ws%3A%2F%2Flocalhost%3A{port}"), src
     canvas = page.frame_locator(tid("viewer")).locator("canvas").first
     canvas.wait_for(state="visible", timeout=30_000)
     box = canvas.bounding_box()
     assert box and box["width"] > 300 and box["height"] > 300, box
-    # the viewer's own panel says it is connected to its server
-    expect(page.frame_locator(tid("viewer")).get_by_text("Connected")).to_be_visible(timeout=15_000)
+    # connected to its server: the cell's scene arrived (its panel starts collapsed to a strip)
+    frame = next(f for f in page.frames if "/viewer/" in f.url)
+    frame.wait_for_function("() => window.__viserSceneTree && '/cell/gripper' in window.__viserSceneTree.getState()",
+                            timeout=15_000)
+    expect(page.frame_locator(tid("viewer")).get_by_text("Control panel")).to_be_visible()
     expect(page.locator(tid("gripper-reported-x"))).to_have_text("400.000")
     time.sleep(6.0)  # the software-rendered scene fades in slowly: let it settle for the screenshot
     page.locator(tid("viewer")).screenshot(path=str(ARTIFACTS / "viewer_at_home.png"))
@@ -100,11 +106,11 @@ def test_estop_during_a_motion_stops_it_and_refuses_jogs(page: Page, paced_serve
     expect(page.locator(tid("gripper-reported-y"))).to_have_text(f"{y:.3f}", timeout=5_000)
     time.sleep(0.5)
     assert paced_server.cell()["modules"]["gripper"]["reported_mm"]["y"] == pytest.approx(y)  # and stays
-    # any jog is refused while the e-stop is engaged, and the operator is told why
-    page.click(tid("jog-gripper-x+"))
-    refused = page.locator(tid("message")).filter(has_text="release it").first
-    expect(refused).to_be_visible()
-    expect(refused).to_contain_text("e-stop is engaged")
+    # every jog is greyed while the e-stop is engaged, with the reason; the server refuses one anyway
+    expect(page.locator(tid("jog-gripper-x+"))).to_be_disabled()
+    expect(page.locator(tid("jog-gripper-x+"))).to_have_attribute(
+        "title", "greyed: the e-stop is engaged (press Release first)")
+    assert paced_server.api.post("/api/modules/gripper/jog", json={"dx_mm": 1}).status_code == 409
     assert paced_server.cell()["modules"]["gripper"]["reported_mm"]["x"] == pytest.approx(400.0)
     page.screenshot(path=str(ARTIFACTS / "estop_engaged.png"), full_page=True)
     # release: motion is allowed again
@@ -139,7 +145,9 @@ def test_an_insertion_adds_its_result_row(page: Page, instant_server: LiveServer
     expect(page.locator(tid("holes-state"))).to_contain_text("1 filled" if outcome["inserted"] else "1 empty")
     # the estimates beside the truth
     expect(page.locator(tid("loc-hole-1"))).to_be_visible()
-    page.frame_locator(tid("viewer")).get_by_text("inserted").first.wait_for(timeout=15_000)  # the view's inset
+    view = page.frame_locator(tid("viewer"))
+    view.get_by_text("Control panel").click()  # the view's panel starts collapsed: open it
+    view.get_by_text("inserted").first.wait_for(timeout=15_000)  # its inset of the last insertion
     time.sleep(6.0)  # (see above)
     page.locator(tid("viewer")).screenshot(path=str(ARTIFACTS / "viewer_after_insertion.png"))
     # inserting into a filled hole is refused with the reason

@@ -136,7 +136,9 @@ def drive_the_panel(page: Page, server) -> None:
     expect(page.locator(tid("pb-status"))).to_have_attribute("data-state", "paused", timeout=10_000)
     # the recording's own 3D view (a second viewer), never the live one
     assert st["viewer_url"] and st["viewer_url"] != live0["viewer_url"]
-    expect(page.locator(tid("pb-viewer"))).to_have_attribute("src", re.compile(re.escape(st["viewer_url"])))
+    port = st["viewer_url"].rsplit(":", 1)[1].strip("/")  # viser's page from this server, on the playback's viewer
+    expect(page.locator(tid("pb-viewer"))).to_have_attribute("src", re.compile(r"/viewer/\?websocket=ws%3A%2F%2F"
+                                                                               rf"localhost%3A{port}(&|$)"))
     page.frame_locator(tid("pb-viewer")).locator("canvas").first.wait_for(state="visible", timeout=30_000)
     # event markers on the scrubber
     assert int(page.locator(tid("pb-markers")).get_attribute("data-count")) > 10
@@ -163,7 +165,7 @@ def drive_the_panel(page: Page, server) -> None:
     expect(page.locator(tid("pb-gripper-reported-x"))).to_have_text(f"{at['modules']['gripper']['reported_mm'][0]:.3f}")
     expect(page.locator(tid("pb-gripper-true-y"))).to_have_text(f"{at['modules']['gripper']['true_mm'][1]:.3f}")
     # a marker click: to the insertion's result, which the panel then shows
-    marker = page.locator(tid("pb-markers") + ' .pb-mark[data-type="insertion_result"]').first
+    marker = page.locator(tid("pb-markers") + ' .pb-mark[data-kind="insertion"]').last
     t_result = float(marker.get_attribute("data-t"))
     marker.click(force=True)
     expect(page.locator(tid("pb-time"))).to_have_text(f"{t_result:.3f}")

@@ -96,6 +96,33 @@ def test_the_viewer_shows_the_recording_at_given_playhead_times(insert_tl):
         scene.close()
 
 
+def _trail_segments(scene: PlaybackScene) -> dict[str, int]:
+    out = {}
+    for m, tr in scene.view.trails.items():
+        out[m] = sum(len(h.points) for h in tr.frozen) + (len(tr.live.points) if tr.live.visible else 0)
+    return out
+
+
+def test_a_seek_redraws_the_tool_paths_up_to_the_playhead(golden):
+    """Played to the end, or sought there (forward, back, forward), the same paths:
+    the sniffer's spiral and edge pattern and the peg's passes come back after a seek."""
+    tl = Timeline(read(golden("calibrate-sniff")))
+    scene = PlaybackScene(tl, port=0)
+    try:
+        scene.rebuild()
+        for t in np.linspace(0.0, tl.duration_s, 40):
+            scene.show(float(t))
+        played = _trail_segments(scene)
+        assert played["sniffer"] > 0 and played["gripper"] > 0
+        scene.show(0.5 * tl.duration_s, jump=True)  # back: a rebuild
+        mid = _trail_segments(scene)
+        assert 0 < sum(mid.values()) <= sum(played.values())
+        scene.show(tl.duration_s, jump=True)
+        assert _trail_segments(scene) == played
+    finally:
+        scene.close()
+
+
 class Wall:
     def __init__(self):
         self.t = 1000.0

@@ -69,6 +69,28 @@ def test_each_reset_starts_a_new_recording_with_its_scenario_and_seed(tmp_path):
     assert SessionStore(tmp_path).ids() == sorted([first.stem, second.stem])  # old ones are kept
 
 
+def test_a_recording_after_a_reset_runs_on_the_new_cell_s_clock(tmp_path):
+    """A reset at t = 68 s: the new recording starts at 0 (its opening command too, with
+    the old cell's time kept beside it), and lasts as long as its own events."""
+    from server.sessions.playstate import Timeline
+
+    host, rec = offline(tmp_path, seed=7)
+    run(host, "jog", module="gripper", delta_mm=[300.0, 0.0, 0.0], speed_mm_s=5.0)  # 60 s of the first cell
+    t_old = host.cell.t_s
+    assert t_old > 50
+    run(host, "reset", scenario="paper-1993", seed=9)
+    run(host, "jog", module="gripper", delta_mm=[10.0, 0.0, 0.0])
+    t_new = host.cell.t_s
+    rec.close()
+    new = read(rec.store.path(rec.store.ids()[-1]))
+    cmd = new.events[0]
+    assert cmd["type"] == "command" and cmd["command"] == "reset"
+    assert cmd["t_s"] == 0.0 and cmd["prev_cell_t_s"] == pytest.approx(t_old)
+    assert max(e["t_s"] for e in new.events) == pytest.approx(t_new)
+    tl = Timeline(new)
+    assert tl.duration_s == pytest.approx(t_new) and tl.markers()[-1]["type"] != "reset"
+
+
 def test_a_failed_reset_stays_in_the_current_recording(tmp_path):
     host, rec = offline(tmp_path)
     path = rec.current_path

@@ -13,7 +13,8 @@ pytestmark = pytest.mark.anyio
 STABLE = [  # renaming one breaks every generated client: change it on purpose only
     "health", "get_cell", "cell_reset", "cell_recover", "list_scenarios", "get_scenario", "modules_jog",
     "modules_pick", "modules_put_back", "calibrate", "get_calibration", "localize_sniffer", "localize_peg",
-    "localize_hole", "insert", "campaign", "sweep", "sweep_file", "list_jobs", "jobs_cancel_all", "get_job",
+    "localize_hole", "insert", "list_insertions", "campaign", "sweep", "sweep_file", "list_jobs", "jobs_cancel_all",
+    "get_job",
     "cancel_job", "get_estop", "estop_engage", "estop_release", "events", "events_history", "list_sessions",
     "get_session", "delete_session", "session_events", "export_session", "playback_get_state", "playback_start",
     "playback_timeline", "playback_pause", "playback_resume", "playback_seek", "playback_step", "playback_speed",

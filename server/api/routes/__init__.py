@@ -15,8 +15,9 @@ from . import (
     scenarios,
     sessions,
     sweeps,
+    viewer_frame,
 )
 
 ROUTERS = [health.router, cell.router, scenarios.router, modules.router, calibration.router, localize.router,
            insertions.router, campaigns.router, sweeps.router, jobs.router, estop.router, events.router,
-           sessions.router, playback.router]
+           sessions.router, playback.router, viewer_frame.router]

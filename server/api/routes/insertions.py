@@ -1,4 +1,4 @@
-"""POST /api/insertions: the paper's whole cycle into one hole, as a job."""
+"""POST /api/insertions: the paper's whole cycle into one hole, as a job; GET: every one since the reset."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from fastapi import APIRouter, Response
 
 from server.api.deps import Caller, HostDep, RunnerDep, refused
 from server.api.problems import responses
-from server.api.results import InsertionJob
+from server.api.results import InsertionJob, InsertionList
 from server.api.schemas import LOCATION, InsertionRequest
 from twin.errors import TwinError
 
@@ -29,3 +29,11 @@ async def insert(body: InsertionRequest, response: Response, host: HostDep, runn
         raise
     response.headers["Location"] = f"/api/jobs/{job.id}"
     return job.public()
+
+
+@router.get("", response_model=InsertionList, summary="Every insertion since the cell's last reset")
+async def list_insertions(host: HostDep):
+    """Each insertion's report (outcome, the true miss, the target and every estimate
+    beside the truth, the cycle's split), oldest first: what a console shows after a
+    reload, or a second operator sees on joining."""
+    return {"insertions": list(host.cell.insertions)}
