@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,10 @@ def _xy(v) -> dict[str, float]:
     return {"x_mm": round(float(v[0]), 6), "y_mm": round(float(v[1]), 6)}
 
 
+def _xyz(v) -> dict[str, float]:
+    return {k: round(float(x), 6) for k, x in zip("xyz", np.ravel(v))}
+
+
 def beside(estimate, truth) -> dict[str, Any]:
     """An xy estimate (mm) beside its truth, with the error in um."""
     e, t = np.ravel(estimate), np.ravel(truth)
@@ -56,6 +61,11 @@ def beside(estimate, truth) -> dict[str, Any]:
 def _scalar_beside(estimate, truth) -> dict[str, float]:
     e, t = float(np.ravel(estimate)[0]), float(np.ravel(truth)[0])
     return {"estimate_mm": round(e, 6), "truth_mm": round(t, 6), "error_um": round((e - t) * 1e3, 4)}
+
+
+#: a hole's report keeps the sniffer's path within this of its centre (mm), in at most this many vertices
+CLOSEUP_MM = 8.0
+CLOSEUP_POINTS = 400
 
 
 class Cell:
@@ -132,6 +142,18 @@ class Cell:
     def jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
         """Move one module by `delta_mm` (dx, dy, dz) or to `target_mm` (x, y, z; None
         keeps an axis). A move in both xy and z rises first, or descends last."""
+        self.ex.sync()
+        m, goal, steps, speeds = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
+        for (kind, target), v in zip(steps, speeds):
+            if kind == "xy":
+                self.ex.move(m, xy=target, speed=v, cat="jog")
+            else:
+                self.ex.move(m, z=target, speed=v, cat="jog")
+        return self.module_pose(m)
+
+    def _plan_jog(self, module: str, delta_mm, target_mm, speed_mm_s):
+        """(module index, goal, legs, speeds) of a jog, every leg checked (its speed, its
+        duration, the interlocks) before the first moves: a refused jog moves nothing."""
         m = self.module_index(module)
         here = self.state.r[0, m].copy()
         if (delta_mm is None) == (target_mm is None):
@@ -143,18 +165,22 @@ class Cell:
         if speed_mm_s is not None and not speed_mm_s >= MIN_JOG_SPEED_MM_S:
             raise ValueError(f"speed_mm_s must be at least {MIN_JOG_SPEED_MM_S} mm/s")
         steps = self._jog_steps(here, goal)
-        # every leg is checked before the first moves (its speed, its duration, the interlocks):
-        # a refused jog moves nothing
         speeds = [self._speed(speed_mm_s, kind) for kind, _ in steps]
         self._check_duration(here, steps, speeds)
-        self.ex.sync()
         self.ex.check_moves(m, steps)
-        for (kind, target), v in zip(steps, speeds):
-            if kind == "xy":
-                self.ex.move(m, xy=target, speed=v, cat="jog")
-            else:
-                self.ex.move(m, z=target, speed=v, cat="jog")
-        return self.module_pose(m)
+        return m, goal, steps, speeds
+
+    def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
+        """Would this jog be allowed? Nothing moves: its target, and the interlock's reason
+        if it would be refused (the console previews a jog before it is sent)."""
+        try:
+            _, goal, _, _ = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
+        except InterlockError as err:
+            here = self.state.r[0, self.module_index(module)]
+            goal = here + np.asarray(delta_mm, dtype=float) if delta_mm is not None else np.array(
+                [here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
+            return {"module": module, "allowed": False, "reason": str(err), "target_mm": _xyz(goal)}
+        return {"module": module, "allowed": True, "reason": None, "target_mm": _xyz(goal)}
 
     def _check_duration(self, here: np.ndarray, steps, speeds) -> None:
         """Refuse a jog planned to take longer than `max_motion_s` (it would hold the cell)."""
@@ -292,17 +318,45 @@ class Cell:
         h = self.hole_index(hole)
         self.ex.sync()
         guess = None if guess_mm is None else np.asarray(guess_mm, dtype=float)[None, :2]
-        est = run(sniff_hole(self.ex, np.array([h]), guess))
+        with self._sniff_trace() as path:
+            est = run(sniff_hole(self.ex, np.array([h]), guess))
         if not self.model.fig3:
             run(home_op(self.ex, SNIFFER, "sniffer_travel"))
-        return self._report_hole(h, est)
+        return self._report_hole(h, est, path)
 
-    def _report_hole(self, h: int, est) -> dict:
+    @contextmanager
+    def _sniff_trace(self):
+        """The sniffer's reported xy path while it sniffs (the spiral, the edge pattern),
+        heard from the cell's own events while the block runs."""
+        path: list[list[float]] = []
+        name = MODULES[self.model.sniffer_module]
+
+        def hear(ev: dict) -> None:
+            if ev.get("module") != name:
+                return
+            if ev.get("type") == "path":
+                path.extend(p[:2] for p in ev["points_mm"])
+            elif ev.get("type") == "motion" and ev.get("category") == "sniffing":
+                if not path:
+                    path.append(ev["from_mm"][:2])
+                path.append(ev["to_mm"][:2])
+        stop = self.subscribe(hear)
+        try:
+            yield path
+        finally:
+            stop()
+
+    def _report_hole(self, h: int, est, path: list | None = None) -> dict:
         sm = self.model.sniffer_module
         truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
         rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
                "diameter": _scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
                "edges_mm": [_xy(p) for p in est["edges"][0]]}
+        if path:  # for the close-up: the part near the hole, at most CLOSEUP_POINTS vertices
+            near = [p for p in path if np.hypot(p[0] - rep["estimate"]["x_mm"], p[1] - rep["estimate"]["y_mm"])
+                    <= CLOSEUP_MM]
+            step = max(1, int(np.ceil(len(near) / CLOSEUP_POINTS)))
+            rep["path_mm"] = [[round(float(x), 6), round(float(y), 6)] for x, y in near[::step]]
         self.state.estimates.setdefault("holes", {})[h] = est
         self.last[f"hole:{h}"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
@@ -317,7 +371,8 @@ class Cell:
         if kind == "informed" and "sniffer" not in self.state.estimates:
             setup(self.ex)
             self._report_sniffer(self.state.estimates["sniffer"])
-        res = insertion_cycle(self.ex, np.array([h]))
+        with self._sniff_trace() as path:
+            res = insertion_cycle(self.ex, np.array([h]))
         out = res["outcome"]
         ideal = oracle.hole_at(self.truth, GRIPPER, np.array([h]), self.state.grasp)
         rep: dict[str, Any] = {
@@ -335,7 +390,7 @@ class Cell:
             "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
         }
         if kind == "informed":
-            rep["hole_estimate"] = self._report_hole(h, res["hole"])
+            rep["hole_estimate"] = self._report_hole(h, res["hole"], path)
             rep["peg_estimate"] = self._report_peg(res["peg"])
             rep["sniffer_estimate"] = self.last.get("sniffer")
         self.last["insertion"] = rep

@@ -192,6 +192,7 @@
     }
     renderLocalizations(c.estimates || {});
     renderCalibration(c.calibration);
+    drawCloseup();
   }
 
   function renderPose(m, p) {
@@ -430,9 +431,9 @@
     if (ev.type === "motion") parts.push(`→ ${ev.to_mm.map(f2).join(", ")} (${f2(ev.duration_s)} s)`);
     if (ev.type === "job") parts.push(`${ev.kind} ${ev.status}`);
     if (ev.hole != null) parts.push(`hole ${ev.hole}`);
-    if (ev.error_um && ev.error_um.radial != null) parts.push(`error ${f2(ev.error_um.radial)} um`);
+    if (ev.error_um && ev.error_um.radial != null) parts.push(`error ${f2(ev.error_um.radial)} µm`);
     if (ev.outcome) parts.push(ev.outcome.inserted ? "inserted" : "missed");
-    if (ev.type === "insertion") parts.push(`${ev.inserted ? "inserted" : "missed"} ${f2(ev.radial_error_um)} um`);
+    if (ev.type === "insertion") parts.push(`${ev.inserted ? "inserted" : "missed"} ${f2(ev.radial_error_um)} µm`);
     if (ev.problem) parts.push(`${ev.problem.title}: ${ev.problem.detail}`);
     if (ev.type === "estop") parts.push(ev.engaged ? "engaged" : "released");
     return parts.join(" · ");
@@ -519,63 +520,33 @@
     }
   }
 
-  function svgOpen(w, h, label, grow = 1.4) {
-    return `<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 ${w} ${h}" width="100%" style="max-width:${w * grow}px" role="img" aria-label="${esc(label)}">`;
-  }
-
-  function scatterSvg() {
-    const W = 260, H = 260, c = W / 2, rcl = S.clearance / 2;
-    let reach = Math.max(rcl * 1.4, S.margin * 1.15);
-    for (const s of S.shots) reach = Math.max(reach, 1.15 * Math.hypot(s.x, s.y));
-    const k = (c - 18) / reach;
-    let out = svgOpen(W, H, "insertion scatter");
-    out += `<rect width="${W}" height="${H}" fill="#fbfcfe"/>`;
-    out += `<line x1="0" y1="${c}" x2="${W}" y2="${c}" stroke="#e1e5ec"/><line x1="${c}" y1="0" x2="${c}" y2="${H}" stroke="#e1e5ec"/>`;
-    out += `<circle cx="${c}" cy="${c}" r="${(rcl * k).toFixed(2)}" fill="#eef6ff" stroke="#1f6fd1" stroke-width="1.5"/>`;
-    if (Math.abs(S.margin - rcl) > 1e-6) out += `<circle cx="${c}" cy="${c}" r="${(S.margin * k).toFixed(2)}" fill="none" stroke="#1f6fd1" stroke-dasharray="4 3"/>`;
-    out += `<text x="6" y="14" fill="#1f6fd1">circle: clearance ${S.clearance} um (radius ${f2(rcl)} um)</text>`;
-    if (Math.abs(S.margin - rcl) > 1e-6) out += `<text x="6" y="28" fill="#1f6fd1">dashed: inserts within ${f2(S.margin)} um</text>`;
-    for (const [i, s] of S.shots.entries()) {
-      const last = i === S.shots.length - 1;
-      out += `<circle data-testid="shot" cx="${(c + s.x * k).toFixed(2)}" cy="${(c - s.y * k).toFixed(2)}" r="${last ? 5 : 3}" ` +
-        `fill="${s.inserted ? "#18a050" : "#d42a2a"}" stroke="${last ? "#000" : "none"}" opacity="${last ? 1 : 0.7}"><title>hole ${s.hole}: x ${f2(s.x)} um, y ${f2(s.y)} um</title></circle>`;
-    }
-    out += `<text x="6" y="${H - 6}" fill="#667085">${S.shots.length} insertion(s); ${(2 * reach).toFixed(0)} um across</text>`;
-    return out + "</svg>";
-  }
-
-  function histSvg(title, values, ref) {
-    const W = 170, H = 110, pad = 20, bins = 8;
-    let out = svgOpen(W, H, `${title} histogram`);
-    out += `<text x="4" y="12" font-weight="600">${esc(title)}</text>`;
-    if (!values.length) return out + `<text x="${W / 2}" y="${H / 2 + 6}" text-anchor="middle" fill="#98a0ad">no data</text></svg>`;
-    const hi = Math.max(...values, ref || 0) * 1.05 || 1;
-    const counts = new Array(bins).fill(0);
-    for (const v of values) counts[Math.min(bins - 1, Math.floor((v / hi) * bins))] += 1;
-    const top = Math.max(...counts), bw = (W - 2 * pad) / bins, ph = H - 20 - pad;
-    counts.forEach((n, i) => {
-      const h = (n / top) * ph;
-      out += `<rect x="${(pad + i * bw + 1).toFixed(1)}" y="${(H - pad - h).toFixed(1)}" width="${(bw - 2).toFixed(1)}" height="${h.toFixed(1)}" fill="#6f9fe0"><title>${n}</title></rect>`;
-    });
-    if (ref) {
-      const x = pad + (ref / hi) * (W - 2 * pad);
-      out += `<line x1="${x.toFixed(1)}" y1="16" x2="${x.toFixed(1)}" y2="${H - pad}" stroke="#d42a2a" stroke-dasharray="3 2"/>`;
-    }
-    out += `<line x1="${pad}" y1="${H - pad}" x2="${W - pad}" y2="${H - pad}" stroke="#888"/>`;
-    out += `<text x="${pad}" y="${H - 6}">0</text><text x="${W - pad}" y="${H - 6}" text-anchor="end">${hi.toFixed(1)} um</text>`;
-    return out + "</svg>";
-  }
-
   function drawPlots() {
-    T("scatter").innerHTML = scatterSvg();
+    const Ch = window.WorkcellCharts;
+    Ch.scatter(T("scatter"), S.shots, S.clearance, S.margin);
     const pick = (f) => S.insertions.map(f).filter((v) => typeof v === "number");
     const rad = (e) => (e && e.error_um ? e.error_um.radial : undefined);
-    T("histograms").innerHTML = [
-      histSvg("insertion (peg miss)", pick((r) => r.outcome.radial_error_um), S.margin),
-      histSvg("hole estimate", pick((r) => rad(r.hole_estimate))),
-      histSvg("peg estimate", pick((r) => rad(r.peg_estimate))),
-      histSvg("sniffer estimate", pick((r) => rad(r.sniffer_estimate))),
-    ].join("");
+    const box = T("histograms");
+    const kinds = [["insertion (peg miss)", (r) => r.outcome.radial_error_um, S.margin],
+      ["hole estimate", (r) => rad(r.hole_estimate)], ["peg estimate", (r) => rad(r.peg_estimate)],
+      ["sniffer estimate", (r) => rad(r.sniffer_estimate)]];
+    if (box.children.length !== kinds.length) box.innerHTML = kinds.map(() => `<div class="chart" data-testid="histogram"></div>`).join("");
+    kinds.forEach(([title, f, ref], i) => Ch.histogram(box.children[i], title, pick(f), ref));
+    drawCloseup();
+  }
+
+  // the close-up of a hole's last sniff (its estimate from the cell's state)
+  function drawCloseup() {
+    const est = (S.cell && S.cell.estimates) || {};
+    const holes = Object.keys(est).filter((k) => k.startsWith("hole:") && est[k] && est[k].edges_mm);
+    const sel = T("closeup-hole");
+    const want = sel.value;
+    sel.innerHTML = holes.length ? holes.map((k) => `<option value="${esc(k)}">${esc(k.replace(":", " "))}</option>`).join("")
+      : `<option value="">no hole sniffed yet</option>`;
+    if (holes.includes(want)) sel.value = want; else if (holes.length) sel.value = holes[holes.length - 1];
+    const rep = est[sel.value];
+    const el = T("closeup");
+    if (!rep) { el.innerHTML = `<p class="hint">Localize a hole (or insert) to see its sniff here.</p>`; return; }
+    window.WorkcellCharts.closeup(el, rep, T("closeup-magnify").checked ? 100 : 1);
   }
 
   // ---- campaigns: Table 1 ----------------------------------------------------------------------
@@ -602,46 +573,15 @@
       const p = r.paper;
       const ci = r.success_rate_ci95 ? `${(100 * r.success_rate_ci95[0]).toFixed(1)}–${(100 * r.success_rate_ci95[1]).toFixed(1)}%` : "–";
       const ins = (r.error_um && r.error_um.insertion) || {};
-      return `<tr data-testid="table1-row"><td>${esc(r.label)}</td><td>${r.clearance_um}</td><td>${r.chamfer ? "yes" : "no"}</td>` +
+      const paperRate = p && p.attempted ? p.successful / p.attempted : null;
+      const outside = paperRate != null && r.success_rate_ci95 && (paperRate < r.success_rate_ci95[0] || paperRate > r.success_rate_ci95[1]);
+      const mark = outside ? ` class="disagrees" title="the paper's ${(100 * paperRate).toFixed(0)}% lies outside the twin's 95% interval"` : "";
+      return `<tr data-testid="table1-row" data-agrees="${!outside}"${mark}><td>${outside ? "⚠ " : ""}${esc(r.label)}</td><td>${r.clearance_um}</td><td>${r.chamfer ? "yes" : "no"}</td>` +
         `<td>${r.successful} / ${r.attempted}</td><td>${(100 * r.success_rate).toFixed(1)}%</td><td>${ci}</td>` +
         `<td>${p ? `${p.successful} / ${p.attempted}` : "–"}</td><td>${p && p.attempted ? `${((100 * p.successful) / p.attempted).toFixed(0)}%` : "–"}</td>` +
         `<td>${f2(ins.mean)}</td><td>${f2(ins.p95)}</td><td>${f2(ins.max)}</td><td>${r.cycle_s ? f2(r.cycle_s.total) : "–"}</td></tr>`;
     }).join("") || `<tr class="empty"><td colspan="12">the campaign returned no rows</td></tr>`;
-    T("campaign-errors").innerHTML = campaignSvg(rows);
-  }
-
-  function campaignSvg(rows) {
-    const kinds = ["sniffer", "hole", "peg", "insertion"];
-    const colors = ["#1f6fd1", "#e39a16", "#18a050", "#9b59b6", "#d42a2a"];
-    const W = 900, H = 190, left = 40, bottom = 28, top = 40, gw = (W - left - 10) / kinds.length;
-    let hi = 1;
-    for (const r of rows) for (const k of kinds) { const e = r.error_um && r.error_um[k]; if (e) hi = Math.max(hi, e.max); }
-    hi *= 1.08;
-    const y = (v) => H - bottom - (v / hi) * (H - bottom - top);
-    let out = svgOpen(W, H, "campaign error summary", 1);
-    out += `<text x="4" y="12" font-weight="600">radial errors per row, um: bar = mean, whisker = p95, tick = max</text>`;
-    for (let t = 0; t <= 4; t++) {
-      const v = (hi * t) / 4;
-      out += `<line x1="${left}" y1="${y(v).toFixed(1)}" x2="${W - 10}" y2="${y(v).toFixed(1)}" stroke="#eef0f4"/><text x="${left - 4}" y="${(y(v) + 4).toFixed(1)}" text-anchor="end">${v.toFixed(0)}</text>`;
-    }
-    kinds.forEach((k, g) => {
-      const x0 = left + g * gw, bw = Math.min(26, (gw - 20) / Math.max(1, rows.length));
-      rows.forEach((r, i) => {
-        const e = r.error_um && r.error_um[k];
-        if (!e) return;
-        const x = x0 + 10 + i * (bw + 4), col = colors[i % colors.length];
-        out += `<rect x="${x.toFixed(1)}" y="${y(e.mean).toFixed(1)}" width="${bw.toFixed(1)}" height="${(H - bottom - y(e.mean)).toFixed(1)}" fill="${col}" opacity="0.75"><title>${esc(r.label)} ${k}: mean ${e.mean}, p95 ${e.p95}, max ${e.max} um</title></rect>`;
-        const cx = x + bw / 2;
-        out += `<line x1="${cx.toFixed(1)}" y1="${y(e.mean).toFixed(1)}" x2="${cx.toFixed(1)}" y2="${y(e.p95).toFixed(1)}" stroke="#222"/>`;
-        out += `<line x1="${(cx - 4).toFixed(1)}" y1="${y(e.max).toFixed(1)}" x2="${(cx + 4).toFixed(1)}" y2="${y(e.max).toFixed(1)}" stroke="#222" stroke-width="2"/>`;
-      });
-      out += `<text x="${(x0 + gw / 2).toFixed(1)}" y="${H - 10}" text-anchor="middle">${k}</text>`;
-    });
-    rows.forEach((r, i) => {
-      const x = left + i * 190;
-      out += `<rect x="${x}" y="19" width="10" height="10" fill="${colors[i % colors.length]}" opacity="0.75"/><text x="${x + 14}" y="28">${esc(r.label)}</text>`;
-    });
-    return out + "</svg>";
+    window.WorkcellCharts.campaign(T("campaign-errors"), rows, S.margin);
   }
 
   // ---- controls ------------------------------------------------------------------------------
@@ -657,28 +597,56 @@
       `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
       `<div class="goto"><label>go to</label>${["x", "y", "z"].map((k) =>
         `<input type="number" step="any" data-testid="jog-${m}-goto-${k}" placeholder="${k} mm">`).join("")}` +
-      `<button data-motion data-testid="jog-${m}-go">Go</button></div>`;
+      `<button data-motion data-testid="jog-${m}-go">Go</button></div>` +
+      `<div class="preview" data-testid="jog-${m}-preview"></div>`;
     pad.querySelectorAll("[data-step]").forEach((b) => {
       b.onclick = () => {
         S.step[m] = Number(b.dataset.step);
         pad.querySelectorAll("[data-step]").forEach((o) => o.setAttribute("aria-pressed", String(o === b)));
       };
     });
+    const stepOf = (b) => ({ [`d${b.dataset.axis}_mm`]: (b.dataset.sign === "+" ? 1 : -1) * S.step[m] });
     pad.querySelectorAll("[data-axis]").forEach((b) => {
-      b.onclick = () => {
-        const body = { [`d${b.dataset.axis}_mm`]: (b.dataset.sign === "+" ? 1 : -1) * S.step[m] };
-        jog(m, body, `Jog ${m} ${b.dataset.axis}${b.dataset.sign}${S.step[m]} mm`);
-      };
+      b.onclick = () => jog(m, stepOf(b), `Jog ${m} ${b.dataset.axis}${b.dataset.sign}${S.step[m]} mm`);
+      b.onmouseenter = () => preview(m, stepOf(b));  // where this key would take the module
+      b.onmouseleave = () => preview(m, gotoBody(m));
     });
+    for (const k of ["x", "y", "z"]) T(`jog-${m}-goto-${k}`).addEventListener("input", () => preview(m, gotoBody(m)));
     T(`jog-${m}-go`).onclick = () => {
-      const body = {};
-      for (const k of ["x", "y", "z"]) {
-        const v = T(`jog-${m}-goto-${k}`).value;
-        if (v !== "") body[`${k}_mm`] = Number(v);
-      }
+      const body = gotoBody(m);
       if (!Object.keys(body).length) { say("error", `Go to (${m})`, "type at least one coordinate (x, y or z in mm)", T(`jog-${m}-go`)); return; }
       jog(m, body, `Move ${m} to ${Object.entries(body).map(([k, v]) => `${k[0]} ${v}`).join(", ")}`);
     };
+  }
+
+  function gotoBody(m) {
+    const body = {};
+    for (const k of ["x", "y", "z"]) {
+      const v = T(`jog-${m}-goto-${k}`).value;
+      if (v !== "") body[`${k}_mm`] = Number(v);
+    }
+    return body;
+  }
+
+  // ask the server's interlocks about a jog before it is sent (GET .../jog/check: nothing moves)
+  const previewTimers = {};
+  function preview(m, body) {
+    clearTimeout(previewTimers[m]);
+    const el = T(`jog-${m}-preview`);
+    if (!Object.keys(body).length || S.estop) { el.textContent = ""; el.dataset.state = ""; return; }
+    previewTimers[m] = setTimeout(async () => {
+      const q = new URLSearchParams(Object.entries(body).map(([k, v]) => [k, String(v)]));
+      try {
+        const { data } = await api("GET", `/api/modules/${m}/jog/check?${q}`);
+        const t = data.target_mm;
+        el.dataset.state = data.allowed ? "ok" : "refused";
+        el.textContent = `→ ${f2(t.x)}, ${f2(t.y)}, ${f2(t.z)} mm: ` +
+          (data.allowed ? "clear" : `an interlock would refuse it: ${data.reason}`);
+      } catch (err) {
+        el.dataset.state = "unknown";
+        el.textContent = err.problem ? `(${err.problem.title}: ${err.problem.detail})` : "";
+      }
+    }, 200);
   }
 
   async function jog(m, body, label) {
@@ -689,7 +657,7 @@
   }
 
   function localizationSaid(label, rep) {
-    if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} um (radial ${f2(rep.error_um.radial)} um)`);
+    if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} µm (radial ${f2(rep.error_um.radial)} um)`);
   }
 
   function wire() {
@@ -722,7 +690,7 @@
       const body = { module: T("calibrate-module").value };
       if (pts !== "") body.points_per_beam = Number(pts);
       const rep = await command("Calibrate beams", "POST", "/api/calibration/beams", body, T("calibrate"));
-      if (rep) say("ok", "Beams calibrated", BEAMS.map((b) => `${b}: ${rep.beams[b].angle_error_mrad.toFixed(3)} mrad, ${f2(rep.beams[b].offset_error_um)} um`).join(" · "));
+      if (rep) say("ok", "Beams calibrated", BEAMS.map((b) => `${b}: ${rep.beams[b].angle_error_mrad.toFixed(3)} mrad, ${f2(rep.beams[b].offset_error_um)} µm`).join(" · "));
     };
     T("localize-sniffer").onclick = async () => localizationSaid("Localize sniffer", await command("Localize sniffer", "POST", "/api/localize/sniffer", undefined, T("localize-sniffer")));
     T("localize-peg").onclick = async () => localizationSaid("Localize peg", await command("Localize peg", "POST", "/api/localize/peg", undefined, T("localize-peg")));
@@ -771,6 +739,8 @@
       if (r) render(r);
     };
     T("log-clear").onclick = () => { T("event-log").innerHTML = ""; };
+    T("closeup-hole").onchange = drawCloseup;
+    T("closeup-magnify").onchange = drawCloseup;
     T("token-save").onclick = () => {
       S.token = T("token").value.trim();
       sessionStorage.setItem("workcell-token", S.token);

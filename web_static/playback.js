@@ -61,7 +61,7 @@
         <div class="pb-now">command: <b data-testid="pb-command">–</b></div>
         <h3>Results as they were</h3>
         <ol class="pb-list" data-testid="pb-insertions"></ol>
-        <table class="pb-est" data-testid="pb-estimates"><thead><tr><th>estimate</th><th>radial err um</th><th>at s</th></tr></thead><tbody></tbody></table>
+        <table class="pb-est" data-testid="pb-estimates"><thead><tr><th>estimate</th><th>radial err µm</th><th>at s</th></tr></thead><tbody></tbody></table>
         <h3>Event log at the playhead</h3>
         <ol class="events pb-log" data-testid="pb-log"></ol>
       </div>
@@ -223,7 +223,7 @@
     $("pb-holding").textContent = at.holding;
     $("pb-pegs").textContent = at.pegs_left;
     $("pb-command").textContent = at.command ? at.command.command : "idle";
-    $("pb-insertions").innerHTML = at.insertions.length ? at.insertions.map((r) => `<li class="${r.inserted ? "ok" : "bad"}">hole ${r.hole}: ${r.inserted ? "inserted" : "MISSED"}, ${f2(r.radial_error_um)} um radial <small>at ${f2(r.t_s)} s</small></li>`).join("")
+    $("pb-insertions").innerHTML = at.insertions.length ? at.insertions.map((r) => `<li class="${r.inserted ? "ok" : "bad"}">hole ${r.hole}: ${r.inserted ? "inserted" : "MISSED"}, ${f2(r.radial_error_um)} µm radial <small>at ${f2(r.t_s)} s</small></li>`).join("")
       : '<li class="empty">no insertion yet at this time</li>';
     $("pb-estimates").querySelector("tbody").innerHTML = Object.entries(at.estimates).map(([k, e]) => `<tr data-key="${esc(k)}"><td>${esc(k)}</td><td>${e.error_um && e.error_um.radial != null ? f2(e.error_um.radial) : "–"}</td><td>${f2(e.t_s)}</td></tr>`).join("");
     $("pb-log").innerHTML = at.log.slice().reverse().map((e) => `<li data-index="${e.index}" data-type="${esc(e.type)}"><span class="t">${f3(e.t_s)}</span> ${esc(e.text)}</li>`).join("");

@@ -187,6 +187,13 @@ class Pose(Open):
     t_s: float | None
 
 
+class JogCheck(Open):
+    module: str
+    allowed: bool
+    reason: str | None = Field(description="why an interlock would refuse it")
+    target_mm: XYZ
+
+
 class JogResponse(Pose):
     sensor_events: list[dict[str, Any]] = Field(description="beam and sniffer switches during the motion")
 

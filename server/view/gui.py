@@ -55,11 +55,13 @@ def camera_presets(model: CellModel, truth: CellTruth) -> dict[str, tuple[tuple,
     c = model.crossing_nom_mm * 1e-3
     h = truth.holes[0].mean(axis=0) * 1e-3
     b = truth.bin_pick[0] * 1e-3
+    # every preset looks along +y from the -y side, so that on screen +x runs right and
+    # +y away (up), as on the console's jog pads
     return {
-        "Overview": ((sx + 0.45, 0.05, 0.55), (sx / 2, sy / 2 - 0.05, 0.0)),
-        "Cross-beam": ((c[0] + 0.13, c[1] - 0.16, 0.13), (c[0], c[1], 0.03)),
-        "Fixture": ((h[0] + 0.045, h[1] - 0.065, 0.065), (h[0], h[1], 0.01)),
-        "Bin": ((b[0] + 0.12, b[1] - 0.14, 0.14), (b[0], b[1], 0.01)),
+        "Overview": ((sx / 2, -0.28, 0.78), (sx / 2, sy / 2 - 0.12, 0.0)),
+        "Cross-beam": ((c[0], c[1] - 0.2, 0.15), (c[0], c[1], 0.03)),
+        "Fixture": ((h[0], h[1] - 0.08, 0.075), (h[0], h[1], 0.01)),
+        "Bin": ((b[0], b[1] - 0.18, 0.15), (b[0], b[1], 0.01)),
     }
 
 

@@ -118,6 +118,13 @@ def _module(scene: viser.SceneApi, name: str, model: CellModel, r, p_true) -> Mo
     frame = scene.add_frame(f"/cell/{name}", show_axes=False, position=mm3(p_true[0], p_true[1]))
     scene.add_box(f"/cell/{name}/forcer", color=COLOR[name], dimensions=mm3(fp, fp, FORCER_H_MM),
                   position=mm3(0, 0, PLATEN_Z_MM - 1.0 - FORCER_H_MM / 2), opacity=0.85)
+    # its footprint grown by half the interlock's margin, on the work surface: two such squares may
+    # touch, never overlap
+    half = fp / 2 + sc.modules.margin_mm / 2
+    sq = np.array([[-half, -half], [half, -half], [half, half], [-half, half], [-half, -half]])
+    ring = np.column_stack([sq, np.full(5, 0.6)]) * M
+    scene.add_line_segments(f"/cell/{name}/footprint", np.stack([ring[:-1], ring[1:]], axis=1), COLOR[name],
+                            thickness=1.0, thickness_units="screen")
     label = scene.add_label(f"/cell/{name}/label", name, position=mm3(0, 0, PLATEN_Z_MM - FORCER_H_MM - 8))
     tool = scene.add_frame(f"/cell/{name}/tool", show_axes=False, position=mm3(0, 0, r[2]))
     quill_len = PLATEN_Z_MM - FORCER_H_MM - 35.0
@@ -164,8 +171,18 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     scene.add_line_segments("/cell/platen/outline", np.stack([outline[:-1], outline[1:]], axis=1),
                             COLOR["platen"], thickness=2.5, thickness_units="screen")
     scene.add_box("/cell/surface", color=(236, 238, 242), dimensions=mm3(sx, sy, 1.0),
-                  position=mm3(sx / 2, sy / 2, -0.7))
+                  position=mm3(sx / 2, sy / 2, -0.7), material="toon3", cast_shadow=False)
 
+    # where +x and +y run (red x, green y, blue z; 100 mm), at the platen's origin
+    scene.add_frame("/cell/axes", show_axes=True, axes_length=0.1, axes_radius=0.0025,
+                    position=mm3(0, 0, PLATEN_Z_MM))
+    # the keep-out around the cross-beam heads: below head height, only the aperture is open
+    ylo, yhi = cb.keepout_y_mm
+    cx0, hx0 = cb.aperture_center_x_mm, cb.keepout_half_x_mm
+    box = np.array([[cx0 - hx0, ylo], [cx0 + hx0, ylo], [cx0 + hx0, yhi], [cx0 - hx0, yhi], [cx0 - hx0, ylo]])
+    keep = np.column_stack([box, np.full(5, 0.5)]) * M
+    scene.add_line_segments("/cell/crossbeam/keepout", np.stack([keep[:-1], keep[1:]], axis=1), (214, 120, 40),
+                            thickness=1.5, thickness_units="screen")
     # cross-beam array: true beams between their heads
     cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
     beams, belief_beams = {}, {}

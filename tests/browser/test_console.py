@@ -140,8 +140,8 @@ def test_an_insertion_adds_its_result_row(page: Page, instant_server: LiveServer
     expect(row.locator(tid("insertion-outcome"))).to_have_text("inserted" if outcome["inserted"] else "missed")
     expect(row.locator("td").nth(3)).to_have_text(f"{outcome['radial_error_um']:.2f}")
     # the plots: the peg's miss against the clearance circle, and the histograms
-    expect(page.locator(tid("scatter")).locator(tid("shot"))).to_have_count(1)
-    expect(page.locator(tid("histograms")).locator("svg")).to_have_count(4)
+    expect(page.locator(tid("scatter"))).to_have_attribute("data-points", "1")
+    expect(page.locator(tid("histograms")).locator(tid("histogram"))).to_have_count(4)
     expect(page.locator(tid("holes-state"))).to_contain_text("1 filled" if outcome["inserted"] else "1 empty")
     # the estimates beside the truth
     expect(page.locator(tid("loc-hole-1"))).to_be_visible()
@@ -169,7 +169,7 @@ def test_a_campaign_fills_table_1_beside_the_paper(page: Page, instant_server: L
     expect(rows.first.locator("td").nth(6)).to_have_text("99 / 100")  # the paper's figure
     expect(page.locator(tid("campaign-progress"))).to_have_js_property("value", 1)
     expect(page.locator(tid("campaign-status"))).to_contain_text("succeeded: 60 / 60 trials")
-    expect(page.locator(tid("campaign-errors")).locator("svg")).to_have_count(1)
+    expect(page.locator(tid("campaign-errors")).locator("canvas")).to_have_count(1)
     # a bad override is refused with the scenario's own words
     page.fill(tid("campaign-set"), "hole.no_such_thing=3")
     page.click(tid("campaign-run"))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 from playwright.sync_api import Browser, Page, expect
@@ -71,8 +72,7 @@ def test_after_a_stop_the_console_says_what_was_left_and_recovers_it(page: Page,
     expect(alarm).to_have_attribute("data-state", "engaged")
     expect(page.locator(tid("estop-alarm-detail"))).to_contain_text("the gripper is down (z 40.00 mm)")
     # a jog refused meanwhile says which button to press, not which request to send
-    page.locator(tid("jog-gripper-x+")).evaluate("b => b.disabled = false")  # (as a stale tab would)
-    page.click(tid("jog-gripper-x+"))
+    page.locator(tid("jog-gripper-x+")).evaluate("b => { b.disabled = false; b.click(); }")  # (as a stale tab would)
     note = page.locator(tid("jog-gripper")).locator(tid("field-note"))
     expect(note).to_contain_text("press Release")
     expect(note).not_to_contain_text("POST /api")
@@ -90,7 +90,7 @@ def test_after_a_stop_the_console_says_what_was_left_and_recovers_it(page: Page,
 def panels(page: Page) -> dict:
     return {name: page.locator(tid(name)).inner_text() for name in
             ("insertion-results", "localizations", "calibration", "table1", "holes-state")} | {
-        "shots": page.locator(tid("scatter")).locator(tid("shot")).count()}
+        "shots": page.locator(tid("scatter")).get_attribute("data-points")}
 
 
 def test_a_reload_or_a_second_tab_shows_the_same_history(page: Page, browser: Browser, instant_server: LiveServer):
@@ -104,7 +104,7 @@ def test_a_reload_or_a_second_tab_shows_the_same_history(page: Page, browser: Br
     expect(page.locator(tid("loc-hole-1"))).to_be_visible()
     expect(page.locator(tid("calibration")).locator("tbody tr")).to_have_count(3)
     before = panels(page)
-    assert before["shots"] == 1 and "filled" in before["holes-state"]
+    assert before["shots"] == "1" and "filled" in before["holes-state"]
     page.reload()
     page.wait_for_selector(tid("sse-status") + '[data-state="open"]')
     expect(page.locator(tid("insertion-row"))).to_have_count(1)
@@ -123,7 +123,7 @@ def test_a_reload_or_a_second_tab_shows_the_same_history(page: Page, browser: Br
     expect(page.locator(tid("reset"))).to_have_text("Confirm reset")  # a reset asks first
     page.click(tid("reset"))
     expect(page.locator(tid("insertion-row"))).to_have_count(0)
-    expect(page.locator(tid("scatter")).locator(tid("shot"))).to_have_count(0)
+    expect(page.locator(tid("scatter"))).to_have_attribute("data-points", "0")
 
 
 def test_each_insertion_shows_where_its_cycle_went(page: Page, instant_server: LiveServer):
@@ -280,3 +280,61 @@ def test_the_console_at_three_window_sizes(browser: Browser, instant_server: Liv
         expect(page.locator(tid("estop-state"))).to_have_attribute("data-engaged", "false")
     finally:
         page.close()
+
+
+# ---- charts ----------------------------------------------------------------------------------------------
+def download_text(page: Page, chart: str) -> str:
+    with page.expect_download() as dl:
+        page.locator(tid(chart)).locator(tid("csv")).click()
+    return Path(dl.value.path()).read_text(encoding="utf-8")
+
+
+def test_charts_have_axes_in_micrometres_a_close_up_and_csv(page: Page, instant_server: LiveServer):
+    instant_server.reset()
+    instant_server.api.post("/api/calibration/beams").raise_for_status()
+    wait_job(instant_server, instant_server.api.post("/api/insertions", json={"hole": 1}))
+    wait_job(instant_server, instant_server.api.post("/api/campaigns", json={
+        "scenario": "paper-1993", "trials": 20, "set": {"modules.tooth_amplitude_um": 40}}))  # far from the paper
+    open_console(page, instant_server)
+    expect(page.locator(tid("scatter"))).to_have_attribute("data-points", "1")
+    expect(page.locator(tid("scatter"))).to_have_attribute("data-axes", "x miss (µm) | y miss (µm)")
+    expect(page.locator(tid("histograms")).locator(tid("histogram")).first).to_have_attribute(
+        "data-axes", "radial error (µm) | count")
+    rep = instant_server.api.get("/api/insertions").json()["insertions"][0]
+    miss = download_text(page, "scatter").splitlines()
+    assert miss[0] == "n,hole,x_um,y_um,inserted"
+    assert [float(v) for v in miss[1].split(",")[2:4]] == pytest.approx(rep["outcome"]["miss_um"], abs=1e-6)
+    # the hole's close-up: its sniff, edge points and both circles, in µm from the true centre
+    expect(page.locator(tid("closeup-hole"))).to_have_value("hole:1")
+    close = download_text(page, "closeup").splitlines()
+    what = [line.split(",")[0] for line in close[1:]]
+    assert what[:4] == ["P0", "P1", "P2", "P3"] and "true_centre" in what and what.count("path") >= 4
+    hole = rep["hole_estimate"]
+    fitted = next(line for line in close if line.startswith("fitted_centre")).split(",")
+    assert [float(fitted[1]), float(fitted[2])] == pytest.approx(
+        [hole["error_um"]["x"], hole["error_um"]["y"]], abs=0.01)
+    page.check(tid("closeup-magnify"))
+    expect(page.locator(tid("closeup")).locator("canvas")).to_have_count(1)
+    # Table 1 marks a row whose interval misses the paper's figure (40 µm microstepping error: few insert)
+    rows = page.locator(tid("table1-row"))
+    expect(rows).to_have_count(3)
+    expect(rows.first).to_have_attribute("data-agrees", "false")
+    expect(rows.first).to_contain_text("⚠")
+    errors = download_text(page, "campaign-errors").splitlines()
+    assert errors[0] == "row,estimate,mean_um,p95_um,max_um" and len(errors) == 1 + 3 * 4
+
+
+def test_a_jog_is_previewed_against_the_interlocks_before_it_is_sent(page: Page, instant_server: LiveServer):
+    instant_server.reset()
+    open_console(page, instant_server)
+    preview = page.locator(tid("jog-gripper-preview"))
+    page.fill(tid("jog-gripper-goto-x"), "10")
+    expect(preview).to_have_attribute("data-state", "refused")
+    expect(preview).to_contain_text("→ 10.00, 230.00, 80.00 mm: an interlock would refuse it")
+    expect(preview).to_contain_text("off the 800.0 x 1300.0 mm platen")
+    page.fill(tid("jog-gripper-goto-x"), "")
+    page.click(tid("jog-gripper-step-10"))
+    page.hover(tid("jog-gripper-x+"))
+    expect(preview).to_have_attribute("data-state", "ok")
+    expect(preview).to_contain_text("→ 410.00, 230.00, 80.00 mm: clear")
+    assert instant_server.cell()["modules"]["gripper"]["reported_mm"]["x"] == pytest.approx(400.0)  # nothing moved

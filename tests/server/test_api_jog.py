@@ -114,3 +114,24 @@ async def test_concurrent_jogs_are_serialized_or_refused(client, problem):
     assert xs == [400.0 + k for k in range(1, len(ok) + 1)]  # one after another, never interleaved
     state = (await client.get("/api/cell")).json()
     assert state["modules"]["gripper"]["reported_mm"]["x"] == 400.0 + len(ok)
+
+
+async def test_a_jog_is_checked_without_moving(client):
+    """GET .../jog/check: the same interlocks, nothing moves, nothing is recorded as a command."""
+    await client.post("/api/cell/reset", json={"seed": 5})
+    before = (await client.get("/api/cell")).json()
+    seq = (await client.get("/api/health")).json()["last_event_seq"]
+    r = await client.get("/api/modules/gripper/jog/check", params={"x_mm": 10})
+    assert r.status_code == 200
+    body = r.json()
+    assert body["allowed"] is False and "off the 800.0 x 1300.0 mm platen" in body["reason"]
+    assert body["target_mm"] == {"x": 10.0, "y": 230.0, "z": 80.0}
+    ok = (await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5})).json()
+    assert ok["allowed"] is True and ok["reason"] is None and ok["target_mm"]["x"] == 405.0
+    after = (await client.get("/api/cell")).json()
+    assert after["modules"] == before["modules"] and after["t_s"] == before["t_s"]
+    assert (await client.get("/api/health")).json()["last_event_seq"] == seq  # no command, no event
+    # the same validation as the jog itself
+    bad = await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5, "x_mm": 3})
+    assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")
+    assert (await client.get("/api/modules/nope/jog/check", params={"dx_mm": 1})).status_code == 404

@@ -12,6 +12,7 @@ pytestmark = pytest.mark.anyio
 
 STABLE = [  # renaming one breaks every generated client: change it on purpose only
     "health", "get_cell", "cell_reset", "cell_recover", "list_scenarios", "get_scenario", "modules_jog",
+    "modules_jog_check",
     "modules_pick", "modules_put_back", "calibrate", "get_calibration", "localize_sniffer", "localize_peg",
     "localize_hole", "insert", "list_insertions", "campaign", "sweep", "sweep_file", "list_jobs", "jobs_cancel_all",
     "get_job",

@@ -263,3 +263,29 @@ def test_the_frame_thread_draws_on_its_own():
     finally:
         view.close()
     assert view._thread is None
+
+
+def test_every_camera_preset_matches_the_jog_pads():
+    """Each preset looks along +y from the -y side: +x runs right on screen and +y away
+    (up), as on the console's pads; and each group's labels show with its preset."""
+    from server.view.gui import camera_presets
+
+    cell = Cell(Scenario(), seed=3)
+    for name, (pos, look) in camera_presets(cell.model, cell.truth).items():
+        assert pos[0] == pytest.approx(look[0]), name  # no sideways turn: x stays the screen's x
+        assert pos[1] < look[1] and pos[2] > look[2], name
+
+
+def test_labels_follow_the_camera_preset():
+    from server.view.scene import show_labels
+
+    view = CellView(Cell(Scenario(), seed=3), port=0, animate=False)
+    try:
+        view.step()
+        groups = view.nodes.labels
+        assert len(groups["Overview"]) == 4 and len(groups["Cross-beam"]) == 4 and len(groups["Fixture"]) == 3
+        assert all(h.visible for h in groups["Overview"]) and not any(h.visible for h in groups["Fixture"])
+        show_labels(view.nodes, "Fixture")
+        assert all(h.visible for h in groups["Fixture"]) and not any(h.visible for h in groups["Overview"])
+    finally:
+        view.close()

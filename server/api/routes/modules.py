@@ -1,12 +1,16 @@
-"""POST /api/modules/{module}/jog, and the gripper's pick and put-back."""
+"""POST /api/modules/{module}/jog (GET .../jog/check previews one), and the gripper's pick and put-back."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from fastapi.concurrency import run_in_threadpool
 
 from server.api.deps import Caller, HostDep, RunnerDep, run_command
 from server.api.problems import responses
-from server.api.schemas import JogRequest, JogResponse, Pose
+from server.api.schemas import JogCheck, JogRequest, JogResponse, Pose
+from server.errors import CellBusy
 
 router = APIRouter(prefix="/api/modules", tags=["modules"])
 
@@ -30,3 +34,28 @@ async def pick(runner: RunnerDep, caller: Caller):
              summary="Return whatever the gripper holds to the parts bin")
 async def put_back(runner: RunnerDep, caller: Caller):
     return await run_command(runner, "put_back", {}, caller)
+
+
+@router.get("/{module}/jog/check", response_model=JogCheck, responses=responses(404, 409, 422),
+            summary="Would this jog be allowed? Nothing moves")
+async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Query()] = None,
+                    dy_mm: Annotated[float | None, Query()] = None, dz_mm: Annotated[float | None, Query()] = None,
+                    x_mm: Annotated[float | None, Query()] = None, y_mm: Annotated[float | None, Query()] = None,
+                    z_mm: Annotated[float | None, Query()] = None,
+                    speed_mm_s: Annotated[float | None, Query()] = None):
+    """The same step or target as POST .../jog takes, checked by the same interlocks
+    against the cell as it stands: `allowed`, and the `reason` it would be refused
+    (what the console shows before a jog is sent). 409 while a command runs."""
+    given = {k: v for k, v in {"dx_mm": dx_mm, "dy_mm": dy_mm, "dz_mm": dz_mm, "x_mm": x_mm, "y_mm": y_mm,
+                               "z_mm": z_mm, "speed_mm_s": speed_mm_s}.items() if v is not None}
+    params = JogRequest(**given).params(module)
+    host.cell.module_index(module)  # 404 for an unknown module
+
+    def check() -> dict:
+        if not host.lock.acquire(timeout=0.25):
+            raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
+        try:
+            return host.cell.check_jog(**params)
+        finally:
+            host.lock.release()
+    return await run_in_threadpool(check)
