@@ -196,6 +196,7 @@ class CellView:
         if not getattr(self, "_camera_set", False):
             pos, look = self._presets["Overview"]
             self.server.initial_camera.position, self.server.initial_camera.look_at = pos, look
+            self.server.initial_camera.near = 0.001  # 1 mm: a close look at a hole does not slice the peg
             self._camera_set = True
         self.clock.reset(wall)
         self.clock.t = self.clock.floor = self.clock.horizon = float(snap["t_s"])
