@@ -18,7 +18,7 @@ from .events import CellEvent, Dwell, EstopStop, Interrupted, Motion, Pacer, Sin
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
-from .sensors import BeamHits, beam_events, chord, sniff_events
+from .sensors import BeamHits, beam_events, chord, dot2, sniff_events
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
@@ -229,7 +229,7 @@ class Executor:
         p = self.st.p_true[:, module] + self.st.eps[:, module] + off
         th = self.truth.beam_angle
         n = np.stack([-np.sin(th), np.cos(th)], axis=-1)
-        g = np.abs(np.sum(n * (p[:, None] - self.truth.beam_point), axis=-1))  # (B, 3)
+        g = np.abs(dot2(n, p[:, None] - self.truth.beam_point))  # (B, 3)
         # section radius at which it switches: break at |g| + hyst/2, make at |g| - hyst/2,
         # each with the pending level noise (a make's level is drawn at the break)
         fresh = self.rng.standard_normal(g.shape + (2,)) * self.sig_beam

@@ -44,6 +44,12 @@ class Chord:
     w: np.ndarray  # (B, K, 2) true tool displacement per reported mm along the chord
 
 
+def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The dot product over a last axis of length 2: a0 b0 + a1 b1, the very sum
+    np.sum(a * b, axis=-1) makes, without the reduction's overhead on small rows."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
 def chord(p0: np.ndarray, p1: np.ndarray, offset: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> Chord:
     """Chords for segments r0 -> r1 (B, K, 2) reported xy whose module axis is
     truly at p0 -> p1 (B, K, 2); the tool sits at `offset` (B, 2) from the axis."""
@@ -102,8 +108,8 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     theta = truth.beam_angle  # (B, 3)
     n = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)[:, None]  # (B, 1, 3, 2)
     q = truth.beam_point[:, None]  # (B, 1, 3, 2)
-    g0 = np.sum(n * (ch.p0[:, :, None, :] - q), axis=-1)  # (B, K, 3)
-    gs = np.sum(n * ch.w[:, :, None, :], axis=-1)
+    g0 = dot2(n, ch.p0[:, :, None, :] - q)  # (B, K, 3)
+    gs = dot2(n, ch.w[:, :, None, :])
     reach = (rad > 0)[:, None]
     fresh = _level_noise(rng, (b, k, 3, 2), sigma)
     rad3 = rad[:, None]
@@ -163,7 +169,7 @@ def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
     off = offset[ib]
     for _ in range(NEWTON_STEPS):
         p = true_xy(sub, module, r0 + u * sv[:, None]) + off
-        g = np.sum(nn * (p - qq), axis=-1)
+        g = dot2(nn, p - qq)
         sv = np.clip(sv - (g - tgt) / slope, 0.0, L)
     out = s.copy()
     out[ib, ik, ig, ie] = sv
@@ -210,7 +216,7 @@ def _leave_at(A, beta, C, r_out):
 def _chord_to_holes(ch: Chord, holes: np.ndarray):
     d = ch.p0[:, :, None, :] - holes  # (B, K, H, 2)
     w = ch.w[:, :, None, :]
-    return np.sum(w * w, axis=-1), np.sum(w * d, axis=-1), np.sum(d * d, axis=-1)
+    return dot2(w, w), dot2(w, d), dot2(d, d)
 
 
 def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
@@ -311,7 +317,7 @@ def _refine_sniff(truth, module, offset, ch, holes, s, rho, mask):
     for _ in range(NEWTON_STEPS):
         dv = true_xy(sub, module, r0 + u * sv[:, None]) + off - c
         dist = np.linalg.norm(dv, axis=-1)
-        fp = np.sum(w * dv, axis=-1) / np.maximum(dist, 1e-12)
+        fp = dot2(w, dv) / np.maximum(dist, 1e-12)
         ok = np.abs(fp) > 1e-6
         sv = np.clip(sv - np.where(ok, (dist - rr) / np.where(ok, fp, 1.0), 0.0), 0.0, L)
     out = s.copy()
