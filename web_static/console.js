@@ -14,7 +14,6 @@
   const f2 = (v) => (v == null || Number.isNaN(v) ? "–" : Number(v).toFixed(2));
   const MODULES = ["gripper", "sniffer"];
   const BEAMS = ["M", "N", "P"];
-  const STEPS = [0.01, 0.1, 1, 10];
   const TERMINAL = ["succeeded", "failed", "cancelled"];
   const QUIET = new Set(["motion", "switch", "path", "dwell", "wait", "job_progress"]);
 
@@ -512,7 +511,7 @@
       const campaigns = data.jobs.filter((j) => j.kind === "campaign");
       campaigns.forEach(jobName);
       const done = campaigns.filter((j) => j.status === "succeeded").pop();
-      if (done) { renderTable1(done.result); campaignStatus(done); }
+      if (done) { window.WorkcellTable1.render(ctxOf(), done.result); campaignStatus(done); }
       const running = campaigns.find((j) => !TERMINAL.includes(j.status));
       if (running && !S.campaignJob) followCampaign(running);
     } catch (err) {
@@ -549,119 +548,16 @@
     window.WorkcellCharts.closeup(el, rep, T("closeup-magnify").checked ? 100 : 1);
   }
 
-  // ---- campaigns: Table 1 ----------------------------------------------------------------------
-  function parseSet(text) {
-    const out = {};
-    for (const part of text.split(/[,;\n]+/)) {
-      const s = part.trim();
-      if (!s) continue;
-      const i = s.indexOf("=");
-      if (i < 1) throw new Error(`"${s}" is not key=value`);
-      const key = s.slice(0, i).trim(), raw = s.slice(i + 1).trim();
-      let v = raw;
-      if (/^(true|false)$/i.test(raw)) v = raw.toLowerCase() === "true";
-      else if (raw !== "" && !Number.isNaN(Number(raw))) v = Number(raw);
-      else if (/^[[{"]/.test(raw)) { try { v = JSON.parse(raw); } catch { v = raw; } }
-      out[key] = v;
-    }
-    return out;
-  }
-
-  function renderTable1(result) {
-    const rows = result.rows || [];
-    T("table1").tBodies[0].innerHTML = rows.map((r) => {
-      const p = r.paper;
-      const ci = r.success_rate_ci95 ? `${(100 * r.success_rate_ci95[0]).toFixed(1)}–${(100 * r.success_rate_ci95[1]).toFixed(1)}%` : "–";
-      const ins = (r.error_um && r.error_um.insertion) || {};
-      const paperRate = p && p.attempted ? p.successful / p.attempted : null;
-      const outside = paperRate != null && r.success_rate_ci95 && (paperRate < r.success_rate_ci95[0] || paperRate > r.success_rate_ci95[1]);
-      const mark = outside ? ` class="disagrees" title="the paper's ${(100 * paperRate).toFixed(0)}% lies outside the twin's 95% interval"` : "";
-      return `<tr data-testid="table1-row" data-agrees="${!outside}"${mark}><td>${outside ? "⚠ " : ""}${esc(r.label)}</td><td>${r.clearance_um}</td><td>${r.chamfer ? "yes" : "no"}</td>` +
-        `<td>${r.successful} / ${r.attempted}</td><td>${(100 * r.success_rate).toFixed(1)}%</td><td>${ci}</td>` +
-        `<td>${p ? `${p.successful} / ${p.attempted}` : "–"}</td><td>${p && p.attempted ? `${((100 * p.successful) / p.attempted).toFixed(0)}%` : "–"}</td>` +
-        `<td>${f2(ins.mean)}</td><td>${f2(ins.p95)}</td><td>${f2(ins.max)}</td><td>${r.cycle_s ? f2(r.cycle_s.total) : "–"}</td></tr>`;
-    }).join("") || `<tr class="empty"><td colspan="12">the campaign returned no rows</td></tr>`;
-    window.WorkcellCharts.campaign(T("campaign-errors"), rows, S.margin);
-  }
-
   // ---- controls ------------------------------------------------------------------------------
-  function buildPad(pad) {
-    const m = pad.dataset.module;
-    const key = (axis, sign, label, col, row) =>
-      `<button data-motion data-testid="jog-${m}-${axis}${sign}" data-axis="${axis}" data-sign="${sign}" style="grid-column:${col};grid-row:${row}" title="${axis} ${sign} one step">${label}</button>`;
-    pad.innerHTML = `<h4>${m} <span data-testid="jog-${m}-pos">–</span></h4>` +
-      `<div class="keys">${key("y", "+", "+Y", 2, 1)}${key("x", "-", "−X", 1, 2)}${key("x", "+", "+X", 3, 2)}${key("y", "-", "−Y", 2, 3)}` +
-      `${key("z", "+", "+Z", 5, 1)}${key("z", "-", "−Z", 5, 3)}</div>` +
-      `<div class="opts"><span class="steps" role="group" aria-label="step">${STEPS.map((s) =>
-        `<button data-testid="jog-${m}-step-${s}" data-step="${s}" aria-pressed="${s === S.step[m]}">${s}</button>`).join("")}</span>` +
-      `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
-      `<div class="goto"><label>go to</label>${["x", "y", "z"].map((k) =>
-        `<input type="number" step="any" data-testid="jog-${m}-goto-${k}" placeholder="${k} mm">`).join("")}` +
-      `<button data-motion data-testid="jog-${m}-go">Go</button></div>` +
-      `<div class="preview" data-testid="jog-${m}-preview"></div>`;
-    pad.querySelectorAll("[data-step]").forEach((b) => {
-      b.onclick = () => {
-        S.step[m] = Number(b.dataset.step);
-        pad.querySelectorAll("[data-step]").forEach((o) => o.setAttribute("aria-pressed", String(o === b)));
-      };
-    });
-    const stepOf = (b) => ({ [`d${b.dataset.axis}_mm`]: (b.dataset.sign === "+" ? 1 : -1) * S.step[m] });
-    pad.querySelectorAll("[data-axis]").forEach((b) => {
-      b.onclick = () => jog(m, stepOf(b), `Jog ${m} ${b.dataset.axis}${b.dataset.sign}${S.step[m]} mm`);
-      b.onmouseenter = () => preview(m, stepOf(b));  // where this key would take the module
-      b.onmouseleave = () => preview(m, gotoBody(m));
-    });
-    for (const k of ["x", "y", "z"]) T(`jog-${m}-goto-${k}`).addEventListener("input", () => preview(m, gotoBody(m)));
-    T(`jog-${m}-go`).onclick = () => {
-      const body = gotoBody(m);
-      if (!Object.keys(body).length) { say("error", `Go to (${m})`, "type at least one coordinate (x, y or z in mm)", T(`jog-${m}-go`)); return; }
-      jog(m, body, `Move ${m} to ${Object.entries(body).map(([k, v]) => `${k[0]} ${v}`).join(", ")}`);
-    };
-  }
-
-  function gotoBody(m) {
-    const body = {};
-    for (const k of ["x", "y", "z"]) {
-      const v = T(`jog-${m}-goto-${k}`).value;
-      if (v !== "") body[`${k}_mm`] = Number(v);
-    }
-    return body;
-  }
-
-  // ask the server's interlocks about a jog before it is sent (GET .../jog/check: nothing moves)
-  const previewTimers = {};
-  function preview(m, body) {
-    clearTimeout(previewTimers[m]);
-    const el = T(`jog-${m}-preview`);
-    if (!Object.keys(body).length || S.estop) { el.textContent = ""; el.dataset.state = ""; return; }
-    previewTimers[m] = setTimeout(async () => {
-      const q = new URLSearchParams(Object.entries(body).map(([k, v]) => [k, String(v)]));
-      try {
-        const { data } = await api("GET", `/api/modules/${m}/jog/check?${q}`);
-        const t = data.target_mm;
-        el.dataset.state = data.allowed ? "ok" : "refused";
-        el.textContent = `→ ${f2(t.x)}, ${f2(t.y)}, ${f2(t.z)} mm: ` +
-          (data.allowed ? "clear" : `an interlock would refuse it: ${data.reason}`);
-      } catch (err) {
-        el.dataset.state = "unknown";
-        el.textContent = err.problem ? `(${err.problem.title}: ${err.problem.detail})` : "";
-      }
-    }, 200);
-  }
-
-  async function jog(m, body, label) {
-    const speed = T(`jog-${m}-speed`).value;
-    if (speed !== "") body.speed_mm_s = Number(speed);
-    const pose = await command(label, "POST", `/api/modules/${m}/jog`, body, T(`jog-${m}`));
-    if (pose && pose.reported_mm) renderPose(m, pose);
-  }
+  // what the console's other files (pads.js, table1.js) use of it
+  const ctxOf = () => ({ S, T, say, command, api, f2, esc, renderPose });
 
   function localizationSaid(label, rep) {
     if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} µm (radial ${f2(rep.error_um.radial)} um)`);
   }
 
   function wire() {
-    document.querySelectorAll(".pad").forEach(buildPad);
+    document.querySelectorAll(".pad").forEach((pad) => window.WorkcellPads.build(ctxOf(), pad));
     T("estop").onclick = async () => {
       const r = await command("E-stop", "POST", "/api/estop");
       if (r) setEstop(true);
@@ -705,7 +601,7 @@
     };
     T("campaign-run").onclick = () => {
       let set;
-      try { set = parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message, T("campaign-set")); return; }
+      try { set = window.WorkcellTable1.parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message, T("campaign-set")); return; }
       const body = { scenario: T("campaign-scenario").value, set };
       if (T("campaign-trials").value !== "") body.trials = Number(T("campaign-trials").value);
       if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
@@ -765,7 +661,7 @@
   }
 
   function campaignDone(res) {
-    renderTable1(res);
+    window.WorkcellTable1.render(ctxOf(), res);
     say("ok", "Campaign done", `${(res.rows || []).length} row(s)`);
   }
 
