@@ -19,8 +19,9 @@ REPO = Path(__file__).resolve().parents[1]
 # stopped part way, by reason), picks_missed (the truth: picks that did not capture the peg),
 # spiral_searches (trials whose hole guess missed the hole, so the spiral ran) and
 # passes_flagged (least-squares passes whose residual says the beams moved; null for the paper's fit)
-ROW_KEYS = {"label", "clearance_um", "chamfer", "attempted", "successful", "success_rate", "success_rate_ci95",
-            "paper", "error_um", "cycle_s", "sensing_failed", "failures", "refused", "picks_missed",
+ROW_KEYS = {"label", "clearance_um", "chamfer", "margin_um", "attempted", "successful", "success_rate",
+            "success_rate_ci95", "paper", "error_um", "cycle_s", "sensing_failed", "failures", "refused",
+            "picks_missed",
             "spiral_searches", "passes_flagged"}
 ERROR_KEYS = {"sniffer", "hole", "peg", "insertion"}
 CYCLE_KEYS = {"total", "sniffing", "localization", "transport", "wait"}

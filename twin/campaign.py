@@ -152,6 +152,7 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "label": row.label if row is not None else rsc.scenario.name,
         "clearance_um": rsc.hole.clearance_um,
         "chamfer": chamfer,
+        "margin_um": round(compile_model(rsc).insert_margin_mm * 1e3, 4),
         "attempted": trials,
         "successful": k,
         "success_rate": round(k / trials, 6),

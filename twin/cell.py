@@ -376,14 +376,17 @@ class Cell:
         out = res["outcome"]
         ideal = oracle.hole_at(self.truth, GRIPPER, np.array([h]), self.state.grasp)
         rep: dict[str, Any] = {
+            "n": len(self.insertions) + 1,  # this cell's insertion number (the console's row)
             "hole": h,
             "strategy": kind,
             "outcome": {"inserted": bool(out["inserted"][0]),
                         "attempted": bool(out["attempted"][0]),
                         "declined": res["reason"][0] or None,
                         "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
-                        # the peg's axis minus the hole's, truly (what the paper's Fig. 8 plots)
-                        "miss_um": [round(float(v * 1e3), 4) for v in out["miss"][0]],
+                        # the peg's axis minus the hole's, truly (what the paper's Fig. 8 plots); none
+                        # when the strategy declined (the gripper never went to the hole)
+                        "miss_um": [round(float(v * 1e3), 4) for v in out["miss"][0]] if out["attempted"][0]
+                        else None,
                         "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
                         "clearance_um": self.scenario.hole.clearance_um},
             "target": beside(res["target"][0], ideal),

@@ -4,7 +4,8 @@
  * resets), and a CSV button that downloads exactly what it shows:
  *   scatter(el, shots, clearance, margin)   each insertion's true miss, peg axis minus hole axis
  *   histogram(el, title, values, ref)       radial errors of one estimate, with a reference line
- *   campaign(el, rows)                      p95 and mean error of each estimate, per Table 1 row
+ *   campaign(el, rows)                      p95 and mean error of each estimate, per Table 1 row,
+ *                                           beside each row's insertion margin
  *   closeup(el, rep, magnify)               a hole's sniff: the path, edge points P0-P3, the
  *                                           fitted and the true circle, centred on the truth
  * uPlot draws series over an ascending x; circles, paths and reference lines are drawn
@@ -154,7 +155,8 @@
 
   const KINDS = ["sniffer", "hole", "peg", "insertion"];
 
-  function campaign(el, rows, margin) {
+  function campaign(el, rows) {
+    const margins = [...new Set(rows.map((r) => r.margin_um).filter((v) => typeof v === "number"))];
     const x = KINDS.map((_, i) => i);
     const series = [{ label: "estimate", value: (u, v) => KINDS[v] || "" }];
     const data = [x];
@@ -174,11 +176,12 @@
     }
     return mount(el, {
       width: Math.max(420, Math.min(el.clientWidth || 900, 1100)), height: 230, cursor: zoom2d,
-      scales: { x: { time: false, range: [-0.3, 3.3] }, y: { range: (u, lo, hi) => [0, Math.max(hi, margin || 0) * 1.1] } },
+      scales: { x: { time: false, range: [-0.3, 3.3] }, y: { range: (u, lo, hi) => [0, Math.max(hi, ...margins, 0) * 1.1] } },
       axes: [axis("estimate", { values: (u, splits) => splits.map((v) => (Number.isInteger(v) ? KINDS[v] || "" : "")),
         splits: () => x }), axis(`radial error (${UM})`)],
       series,
-      hooks: { draw: [(u) => { if (margin) hline(u, margin, C.red, `insertion margin ${f2(margin)} ${UM}`); }] },
+      hooks: { draw: [(u) => margins.forEach((m) => hline(u, m, C.red, `insertion margin ${f2(m)} ${UM}` +
+        (margins.length > 1 ? ` (${rows.filter((r) => r.margin_um === m).map((r) => r.label).join(", ")})` : "")))] },
     }, data, { name: "campaign-errors.csv", header: ["row", "estimate", "mean_um", "p95_um", "max_um"], rows: csvRows });
   }
 

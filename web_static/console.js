@@ -27,7 +27,7 @@
     step: { gripper: 1, sniffer: 1 },
     refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
     jobNames: {}, jobCounts: {}, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
-    resetArmed: null, scenarioRows: {},
+    resetArmed: null, resetArmedAt: 0, scenarioRows: {}, closeupKey: null, closeupHoles: null,
   };
 
   // ---- the API ---------------------------------------------------------------------------
@@ -466,7 +466,8 @@
     return tr;
   }
 
-  function keyOf(rep) { return `${rep.hole}|${rep.target && JSON.stringify(rep.target.estimate)}`; }
+  // an insertion's identity: its number since the reset (two into one hole can share a target)
+  function keyOf(rep) { return rep.n != null ? `n${rep.n}` : `${rep.hole}|${rep.target && JSON.stringify(rep.target.estimate)}`; }
 
   // one insertion's report: a row, a shot on the scatter, the histograms; `quiet` for history
   function addInsertion(rep, quiet = false) {
@@ -477,7 +478,7 @@
     const o = rep.outcome;
     if (o.clearance_um) S.clearance = o.clearance_um;
     if (o.margin_um) S.margin = o.margin_um;
-    if (o.miss_um && o.miss_um[0] != null) S.shots.push({ hole: rep.hole, x: o.miss_um[0], y: o.miss_um[1], inserted: o.inserted });
+    if (o.attempted !== false && o.miss_um && o.miss_um[0] != null) S.shots.push({ hole: rep.hole, x: o.miss_um[0], y: o.miss_um[1], inserted: o.inserted });
     const body = T("insertion-results").tBodies[0];
     body.querySelectorAll("tr.empty").forEach((e) => e.remove());
     const tr = insertionRow(rep, S.insertions.length);
@@ -539,11 +540,18 @@
     const holes = Object.keys(est).filter((k) => k.startsWith("hole:") && est[k] && est[k].edges_mm);
     const sel = T("closeup-hole");
     const want = sel.value;
-    sel.innerHTML = holes.length ? holes.map((k) => `<option value="${esc(k)}">${esc(k.replace(":", " "))}</option>`).join("")
+    const options = holes.join(",");
+    if (options !== S.closeupHoles || !sel.options.length) sel.innerHTML = holes.length ? holes.map((k) => `<option value="${esc(k)}">${esc(k.replace(":", " "))}</option>`).join("")
       : `<option value="">no hole sniffed yet</option>`;
-    if (holes.includes(want)) sel.value = want; else if (holes.length) sel.value = holes[holes.length - 1];
+    if (options !== S.closeupHoles) {
+      S.closeupHoles = options;
+      if (holes.includes(want)) sel.value = want; else if (holes.length) sel.value = holes[holes.length - 1];
+    }
     const rep = est[sel.value];
     const el = T("closeup");
+    const key = rep ? `${sel.value}|${JSON.stringify(rep.estimate)}|${(rep.path_mm || []).length}|${T("closeup-magnify").checked}` : "";
+    if (key === S.closeupKey) return; // the same sniff: keep the chart (and its zoom) as it is
+    S.closeupKey = key;
     if (!rep) { el.innerHTML = `<p class="hint">Localize a hole (or insert) to see its sniff here.</p>`; return; }
     window.WorkcellCharts.closeup(el, rep, T("closeup-magnify").checked ? 100 : 1);
   }
@@ -607,11 +615,12 @@
       if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
       T("campaign-progress").value = 0;
       T("campaign-status").textContent = "starting…";
+      T("campaign-run").disabled = true; // one campaign at a time from this form
+      let mine = null;
       job(`Campaign ${body.scenario}`, "/api/campaigns", body, campaignStatus, campaignDone, T("campaign-run"),
-        (j) => { S.campaignJob = j; T("campaign-cancel").disabled = false; })
+        (j) => { mine = j; S.campaignJob = j; T("campaign-cancel").disabled = false; })
         .then((status) => {
-          S.campaignJob = null;
-          T("campaign-cancel").disabled = true;
+          campaignEnded(mine);
           if (status === null) T("campaign-status").textContent = "refused (see the note above)";
         });
     };
@@ -623,10 +632,13 @@
     // a reset loses the cell (its truth, calibration, insertions): the first press arms it, the second confirms
     T("reset").onclick = async () => {
       const b = T("reset");
-      if (!S.resetArmed) {
-        b.textContent = "Confirm reset";
-        b.classList.add("armed");
-        S.resetArmed = setTimeout(disarmReset, 5000);
+      if (!S.resetArmed || performance.now() - S.resetArmedAt < 400) { // (a double-click does not confirm)
+        if (!S.resetArmed) {
+          b.textContent = "Confirm reset";
+          b.classList.add("armed");
+          S.resetArmed = setTimeout(disarmReset, 5000);
+          S.resetArmedAt = performance.now();
+        }
         return;
       }
       disarmReset();
@@ -669,10 +681,15 @@
   function followCampaign(j) {
     S.campaignJob = j;
     T("campaign-cancel").disabled = false;
-    follow(`Campaign ${j.params && j.params.scenario}`, j, campaignStatus, campaignDone).then(() => {
-      S.campaignJob = null;
-      T("campaign-cancel").disabled = true;
-    });
+    T("campaign-run").disabled = true;
+    follow(`Campaign ${j.params && j.params.scenario}`, j, campaignStatus, campaignDone).then(() => campaignEnded(j));
+  }
+
+  function campaignEnded(j) {
+    if (j && S.campaignJob && S.campaignJob.job_id !== j.job_id) return; // another one runs now
+    S.campaignJob = null;
+    T("campaign-cancel").disabled = true;
+    T("campaign-run").disabled = false;
   }
 
   function campaignTotal() {

@@ -57,20 +57,23 @@
     }
 
     // ask the server's interlocks about a jog before it is sent (GET .../jog/check: nothing moves)
-    const previewTimers = {};
+    const previewTimers = {}, asked = {};
     function preview(m, body) {
       clearTimeout(previewTimers[m]);
+      const ask = (asked[m] = (asked[m] || 0) + 1); // a late answer to an older question is dropped
       const el = T(`jog-${m}-preview`);
-      if (!Object.keys(body).length || S.estop) { el.textContent = ""; el.dataset.state = ""; return; }
+      if (!Object.keys(body).length || S.estop) { asked[m] = (asked[m] || 0) + 1; el.textContent = ""; el.dataset.state = ""; return; }
       previewTimers[m] = setTimeout(async () => {
         const q = new URLSearchParams(Object.entries(body).map(([k, v]) => [k, String(v)]));
         try {
           const { data } = await api("GET", `/api/modules/${m}/jog/check?${q}`);
+          if (ask !== asked[m]) return;
           const t = data.target_mm;
           el.dataset.state = data.allowed ? "ok" : "refused";
           el.textContent = `→ ${f2(t.x)}, ${f2(t.y)}, ${f2(t.z)} mm: ` +
             (data.allowed ? "clear" : `an interlock would refuse it: ${data.reason}`);
         } catch (err) {
+          if (ask !== asked[m]) return;
           el.dataset.state = "unknown";
           el.textContent = err.problem ? `(${err.problem.title}: ${err.problem.detail})` : "";
         }
@@ -82,6 +85,7 @@
       if (speed !== "") body.speed_mm_s = Number(speed);
       const pose = await command(label, "POST", `/api/modules/${m}/jog`, body, T(`jog-${m}`));
       if (pose && pose.reported_mm) renderPose(m, pose);
+      preview(m, gotoBody(m)); // from where it is now
     }
 
     buildPad(pad);

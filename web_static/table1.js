@@ -25,7 +25,7 @@
   }
 
   function render(ctx, result) {
-    const { T, esc, f2, S } = ctx;
+    const { T, esc, f2 } = ctx;
     const rows = result.rows || [];
     T("table1").tBodies[0].innerHTML = rows.map((r) => {
       const p = r.paper;
@@ -39,7 +39,7 @@
         `<td>${p ? `${p.successful} / ${p.attempted}` : "–"}</td><td>${p && p.attempted ? `${((100 * p.successful) / p.attempted).toFixed(0)}%` : "–"}</td>` +
         `<td>${f2(ins.mean)}</td><td>${f2(ins.p95)}</td><td>${f2(ins.max)}</td><td>${r.cycle_s ? f2(r.cycle_s.total) : "–"}</td></tr>`;
     }).join("") || `<tr class="empty"><td colspan="12">the campaign returned no rows</td></tr>`;
-    window.WorkcellCharts.campaign(T("campaign-errors"), rows, S.margin);
+    window.WorkcellCharts.campaign(T("campaign-errors"), rows);
   }
 
   window.WorkcellTable1 = { render, parseSet };

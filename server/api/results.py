@@ -77,6 +77,7 @@ class CycleSplit(Open):
 
 class InsertionResult(Open):
     model_config = ConfigDict(extra="allow", title="InsertionResult")
+    n: int | None = Field(None, description="this cell's insertion number since its reset, from 1")
     hole: int
     strategy: str
     outcome: Outcome
@@ -112,6 +113,7 @@ class RowStats(Open):
 
     clearance_um: float
     chamfer: bool
+    margin_um: float | None = Field(None, description="the radial offset that still inserts in this row")
     attempted: int
     successful: int
     success_rate: float

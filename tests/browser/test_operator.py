@@ -119,8 +119,10 @@ def test_a_reload_or_a_second_tab_shows_the_same_history(page: Page, browser: Br
     finally:
         other.close()
     # a reset is a new cell: the last one's insertions leave every panel
-    page.click(tid("reset"))
-    expect(page.locator(tid("reset"))).to_have_text("Confirm reset")  # a reset asks first
+    page.dblclick(tid("reset"))
+    expect(page.locator(tid("reset"))).to_have_text("Confirm reset")  # a reset asks first: a double-click
+    expect(page.locator(tid("insertion-row"))).to_have_count(1)       # does not confirm it
+    page.wait_for_timeout(500)
     page.click(tid("reset"))
     expect(page.locator(tid("insertion-row"))).to_have_count(0)
     expect(page.locator(tid("scatter"))).to_have_attribute("data-points", "0")

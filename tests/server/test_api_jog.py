@@ -135,3 +135,13 @@ async def test_a_jog_is_checked_without_moving(client):
     bad = await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5, "x_mm": 3})
     assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")
     assert (await client.get("/api/modules/nope/jog/check", params={"dx_mm": 1})).status_code == 404
+
+
+async def test_a_jog_check_says_the_estop_refuses_it(client):
+    await client.post("/api/cell/reset", json={"seed": 5})
+    await client.post("/api/estop")
+    try:
+        body = (await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5})).json()
+        assert body["allowed"] is False and "e-stop is engaged" in body["reason"]
+    finally:
+        await client.post("/api/estop/release")

@@ -369,3 +369,14 @@ async def test_a_chunked_body_beyond_the_limit_is_refused_as_it_comes(app_with, 
             yield b'"}'
         problem(await c.post("/api/modules/gripper/jog", content=chunks(),
                              headers={"Content-Type": "application/json"}), 413, "body-too-large")
+
+
+async def test_the_viewer_page_connects_only_to_this_server_s_viewers(client):
+    """GET /viewer/ is viser's page on the console's origin: a link that points it at a
+    foreign viser server (whose HTML would run with this origin) is refused."""
+    for bad in ("ws://evil.example:8080", "ws://127.0.0.1:1", "http://127.0.0.1:8080"):
+        r = await client.get("/viewer/", params={"websocket": bad})
+        assert r.status_code == 422, (bad, r.status_code)
+        assert r.headers["content-type"].startswith("application/problem+json")
+        assert "not one of this server's 3D viewers" in r.json()["detail"]
+    assert (await client.get("/viewer/")).status_code == 422  # no websocket at all

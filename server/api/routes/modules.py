@@ -45,17 +45,25 @@ async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Q
                     speed_mm_s: Annotated[float | None, Query()] = None):
     """The same step or target as POST .../jog takes, checked by the same interlocks
     against the cell as it stands: `allowed`, and the `reason` it would be refused
-    (what the console shows before a jog is sent). 409 while a command runs."""
+    (what the console shows before a jog is sent); an engaged e-stop refuses it too.
+    409 while a command runs."""
     given = {k: v for k, v in {"dx_mm": dx_mm, "dy_mm": dy_mm, "dz_mm": dz_mm, "x_mm": x_mm, "y_mm": y_mm,
                                "z_mm": z_mm, "speed_mm_s": speed_mm_s}.items() if v is not None}
     params = JogRequest(**given).params(module)
     host.cell.module_index(module)  # 404 for an unknown module
 
     def check() -> dict:
-        if not host.lock.acquire(timeout=0.25):
+        # (the lock is let go while a paced motion waits: a command running is what says busy)
+        if host.current is not None or not host.lock.acquire(timeout=0.25):
             raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
         try:
-            return host.cell.check_jog(**params)
+            if host.current is not None:
+                raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
+            out = host.cell.check_jog(**params)
         finally:
             host.lock.release()
+        if host.estop_engaged and out["allowed"]:
+            out = {**out, "allowed": False, "reason": "the e-stop is engaged: every motion is refused until "
+                                                       "it is released"}
+        return out
     return await run_in_threadpool(check)

@@ -4,6 +4,12 @@ keeps the console's shortcuts: Escape inside the view engages the e-stop, as
 it does anywhere else on the console. The page connects to the viser server
 named by its `?websocket=` parameter (viser's own), as viser serves it.
 
+The page runs on this server's origin, so it connects only to this server's own
+viewers (the live cell's, the playback's): any other `websocket` is refused, and
+a Content-Security-Policy keeps its connections to those. Otherwise a link could
+point the page at a foreign viser server whose HTML would run with the
+console's origin.
+
 Not part of the API (no schema): it is the console's frame."""
 
 from __future__ import annotations
@@ -11,8 +17,9 @@ from __future__ import annotations
 import importlib.util
 from functools import lru_cache
 from pathlib import Path
+from urllib.parse import urlsplit
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse
 
 from server.errors import ViewerMissing
@@ -39,6 +46,26 @@ def _page() -> bytes:
     return html[:at] + SCRIPT + html[at:]  # first in the head: before viser's own handlers exist
 
 
+def _own_viewer_ports(request: Request) -> set[int]:
+    state = request.app.state
+    urls = [getattr(getattr(state, "view", None), "url", None)]
+    playback = getattr(state, "playback", None)
+    if playback is not None:
+        urls.append(playback.state(detail=False).get("viewer_url"))
+    return {urlsplit(u).port for u in urls if u}
+
+
 @router.get("/viewer/", response_class=HTMLResponse)
-async def viewer_frame() -> HTMLResponse:
-    return HTMLResponse(_page(), headers={"Cache-Control": "no-cache"})
+async def viewer_frame(request: Request, websocket: str) -> HTMLResponse:
+    ws = urlsplit(websocket)
+    ports = _own_viewer_ports(request)
+    host = (request.headers.get("host") or "").rsplit(":", 1)[0].strip("[]").lower()
+    if ws.scheme not in ("ws", "wss") or ws.port not in ports or (ws.hostname or "").lower() not in (
+            {host, "localhost", "127.0.0.1", "::1"}):
+        raise ValueError(f"websocket {websocket!r} is not one of this server's 3D viewers "
+                         f"(ports {sorted(ports) or 'none running'})")
+    if set(request.query_params) - {"websocket", "fixedDpr"}:
+        raise ValueError("the viewer page takes only websocket and fixedDpr")
+    sources = " ".join(f"ws://{h}:{p} wss://{h}:{p}" for p in sorted(ports) for h in (ws.hostname, host))
+    return HTMLResponse(_page(), headers={"Cache-Control": "no-cache",
+                                          "Content-Security-Policy": f"connect-src 'self' data: blob: {sources}"})
