@@ -29,6 +29,7 @@ from .executor import Executor
 from .gripper import open_fingers
 from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
+from .report import beside, closeup_path, scalar_beside, xy_mm, xyz_mm
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
 from .strategy import home as home_op
@@ -38,34 +39,6 @@ from .truth import draw
 DEG_PER_RAD = 180.0 / np.pi
 #: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it
 MIN_JOG_SPEED_MM_S = 0.01
-
-
-def _xy(v) -> dict[str, float]:
-    v = np.ravel(v)
-    return {"x_mm": round(float(v[0]), 6), "y_mm": round(float(v[1]), 6)}
-
-
-def _xyz(v) -> dict[str, float]:
-    return {k: round(float(x), 6) for k, x in zip("xyz", np.ravel(v))}
-
-
-def beside(estimate, truth) -> dict[str, Any]:
-    """An xy estimate (mm) beside its truth, with the error in um."""
-    e, t = np.ravel(estimate), np.ravel(truth)
-    d = (e - t) * 1e3
-    return {"estimate": _xy(e), "truth": _xy(t),
-            "error_um": {"x": round(float(d[0]), 4), "y": round(float(d[1]), 4),
-                         "radial": round(float(np.hypot(*d)), 4)}}
-
-
-def _scalar_beside(estimate, truth) -> dict[str, float]:
-    e, t = float(np.ravel(estimate)[0]), float(np.ravel(truth)[0])
-    return {"estimate_mm": round(e, 6), "truth_mm": round(t, 6), "error_um": round((e - t) * 1e3, 4)}
-
-
-#: a hole's report keeps the sniffer's path within this of its centre (mm), in at most this many vertices
-CLOSEUP_MM = 8.0
-CLOSEUP_POINTS = 400
 
 
 class Cell:
@@ -156,12 +129,7 @@ class Cell:
         duration, the interlocks) before the first moves: a refused jog moves nothing."""
         m = self.module_index(module)
         here = self.state.r[0, m].copy()
-        if (delta_mm is None) == (target_mm is None):
-            raise ValueError("give exactly one of delta_mm or target_mm")
-        if delta_mm is not None:
-            goal = here + np.asarray(delta_mm, dtype=float)
-        else:
-            goal = np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
+        goal = self._jog_goal(here, delta_mm, target_mm)
         if speed_mm_s is not None and not speed_mm_s >= MIN_JOG_SPEED_MM_S:
             raise ValueError(f"speed_mm_s must be at least {MIN_JOG_SPEED_MM_S} mm/s")
         steps = self._jog_steps(here, goal)
@@ -170,17 +138,24 @@ class Cell:
         self.ex.check_moves(m, steps)
         return m, goal, steps, speeds
 
+    @staticmethod
+    def _jog_goal(here: np.ndarray, delta_mm, target_mm) -> np.ndarray:
+        """Where a jog ends: `here` + `delta_mm`, or `target_mm` with None keeping an axis."""
+        if (delta_mm is None) == (target_mm is None):
+            raise ValueError("give exactly one of delta_mm or target_mm")
+        if delta_mm is not None:
+            return here + np.asarray(delta_mm, dtype=float)
+        return np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
+
     def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
         """Would this jog be allowed? Nothing moves: its target, and the interlock's reason
         if it would be refused (the console previews a jog before it is sent)."""
         try:
             _, goal, _, _ = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
         except InterlockError as err:
-            here = self.state.r[0, self.module_index(module)]
-            goal = here + np.asarray(delta_mm, dtype=float) if delta_mm is not None else np.array(
-                [here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
-            return {"module": module, "allowed": False, "reason": str(err), "target_mm": _xyz(goal)}
-        return {"module": module, "allowed": True, "reason": None, "target_mm": _xyz(goal)}
+            goal = self._jog_goal(self.state.r[0, self.module_index(module)], delta_mm, target_mm)
+            return {"module": module, "allowed": False, "reason": str(err), "target_mm": xyz_mm(goal)}
+        return {"module": module, "allowed": True, "reason": None, "target_mm": xyz_mm(goal)}
 
     def _check_duration(self, here: np.ndarray, steps, speeds) -> None:
         """Refuse a jog planned to take longer than `max_motion_s` (it would hold the cell)."""
@@ -255,7 +230,7 @@ class Cell:
                 "offset_error_um": round(float(err["offset_mm"][0, j] * 1e3), 4),
                 "residual_rms_um": round(float(cal.residual_rms[0, j] * 1e3), 4),
             }
-        return {"module": MODULES[mod], "beams": beams, "c_origin_mm": _xy(cal.crossing[0])}
+        return {"module": MODULES[mod], "beams": beams, "c_origin_mm": xy_mm(cal.crossing[0])}
 
     def _c_world(self):
         cal = self.state.estimates["calibration"]
@@ -273,7 +248,7 @@ class Cell:
         sm = self.model.sniffer_module
         truth = oracle.at_c(self.truth, sm, self._c_world(), self.truth.sniffer_offset)
         rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm)}
+               "diameter": scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm)}
         self.last["sniffer"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -309,7 +284,7 @@ class Cell:
     def _report_peg(self, est) -> dict:
         truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
         rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)}
+               "diameter": scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)}
         self.last["peg"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -350,13 +325,10 @@ class Cell:
         sm = self.model.sniffer_module
         truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
         rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
-               "diameter": _scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
-               "edges_mm": [_xy(p) for p in est["edges"][0]]}
-        if path:  # for the close-up: the part near the hole, at most CLOSEUP_POINTS vertices
-            near = [p for p in path if np.hypot(p[0] - rep["estimate"]["x_mm"], p[1] - rep["estimate"]["y_mm"])
-                    <= CLOSEUP_MM]
-            step = max(1, int(np.ceil(len(near) / CLOSEUP_POINTS)))
-            rep["path_mm"] = [[round(float(x), 6), round(float(y), 6)] for x, y in near[::step]]
+               "diameter": scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
+               "edges_mm": [xy_mm(p) for p in est["edges"][0]]}
+        if path:
+            rep["path_mm"] = closeup_path(path, est["centre"])
         self.state.estimates.setdefault("holes", {})[h] = est
         self.last[f"hole:{h}"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
@@ -481,23 +453,23 @@ class Cell:
         modules["gripper"]["holding"] = HELD_NAMES[int(st.gripped[0])]  # what the controller believes
         modules["gripper"]["holding_true"] = HELD_NAMES[int(st.held[0])]
         tip = st.p_true[0, sniff_mod] + st.eps[0, sniff_mod] + tr.sniffer_offset[0]
-        modules["sniffer"]["tip_true_mm"] = _xy(tip)
+        modules["sniffer"]["tip_true_mm"] = xy_mm(tip)
         modules["sniffer"]["mount"] = self.scenario.sniffer.mount
         return {
             "scenario": self.scenario.scenario.name, "seed": self.seed, "t_s": self.t_s,
             "modules": modules,
             "beams": {name: {"broken": bool(blocked[j]),
                              "true_angle_deg": round(float(tr.beam_angle[0, j] * DEG_PER_RAD), 6),
-                             "true_point_mm": _xy(tr.beam_point[0, j])} for j, name in enumerate(BEAMS)},
+                             "true_point_mm": xy_mm(tr.beam_point[0, j])} for j, name in enumerate(BEAMS)},
             "sniffer_reading": reading,
             "calibration": self.calibration_report(),
             "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.gripped[0])],
                       "holding_true": HELD_NAMES[int(st.held[0])],
-                      "grasp_true_mm": _xy(st.grasp[0]),
-                      "bin_pick_true_mm": _xy(tr.bin_pick[0]),
-                      "bin_pick_guess_mm": _xy(m.crossing_nom_mm + st.guess_pick_c[0])},
-            "holes": [{"hole": i, "nominal_mm": _xy(m.holes_nom_mm[i]), "true_mm": _xy(tr.holes[0, i]),
-                       "guess_mm": _xy(m.crossing_nom_mm + st.guess_holes_c[0, i]),
+                      "grasp_true_mm": xy_mm(st.grasp[0]),
+                      "bin_pick_true_mm": xy_mm(tr.bin_pick[0]),
+                      "bin_pick_guess_mm": xy_mm(m.crossing_nom_mm + st.guess_pick_c[0])},
+            "holes": [{"hole": i, "nominal_mm": xy_mm(m.holes_nom_mm[i]), "true_mm": xy_mm(tr.holes[0, i]),
+                       "guess_mm": xy_mm(m.crossing_nom_mm + st.guess_holes_c[0, i]),
                        "filled": bool(st.filled[0, i]), "diameter_true_mm": round(2 * m.hole_radius_mm, 6)}
                       for i in range(m.n_holes)],
             "estimates": self.last,

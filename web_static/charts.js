@@ -85,22 +85,19 @@
     ctx.restore();
   }
 
-  function hline(u, v, stroke, label) {
-    const ctx = u.ctx, y = u.valToPos(v, "y", true);
+  // a dashed reference line at v on the "x" or "y" scale, across the plot, with its label
+  function rule(u, scale, v, stroke, label) {
+    const ctx = u.ctx, d = devicePixelRatio, at = u.valToPos(v, scale, true);
+    const { left, top, width, height } = u.bbox;
     ctx.save();
-    ctx.strokeStyle = stroke; ctx.setLineDash([5 * devicePixelRatio, 3 * devicePixelRatio]); ctx.lineWidth = devicePixelRatio;
-    ctx.beginPath(); ctx.moveTo(u.bbox.left, y); ctx.lineTo(u.bbox.left + u.bbox.width, y); ctx.stroke();
+    ctx.strokeStyle = stroke; ctx.setLineDash([5 * d, 3 * d]); ctx.lineWidth = d;
+    ctx.beginPath();
+    if (scale === "y") { ctx.moveTo(left, at); ctx.lineTo(left + width, at); } else { ctx.moveTo(at, top); ctx.lineTo(at, top + height); }
+    ctx.stroke();
     ctx.restore();
-    if (label) text(u, label, u.bbox.left + u.bbox.width - 4 * devicePixelRatio, y - 4 * devicePixelRatio, stroke, "right");
-  }
-
-  function vline(u, v, stroke, label) {
-    const ctx = u.ctx, x = u.valToPos(v, "x", true);
-    ctx.save();
-    ctx.strokeStyle = stroke; ctx.setLineDash([5 * devicePixelRatio, 3 * devicePixelRatio]); ctx.lineWidth = devicePixelRatio;
-    ctx.beginPath(); ctx.moveTo(x, u.bbox.top); ctx.lineTo(x, u.bbox.top + u.bbox.height); ctx.stroke();
-    ctx.restore();
-    if (label) text(u, label, x + 4 * devicePixelRatio, u.bbox.top + 12 * devicePixelRatio, stroke);
+    if (!label) return;
+    if (scale === "y") text(u, label, left + width - 4 * d, at - 4 * d, stroke, "right");
+    else text(u, label, at + 4 * d, top + 12 * d, stroke);
   }
 
   // a chart's x values must ascend: points sorted by x, each series null where not its own
@@ -148,7 +145,7 @@
       axes: [axis(`radial error (${UM})`, { size: 34 }), axis("count", { size: 34 })],
       series: [{}, { label: "count", stroke: C.blue, fill: "rgba(31,111,209,0.45)", paths: U.paths.bars({ size: [0.92, 60] }),
         points: { show: false } }],
-      hooks: { draw: [(u) => { if (ref) vline(u, ref, C.red, `${f2(ref)} ${UM}`); }] },
+      hooks: { draw: [(u) => { if (ref) rule(u, "x", ref, C.red, `${f2(ref)} ${UM}`); }] },
     }, [centres, counts], { name: `${title.replace(/\W+/g, "-")}.csv`, header: ["radial_error_um"],
       rows: values.map((v) => [v]) });
   }
@@ -180,7 +177,7 @@
       axes: [axis("estimate", { values: (u, splits) => splits.map((v) => (Number.isInteger(v) ? KINDS[v] || "" : "")),
         splits: () => x }), axis(`radial error (${UM})`)],
       series,
-      hooks: { draw: [(u) => margins.forEach((m) => hline(u, m, C.red, `insertion margin ${f2(m)} ${UM}` +
+      hooks: { draw: [(u) => margins.forEach((m) => rule(u, "y", m, C.red, `insertion margin ${f2(m)} ${UM}` +
         (margins.length > 1 ? ` (${rows.filter((r) => r.margin_um === m).map((r) => r.label).join(", ")})` : "")))] },
     }, data, { name: "campaign-errors.csv", header: ["row", "estimate", "mean_um", "p95_um", "max_um"], rows: csvRows });
   }

@@ -47,6 +47,12 @@ def mm3(x, y, z=0.0) -> np.ndarray:
     return np.array([x, y, z], dtype=float) * M
 
 
+def rectangle(x0: float, y0: float, x1: float, y1: float, z: float) -> np.ndarray:
+    """(4, 2, 3) m: the sides of an axis-aligned rectangle (mm) at height z (mm), as line segments."""
+    c = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z], [x0, y0, z]], dtype=float) * M
+    return np.stack([c[:-1], c[1:]], axis=1)
+
+
 def circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> np.ndarray:
     """A circle as (n, 2, 3) line segments, mm in, metres out."""
     a = np.linspace(0, 2 * np.pi, n + 1)
@@ -121,9 +127,7 @@ def _module(scene: viser.SceneApi, name: str, model: CellModel, r, p_true) -> Mo
     # its footprint grown by half the interlock's margin, on the work surface: two such squares may
     # touch, never overlap
     half = fp / 2 + sc.modules.margin_mm / 2
-    sq = np.array([[-half, -half], [half, -half], [half, half], [-half, half], [-half, -half]])
-    ring = np.column_stack([sq, np.full(5, 0.6)]) * M
-    scene.add_line_segments(f"/cell/{name}/footprint", np.stack([ring[:-1], ring[1:]], axis=1), COLOR[name],
+    scene.add_line_segments(f"/cell/{name}/footprint", rectangle(-half, -half, half, half, 0.6), COLOR[name],
                             thickness=1.0, thickness_units="screen")
     label = scene.add_label(f"/cell/{name}/label", name, position=mm3(0, 0, PLATEN_Z_MM - FORCER_H_MM - 8))
     tool = scene.add_frame(f"/cell/{name}/tool", show_axes=False, position=mm3(0, 0, r[2]))
@@ -166,10 +170,8 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     # pays for every fragment of those, each frame of a motion)
     scene.add_line_segments("/cell/platen/grid", grid_lines(sx, sy, GRID_MM, PLATEN_Z_MM), (190, 198, 214),
                             thickness=1.0, thickness_units="screen")
-    corners = np.array([[0, 0], [sx, 0], [sx, sy], [0, sy], [0, 0]], dtype=float)
-    outline = np.column_stack([corners, np.full(5, PLATEN_Z_MM)]) * M
-    scene.add_line_segments("/cell/platen/outline", np.stack([outline[:-1], outline[1:]], axis=1),
-                            COLOR["platen"], thickness=2.5, thickness_units="screen")
+    scene.add_line_segments("/cell/platen/outline", rectangle(0, 0, sx, sy, PLATEN_Z_MM), COLOR["platen"],
+                            thickness=2.5, thickness_units="screen")
     scene.add_box("/cell/surface", color=(236, 238, 242), dimensions=mm3(sx, sy, 1.0),
                   position=mm3(sx / 2, sy / 2, -0.7), material="toon3", cast_shadow=False)
 
@@ -179,10 +181,8 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     # the keep-out around the cross-beam heads: below head height, only the aperture is open
     ylo, yhi = cb.keepout_y_mm
     cx0, hx0 = cb.aperture_center_x_mm, cb.keepout_half_x_mm
-    box = np.array([[cx0 - hx0, ylo], [cx0 + hx0, ylo], [cx0 + hx0, yhi], [cx0 - hx0, yhi], [cx0 - hx0, ylo]])
-    keep = np.column_stack([box, np.full(5, 0.5)]) * M
-    scene.add_line_segments("/cell/crossbeam/keepout", np.stack([keep[:-1], keep[1:]], axis=1), (214, 120, 40),
-                            thickness=1.5, thickness_units="screen")
+    scene.add_line_segments("/cell/crossbeam/keepout", rectangle(cx0 - hx0, ylo, cx0 + hx0, yhi, 0.5),
+                            (214, 120, 40), thickness=1.5, thickness_units="screen")
     # cross-beam array: true beams between their heads
     cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
     beams, belief_beams = {}, {}

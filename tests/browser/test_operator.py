@@ -146,9 +146,12 @@ def test_each_insertion_shows_where_its_cycle_went(page: Page, instant_server: L
     # the gripper's lane spans the cycle; the sniffer's runs beside it
     widths = bar.evaluate("""svg => { const w = {}; for (const r of svg.querySelectorAll('rect'))
         w[r.dataset.part] = Number(r.getAttribute('width')); return w; }""")
+    full = float(bar.get_attribute("width")) - 2  # the drawn length of the whole cycle (1 px margins)
     lane = sum(widths.get(k, 0) for k in ("localization", "transport", "wait"))
-    assert lane == pytest.approx(168, abs=1.5)  # the whole bar: total = localization + transport + wait
-    assert widths["sniffing"] == pytest.approx(168 * split["sniffing"] / split["total"], abs=1.0)
+    busy = split["localization"] + split["transport"] + split["wait"]
+    assert lane == pytest.approx(full * busy / split["total"], abs=0.5)  # the gripper's lane spans the cycle
+    assert busy == pytest.approx(split["total"], abs=0.01)
+    assert widths["sniffing"] == pytest.approx(full * split["sniffing"] / split["total"], abs=0.5)
     expect(page.locator(tid("split-legend"))).to_contain_text("gripper waits for the sniffer")
 
 

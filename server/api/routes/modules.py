@@ -54,16 +54,15 @@ async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Q
 
     def check() -> dict:
         # (the lock is let go while a paced motion waits: a command running is what says busy)
-        if host.current is not None or not host.lock.acquire(timeout=0.25):
-            raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
-        try:
-            if host.current is not None:
-                raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
-            out = host.cell.check_jog(**params)
-        finally:
-            host.lock.release()
-        if host.estop_engaged and out["allowed"]:
-            out = {**out, "allowed": False, "reason": "the e-stop is engaged: every motion is refused until "
-                                                       "it is released"}
-        return out
+        if host.current is None and host.lock.acquire(timeout=0.25):
+            try:
+                out = host.cell.check_jog(**params) if host.current is None else None
+            finally:
+                host.lock.release()
+            if out is not None:
+                if host.estop_engaged and out["allowed"]:
+                    out = {**out, "allowed": False,
+                           "reason": "the e-stop is engaged: every motion is refused until it is released"}
+                return out
+        raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
     return await run_in_threadpool(check)
