@@ -18,11 +18,13 @@ REPO = Path(__file__).resolve().parents[1]
 # declined to insert) with its `failures` by reason, `refused` (trials an interlock or a failed step
 # stopped part way, by reason), picks_missed (the truth: picks that did not capture the peg),
 # spiral_searches (trials whose hole guess missed the hole, so the spiral ran) and
-# passes_flagged (least-squares passes whose residual says the beams moved; null for the paper's fit)
+# passes_flagged (least-squares passes whose residual says the beams moved; null for the paper's fit),
+# uncertainty (each estimate's predicted sigma beside its observed error; null for the paper's fits)
+# and faults (injected, detected, inserted on, false alarms)
 ROW_KEYS = {"label", "clearance_um", "chamfer", "margin_um", "attempted", "successful", "success_rate",
             "success_rate_ci95", "paper", "error_um", "cycle_s", "sensing_failed", "failures", "refused",
             "picks_missed",
-            "spiral_searches", "passes_flagged"}
+            "spiral_searches", "passes_flagged", "uncertainty", "faults"}
 ERROR_KEYS = {"sniffer", "hole", "peg", "insertion"}
 CYCLE_KEYS = {"total", "sniffing", "localization", "transport", "wait"}
 LABELS = ["25 um, no chamfer", "26 um, chamfer", "26 um, no chamfer"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .campaign import trial_batch
-from .scenario import Scenario, apply_overrides, validate
+from .scenario import PRESETS, Scenario, apply_overrides, validate
 
 #: term -> the overrides that remove it
 TERMS: dict[str, dict[str, object]] = {
@@ -42,6 +42,15 @@ def _summary(out: dict[str, np.ndarray]) -> dict[str, float]:
             "p95_um": round(float(np.percentile(e, 95)), 4)}
 
 
+def strategy_parts(sc: Scenario) -> dict[str, dict[str, object]]:
+    """part -> the override that takes it out of a beyond-the-paper preset (the paper's
+    value of each option the scenario leaves to its kind, or sets on)."""
+    sg = sc.strategy
+    paper = PRESETS["informed"]
+    return {name: {f"strategy.{name}": paper[name]} for name in PRESETS["informed_plus"]
+            if sg.opt(name) != paper[name]}
+
+
 def error_budget(sc: Scenario, trials: int, seed: int) -> dict:
     """The full model, then each term removed and each term alone (all other
     terms removed), on `trials` trials with `seed`. Returns a JSON-able dict."""
@@ -49,18 +58,27 @@ def error_budget(sc: Scenario, trials: int, seed: int) -> dict:
         return _summary(trial_batch(s, np.random.default_rng(seed), trials))
 
     full = run(sc)
-    everything_off = {k: v for ov in TERMS.values() for k, v in ov.items()}
+    # with most noise removed the fault checks would test residuals against sensors quieter than
+    # their models' remaining terms: the floor and each term alone run without them
+    quiet = {"strategy.fault_checks": False} if sc.strategy.opt("fault_checks") else {}
+    everything_off = {k: v for ov in TERMS.values() for k, v in ov.items()} | quiet
     floor = run(_with(sc, everything_off))
     rows = []
     for name, ov in TERMS.items():
         without = run(_with(sc, ov))
-        alone_ov = {k: v for other, o in TERMS.items() if other != name for k, v in o.items()}
+        alone_ov = {k: v for other, o in TERMS.items() if other != name for k, v in o.items()} | quiet
         alone = run(_with(sc, alone_ov))
         share = 1.0 - without["rms_um"] ** 2 / full["rms_um"] ** 2 if full["rms_um"] > 0 else 0.0
         rows.append({"term": name, "without": without, "alone": alone, "share": round(share, 4)})
     rows.sort(key=lambda r: -r["share"])
+    # what each part of a beyond-the-paper strategy buys: the full model without it
+    parts = []
+    for name, ov in strategy_parts(sc).items():
+        without = run(_with(sc, ov))
+        share = 1.0 - full["rms_um"] ** 2 / without["rms_um"] ** 2 if without["rms_um"] > 0 else 0.0
+        parts.append({"part": name, "without": without, "buys": round(share, 4)})
     return {"scenario": sc.scenario.name, "seed": seed, "trials": trials, "full": full,
-            "all_terms_off": floor, "terms": rows}
+            "all_terms_off": floor, "terms": rows, "strategy_parts": parts}
 
 
 def format_budget(b: dict) -> str:
@@ -76,4 +94,12 @@ def format_budget(b: dict) -> str:
         w, a = r["without"], r["alone"]
         lines.append(f"  {r['term']:<28}{r['share']:7.1%}   {w['rms_um']:8.3f} {w['p95_um']:7.3f} "
                      f"{w['success_rate']:7.4f}   {a['rms_um']:9.3f} {a['p95_um']:7.3f}")
+    if b.get("strategy_parts"):
+        lines += ["", "  what each part of the strategy buys (the full model without it; 'buys': the share of",
+                  "  the mean squared insertion error that it removes)",
+                  f"  {'part':<28}{'buys':>7}   {'without: rms  p95  rate':>26}"]
+        for r in b["strategy_parts"]:
+            w = r["without"]
+            lines.append(f"  {r['part']:<28}{r['buys']:7.1%}   {w['rms_um']:8.3f} {w['p95_um']:7.3f} "
+                         f"{w['success_rate']:7.4f}")
     return "\n".join(lines) + "\n"

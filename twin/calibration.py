@@ -10,6 +10,8 @@ an Executor, like the rest of the strategy (`twin.strategy`)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .errors import InterlockError, StrategyError
@@ -18,6 +20,7 @@ from .executor import Executor
 from .faults import knock_beam
 from .gripper import note_calibration_tool, open_fingers, take_pin
 from .localize import BeamCalibration, fit_line
+from .lsq import lines_and_tooth
 from .model import GRIPPER, MODULES
 from .state import HELD_NONE, TOOL_HELD, TOOL_SNIFFER
 from .strategy import Op, _full, grip, home, latency_shift, pass_z, pass_zone, rise
@@ -58,10 +61,43 @@ def crossing_spans(ex: Executor) -> tuple[float, float, float]:
     return (out[0], out[1], out[2])
 
 
+#: successive crossings step their phase against the tooth pitch by the golden ratio: every
+#: phase is visited evenly and none tracks the position along the beam (the line's own slope)
+GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+
+
+def sub_pitch(i: int, pitch: float) -> float:
+    """The i-th crossing's sub-pitch offset along x, mm, within +- pitch / 2."""
+    return ((i * GOLDEN) % 1.0 - 0.5) * pitch
+
+
+def switch_sigma(ex: Executor, speed: float) -> float:
+    """A perpendicular crossing's switch noise along the beam's normal, mm: its level
+    noise and jitter, and the latency spread (the sensors' stated figures)."""
+    lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * speed
+    return float(np.hypot(ex.sig_beam, lat_sd))
+
+
+def cross_beam(ex: Executor, module: int, tool: int, beam: int, on: np.ndarray, u: np.ndarray, speed: float) -> Op:
+    """Cross beam `beam` with `tool` along unit vector u (2,) through module position
+    `on` (B, 2), at constant speed over CROSSING_HALF_MM either side. Returns the
+    reported xy latched at break and make (B, 2) each, latency compensated when the
+    strategy does, and (B,) whether both were seen."""
+    ex.move(module, xy=on - CROSSING_HALF_MM * u, cat="setup")
+    yield
+    mv = ex.move(module, xy=on + CROSSING_HALF_MM * u, speed=speed, cat="setup")
+    yield
+    lat = mv.beams[tool]
+    shift = latency_shift(ex, speed) * u
+    return lat.r_latch[:, beam, 0] - shift, lat.r_latch[:, beam, 1] - shift, lat.valid[:, beam].all(axis=-1)
+
+
 def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     st, sc = ex.st, ex.sc
     cal = sc.calibration
     k = points or cal.points_per_beam
+    if sc.strategy.opt("tooth_correction") and points is None:
+        k = max(k, cal.tooth_points_per_beam)
     tool = TOOL_HELD if module == GRIPPER else TOOL_SNIFFER
     if module == GRIPPER and np.any(st.gripped[ex.live] != HELD_NONE):
         raise InterlockError("calibration: the gripper must be empty to take the calibration pin")
@@ -84,37 +120,46 @@ def _calibrate(ex: Executor, module: int, points: int | None) -> Op:
     mv = ex.move(module, xy=_full(ex, [x_c, y1]), speed=vp, cat="setup")
     yield
     coarse = mv.beams[tool]
-    ex.fail(~coarse.valid.all(axis=(1, 2)), "calibration: coarse pass", StrategyError,
+    ex.fail(~coarse.valid.all(axis=(1, 2)) & ex.moving(module), "calibration: coarse pass", StrategyError,
             "calibration: the coarse pass did not see all three beams")
     y_on = coarse.r_latch[..., 1].mean(axis=-1)  # (B, 3) reported y of each beam at x_c
     # re-centre on the cross-beam the coarse pass found (eq. 3 with the nominal angles):
     # the crossings then stay in the aperture whatever the module's start offset
     th_n, th_p = ex.model.beam_angle_nom_rad[1], ex.model.beam_angle_nom_rad[2]
     k_x = (y_on[:, 1] - y_on[:, 2]) / (np.tan(th_n) - np.tan(th_p))
-    x_mid = np.where(ex.live, x_c - k_x, x_c)
-    pts = np.zeros((st.batch, 3, k, 2))
+    x_mid = np.where(ex.moving(module), x_c - k_x, x_c)
+    tooth_on = sc.strategy.opt("tooth_correction")
+    both = sc.strategy.opt("both_directions")
+    readings = []  # (beam, break xy, make xy) of every crossing
     for j in range(3):
         th = ex.model.beam_angle_nom_rad[j]
         n = np.array([-np.sin(th), np.cos(th)])
         for i, f in enumerate(np.linspace(-0.5, 0.5, k)):
-            x = x_mid + f * spans[j]
+            x = x_mid + f * spans[j] + (sub_pitch(i, sc.modules.tooth_pitch_mm) if tooth_on else 0.0)
             on = np.stack([x, y_on[:, j] + np.tan(th) * (x - x_c)], axis=-1)
-            ex.move(module, xy=on - CROSSING_HALF_MM * n, cat="setup")
-            yield
-            mv = ex.move(module, xy=on + CROSSING_HALF_MM * n, speed=vp, cat="setup")
-            yield
-            lat = mv.beams[tool]
-            ok = lat.valid[:, j].all(axis=-1)
-            ex.fail(~ok, f"calibration: beam {'MNP'[j]} crossing", StrategyError,
+            sgn = -1.0 if (both and i % 2) else 1.0  # alternate: hysteresis and latency cancel in the fit
+            r_b, r_m, ok = yield from cross_beam(ex, module, tool, j, on, sgn * n, vp)
+            ex.fail(~ok & ex.moving(module), f"calibration: beam {'MNP'[j]} crossing", StrategyError,
                     f"calibration: beam {'MNP'[j]} gave no break/make at crossing {i + 1} of {k}")
-            pts[:, j, i] = lat.r_latch[:, j].mean(axis=1) - latency_shift(ex, vp) * n
+            readings.append((j, r_b, r_m, sgn))
     yield from rise(ex, module, "setup")
-    angle = np.zeros((st.batch, 3))
-    point = np.zeros((st.batch, 3, 2))
-    rms = np.zeros((st.batch, 3))
-    for j in range(3):
-        angle[:, j], point[:, j], rms[:, j] = fit_line(pts[:, j])
-    result = BeamCalibration(angle, point, rms, module=module, span_mm=spans)
+    if tooth_on:
+        beam = np.array([j for j, _, _, _ in readings])
+        r_b = np.stack([b for _, b, _, _ in readings], axis=1)
+        r_m = np.stack([m for _, _, m, _ in readings], axis=1)
+        sigma = switch_sigma(ex, vp)
+        result, tooth, _ = lines_and_tooth(r_b, r_m, beam, np.ones(r_b.shape[:2], bool), sigma,
+                                           sc.modules.tooth_pitch_mm, module, spans,
+                                           sgn=np.array([g for _, _, _, g in readings]))
+        result = replace(result, tooth=tooth)
+    else:
+        pts = np.stack([0.5 * (b + m) for _, b, m, _ in readings], axis=1).reshape(st.batch, 3, k, 2)
+        angle = np.zeros((st.batch, 3))
+        point = np.zeros((st.batch, 3, 2))
+        rms = np.zeros((st.batch, 3))
+        for j in range(3):
+            angle[:, j], point[:, j], rms[:, j] = fit_line(pts[:, j])
+        result = BeamCalibration(angle, point, rms, module=module, span_mm=spans)
     st.estimates["calibration"] = result
     knock_beam(ex)  # an injected fault, if any: beam N knocked after it was measured
     note_calibration_tool(ex, module)

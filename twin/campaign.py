@@ -51,7 +51,7 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
     truth = draw(model, rng, cells)
     st = initial_state(model, truth, rng)
     ex = Executor(model, truth, st, rng, per_trial=True, should_stop=should_stop)
-    informed = sc.strategy.kind == "informed"
+    informed = sc.strategy.informed
     if informed:  # once per cell: calibrate the beams, localize the sniffer
         run(calibrate(ex))
         setup(ex)
@@ -91,6 +91,18 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
         out["hole"] = np.where(running & hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
         if "consistent" in peg:  # least-squares passes check themselves
             out["pass_flagged"] = ~(peg["consistent"] & c_s["consistent"])
+        # each estimate's predicted covariance (its own fit's), beside its observed error
+        for name, est in (("sniffer", c_s), ("hole", hole_est), ("peg", peg), ("insertion", res.get("plan", {}))):
+            if "cov" in est:
+                out[f"sigma_{name}"] = np.where(np.isfinite(out[name]), np.sqrt(np.trace(est["cov"], axis1=1, axis2=2)),
+                                                np.nan)
+        if "plan" in res:
+            out["p_miss"] = np.where(np.isfinite(out["insertion"]), res["plan"]["p_miss"], np.nan)
+        flags = st.estimates.get("flags", {})
+        out["flagged"] = running & np.logical_or.reduce([np.zeros(n, bool)] + [v for v in flags.values()])
+        fa = sc.faults
+        acted = (st.hidden.get("dropped", np.zeros(n)) > 0) if fa.drop_reading_p > 0 else np.zeros(n, bool)
+        out["fault_acted"] = running & (acted | (fa.beam_bump_mrad != 0) | (fa.peg_slip_um > 0))
     return out
 
 
@@ -103,6 +115,43 @@ def _stats_um(x: np.ndarray | None) -> dict | None:
         return None
     return {"mean": round(float(x.mean()), 3), "p95": round(float(np.percentile(x, 95)), 3),
             "max": round(float(x.max()), 3)}
+
+
+def _uncertainty(cat: dict[str, np.ndarray], margin_mm: float) -> dict | None:
+    """Each estimate's predicted radial sigma (rms of sqrt(trace cov) over the trials)
+    beside its observed rms radial error, and their ratio; the mean predicted
+    probability of a miss beside the observed miss rate (over the insertions made)."""
+    out = {}
+    for name in ("sniffer", "hole", "peg", "insertion"):
+        sig = cat.get(f"sigma_{name}")
+        if sig is None:
+            continue
+        ok = np.isfinite(sig) & np.isfinite(cat[name])
+        if not ok.any():
+            continue
+        pred = float(np.sqrt(np.mean(sig[ok] ** 2))) * 1e3
+        obs = float(np.sqrt(np.mean(cat[name][ok] ** 2))) * 1e3
+        out[name] = {"predicted_rms_um": round(pred, 3), "observed_rms_um": round(obs, 3),
+                     "ratio": round(obs / pred, 3) if pred > 0 else None}
+    if "p_miss" in cat:
+        ok = np.isfinite(cat["p_miss"])
+        if ok.any():
+            out["miss_rate"] = {"predicted": round(float(cat["p_miss"][ok].mean()), 6),
+                                "observed": round(float((cat["insertion"][ok] > margin_mm).mean()), 6)}
+    return out or None
+
+
+def _faults(cat: dict[str, np.ndarray]) -> dict | None:
+    """injected: trials where an injected fault acted; detected: of those, the ones the
+    strategy flagged; inserted_on_fault: the ones it inserted in without a flag;
+    false_alarms: flags in trials where no fault acted."""
+    if "flagged" not in cat:
+        return None
+    acted, flagged = cat["fault_acted"], cat["flagged"]
+    inserted = np.isfinite(cat["insertion"])
+    return {"injected": int(acted.sum()), "detected": int((acted & flagged).sum()),
+            "inserted_on_fault": int((acted & ~flagged & inserted).sum()),
+            "false_alarms": int((~acted & flagged).sum())}
 
 
 def _counts(reasons: np.ndarray) -> dict[str, int]:
@@ -167,6 +216,8 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "spiral_searches": int(cat["searched"].sum()) if "searched" in cat else 0,
         "passes_flagged": int(cat["pass_flagged"].sum()) if "pass_flagged" in cat else None,
         "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
+        "uncertainty": _uncertainty(cat, compile_model(rsc).insert_margin_mm),
+        "faults": _faults(cat),
         "cycle_s": {name: _mean(cat[f"t_{name}"]) for name in ("total", "sniffing", "localization", "transport",
                                                                "wait")},
     }

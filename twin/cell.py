@@ -22,6 +22,7 @@ import numpy as np
 
 from . import motion, oracle
 from .calibration import calibrate
+from .crossings import localize_sniffer
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
 from .events import CellEvent, Estimate, Event, InsertionResult, Listener, Pacer, Reset, to_dict
@@ -33,7 +34,7 @@ from .report import beside, closeup_path, scalar_beside, xy_mm, xyz_mm
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
 from .strategy import home as home_op
-from .strategy import localize_sniffer, pass_beams, pick, put_back, rise, run, sniff_hole
+from .strategy import pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
 
 DEG_PER_RAD = 180.0 / np.pi
@@ -340,7 +341,7 @@ class Cell:
         h = self.check_insert(hole)
         kind = self.scenario.strategy.kind
         self.ex.sync()
-        if kind == "informed" and "sniffer" not in self.state.estimates:
+        if kind != "baseline" and "sniffer" not in self.state.estimates:
             setup(self.ex)
             self._report_sniffer(self.state.estimates["sniffer"])
         with self._sniff_trace() as path:
@@ -364,7 +365,7 @@ class Cell:
             "target": beside(res["target"][0], ideal),
             "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
         }
-        if kind == "informed":
+        if kind != "baseline":
             rep["hole_estimate"] = self._report_hole(h, res["hole"], path)
             rep["peg_estimate"] = self._report_peg(res["peg"])
             rep["sniffer_estimate"] = self.last.get("sniffer")
@@ -381,7 +382,7 @@ class Cell:
         h = self.hole_index(hole)
         if self.state.filled[0, h]:
             raise InterlockError(f"insert: hole {h} is already filled")
-        if self.scenario.strategy.kind == "informed" and "calibration" not in self.state.estimates:
+        if self.scenario.strategy.informed and "calibration" not in self.state.estimates:
             raise InterlockError("insert: the beams are not calibrated: run a beam calibration first")
         if now:
             held = HELD_NAMES[int(self.state.gripped[0])]

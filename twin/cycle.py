@@ -17,13 +17,15 @@ from __future__ import annotations
 import numpy as np
 
 from . import motion
+from .crossings import checked_setup, localize_sniffer
 from .errors import TwinError
 from .events import Wait
 from .executor import Executor
 from .faults import slip_peg
 from .model import GRIPPER, SNIFFER
+from .plus import remeasure, repass, repick, resniff
 from .state import TOOL_HELD
-from .strategy import home, insert, localize_sniffer, pass_beams, pass_z, pick, rise, run, sniff_hole
+from .strategy import home, insert, pass_beams, pass_z, pick, rise, run, sniff_hole
 
 WAIT = object()  # yielded by an operation that needs the other module to finish first
 
@@ -72,28 +74,44 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     overhead = np.maximum(st.clock[:, GRIPPER] - t_a - direct - sc.motion.settle_s, 0.0)
     ex.spent["transport"] -= overhead
     ex.spent["localization"] += overhead
-    shared["peg"] = peg
-    if st.batch > 1 or peg["ok"][0]:  # (an interactive pass that saw no peg measured nothing)
-        st.estimates["peg"] = peg
+    sg = sc.strategy
+    if sg.opt("repick_limit"):
+        peg = yield from repick(ex, peg, stage)
     slip_peg(ex)  # an injected fault, if any: the peg moves in the fingers after it was measured
+    if sg.opt("peg_repass") and "q" in peg:
+        peg = yield from repass(ex, peg, stage)
     if not m.fig3:
         yield WAIT  # the sniffer must have sniffed and parked
     h, c_s = shared["hole"], st.estimates["sniffer"]
-    delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
-    target = np.stack([peg["x"], peg["y"]], axis=-1) + delta
     # a trial whose sensing failed is not trusted: nothing is inserted blind
     ok = h["ok"] & peg["ok"] & c_s["ok"]
-    shared["reason"] = sensing_failures(c_s, h, peg)
+    if all("q" in e for e in (h, c_s, peg)):
+        shared["plan"] = yield from remeasure(ex, peg, h, c_s, stage, ok)
+        peg, target = shared["plan"]["peg"], shared["plan"]["target"]
+    else:
+        delta = h["centre"] - np.stack([c_s["x"], c_s["y"]], axis=-1)
+        target = np.stack([peg["x"], peg["y"]], axis=-1) + delta
+    if sg.opt("fault_checks"):  # a measurement flagged and not measured again is not inserted on
+        ok &= peg.get("consistent", True) & h.get("consistent", True) & c_s.get("consistent", True)
+    shared["peg"] = peg
+    if st.batch > 1 or peg["ok"][0]:  # (an interactive pass that saw no peg measured nothing)
+        st.estimates["peg"] = peg
+    shared["reason"] = sensing_failures(c_s, h, peg, sg.opt("fault_checks"))
     target = np.where(ok[:, None], target, m.holes_nom_mm[hole])
     shared["target"] = target
     shared["outcome"] = yield from insert(ex, hole, target, attempt=ok)
     yield from home(ex, GRIPPER, "transport")
 
 
-def sensing_failures(c_s: dict, hole: dict, peg: dict) -> np.ndarray:
-    """(B,) object: why the controller would not insert, as it sees it ("" = it does)."""
+def sensing_failures(c_s: dict, hole: dict, peg: dict, checks: bool = False) -> np.ndarray:
+    """(B,) object: why the controller would not insert, as it sees it ("" = it does).
+    `checks`: a fit that fails its residual check is a reason too (fault checks on)."""
     reason = np.full(peg["ok"].shape, "", dtype=object)
-    for mask, why in ((~peg["ok"] & peg["seen"], "peg pass incomplete"),
+    flagged = lambda e: ~np.asarray(e.get("consistent", True)) & np.full(peg["ok"].shape, checks)  # noqa: E731
+    for mask, why in ((flagged(peg), "peg pass fails its residual check"),
+                      (flagged(hole), "hole fit fails its residual check"),
+                      (flagged(c_s), "sniffer localization fails its residual check"),
+                      (~peg["ok"] & peg["seen"], "peg pass incomplete"),
                       (~peg["seen"], "no peg in the pass (pick missed)"),
                       (~hole["ok"], "hole sniffing failed"),
                       (~c_s["ok"], "sniffer localization failed")):
@@ -102,7 +120,11 @@ def sensing_failures(c_s: dict, hole: dict, peg: dict) -> np.ndarray:
 
 
 def _sniffer_side(ex: Executor, hole: np.ndarray, shared: dict):
-    shared["hole"] = yield from sniff_hole(ex, hole)
+    checks = ex.sc.strategy.opt("fault_checks")
+    h = yield from sniff_hole(ex, hole, strict=not checks)
+    if checks:
+        h = yield from resniff(ex, hole, h)
+    shared["hole"] = h
     yield from home(ex, SNIFFER, "sniffer_travel")
 
 
@@ -120,6 +142,8 @@ def setup(ex: Executor) -> None:
     """Once per cell: the sniffer's localization (reused by every later cycle)."""
     ex.sync()
     run(localize_sniffer(ex))
+    if ex.sc.strategy.opt("fault_checks") and "consistent" in ex.st.estimates["sniffer"]:
+        checked_setup(ex, lambda: run(localize_sniffer(ex)))
     if not ex.model.fig3:
         run(home(ex, SNIFFER, "setup"))
 
@@ -129,7 +153,7 @@ def insertion_cycle(ex: Executor, hole: np.ndarray) -> dict:
     target, outcome, and the time split (s, (B,) each)."""
     st = ex.st
     kind = ex.sc.strategy.kind
-    if kind == "informed" and "sniffer" not in st.estimates:
+    if kind != "baseline" and "sniffer" not in st.estimates:
         setup(ex)
     ex.sync()
     for k in list(ex.spent):

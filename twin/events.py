@@ -191,6 +191,18 @@ class Fault(CellEvent):
 
 
 @dataclass(frozen=True)
+class Check(CellEvent):
+    """The strategy noticed something (beyond the paper): a fit's residual above the
+    sensors' noise, a lost reading, a re-pass that disagrees with the first pass, a
+    predicted miss probability above its threshold; `action` says what it did."""
+
+    TYPE: ClassVar[str] = "check"
+    what: str
+    action: str
+    value: float | None = None
+
+
+@dataclass(frozen=True)
 class Calibration(CellEvent):
     """The beam calibration ended (its report follows as an `estimate`)."""
 
@@ -219,7 +231,8 @@ class InsertionResult(CellEvent):
 
 
 KINDS: dict[str, type[CellEvent]] = {k.TYPE: k for k in (
-    Reset, Motion, Path, Switch, Dwell, Wait, EstopStop, Grasp, Pick, Insertion, Fault, Calibration, Estimate,
+    Reset, Motion, Path, Switch, Dwell, Wait, EstopStop, Grasp, Pick, Insertion, Fault, Check, Calibration,
+    Estimate,
     InsertionResult)}
 _FLAT = ("report",)  # fields whose contents are the event's own keys on the wire
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -90,6 +91,7 @@ class Executor:
         self.spent: dict[str, np.ndarray] = defaultdict(lambda: np.zeros(state.batch))
         self.sig_beam, self.sig_sniff = level_sigmas(model)
         self.inject = True  # injected faults on (off while a supervised calibration runs)
+        self.paused = {m: np.zeros(state.batch, dtype=bool) for m in range(len(MODULES))}
         if sink is not None and state.batch != 1:
             raise ValueError("events are emitted for a batch of one only")
 
@@ -117,9 +119,24 @@ class Executor:
     def _refuser(self):
         return self.refuse if self.per_trial else None
 
-    def _hold(self, r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
-        """Refused trials stand still."""
-        return np.where(self.live[:, None], r1, r0)
+    def moving(self, module: int) -> np.ndarray:
+        """(B,) bool: trials in which `module` obeys the commands (running, not paused)."""
+        return self.live & ~self.paused[module]
+
+    @contextmanager
+    def only(self, module: int, mask: np.ndarray):
+        """Within the block, `module` moves in the trials of `mask` only; in the others
+        it stands still and its clock stands (a step that some trials repeat)."""
+        before = self.paused[module]
+        self.paused[module] = before | ~mask
+        try:
+            yield
+        finally:
+            self.paused[module] = before
+
+    def _hold(self, r0: np.ndarray, r1: np.ndarray, module: int) -> np.ndarray:
+        """Refused trials, and those where the module is paused, stand still."""
+        return np.where(self.moving(module)[:, None], r1, r0)
 
     # ---- helpers -------------------------------------------------------
     def check_moves(self, module: int, steps: list[tuple[str, object]]) -> None:
@@ -162,6 +179,7 @@ class Executor:
             self.st.clock[:, module] = t
             self.spent[cat] += t - t0
             self.stopped(module, t)
+        dt = np.where(self.paused[module], 0.0, dt)
         self.st.clock[:, module] += dt
         self.spent[cat] += dt
 
@@ -174,7 +192,10 @@ class Executor:
     def _latch(self, seg, s, valid) -> Latched:
         p = self.sc.faults.drop_reading_p if self.inject else 0.0
         if p > 0:  # an injected fault: the switch happens, the controller never hears of it
-            valid = valid & (self.rng.random(valid.shape) >= p)
+            kept = self.rng.random(valid.shape) >= p
+            lost = (valid & ~kept).reshape(valid.shape[0], -1).sum(axis=1)
+            self.st.hidden["dropped"] = self.st.hidden.get("dropped", 0) + lost
+            valid = valid & kept
         return latch(seg, s, valid, self.lat, self.rng)
 
     def _pace(self, t_end: np.ndarray) -> None:
@@ -374,11 +395,11 @@ class Executor:
         else:
             r1[:, 2] = z
             vmax, a = speed or mo.z_speed_mm_s, mo.z_accel_mm_s2
-        r1 = self._hold(r0, r1)
+        r1 = self._hold(r0, r1, module)
         p1 = true_xy(self.truth, module, r1[:, :2]) if xy is not None else self.st.p_true[:, module]
         check_move(self.model, self.truth, self.st, module, r0, r1, p1, skip, self._refuser())
-        r1 = self._hold(r0, r1)
-        p1 = np.where(self.live[:, None], p1, self.st.p_true[:, module])
+        r1 = self._hold(r0, r1, module)
+        p1 = np.where(self.moving(module)[:, None], p1, self.st.p_true[:, module])
         seg = motion.plan(r0, r1, vmax, a, v0, v1)
         return self._finish(module, seg, self._sense(module, seg, p1), p1, cat, settle=settle)
 
@@ -392,11 +413,11 @@ class Executor:
         u = np.broadcast_to(np.asarray(direction, dtype=float), (self.st.batch, 2))
         r1 = r0.copy()
         r1[:, :2] = r0[:, :2] + u * max_len
-        r1 = self._hold(r0, r1)
+        r1 = self._hold(r0, r1, module)
         p1 = true_xy(self.truth, module, r1[:, :2])
         check_move(self.model, self.truth, self.st, module, r0, r1, p1, refuse=self._refuser())
-        r1 = self._hold(r0, r1)
-        p1 = np.where(self.live[:, None], p1, self.st.p_true[:, module])
+        r1 = self._hold(r0, r1, module)
+        p1 = np.where(self.moving(module)[:, None], p1, self.st.p_true[:, module])
         seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
         sense = self._sense(module, seg, p1)
         if sense.sniff is None:  # no spot at its standoff (e.g. every trial refused): nothing to read

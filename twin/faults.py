@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 def knock_beam(ex: Executor) -> None:
     """Beam N knocked by `faults.beam_bump_mrad` about its true point, after it was calibrated."""
     bump = ex.sc.faults.beam_bump_mrad
-    if bump:
+    if bump and not ex.st.hidden.get("knocked", False):  # once: a recalibration measures the knocked beam
+        ex.st.hidden["knocked"] = True
         ex.truth.beam_angle[:, 1] += bump * 1e-3
         ex.emit(Fault(float(ex.now()[0]), "beam N knocked", mrad=float(bump)))
 

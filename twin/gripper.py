@@ -34,7 +34,7 @@ def _centred(ex: Executor) -> np.ndarray:
 def take_pin(ex: Executor) -> None:
     """Close on the calibration pin (it sits in a fixed holder: always captured)."""
     st = ex.st
-    live = ex.live
+    live = ex.moving(GRIPPER)
     st.held[live] = HELD_PIN
     st.gripped[live] = HELD_PIN
     st.grasp = np.where(live[:, None], _centred(ex), st.grasp)
@@ -46,13 +46,14 @@ def close_on_peg(ex: Executor) -> np.ndarray:
     (B,) bool: a peg was captured (the truth; the controller assumes so)."""
     st, tr = ex.st, ex.truth
     axis = st.p_true[:, GRIPPER] + st.eps[:, GRIPPER]
-    caught = ex.live & (np.linalg.norm(axis - tr.bin_pick, axis=-1) <= ex.sc.bin.capture_radius_mm)
+    caught = ex.moving(GRIPPER) & (np.linalg.norm(axis - tr.bin_pick, axis=-1) <= ex.sc.bin.capture_radius_mm)
     caught &= st.pegs_left > 0
     st.held = np.where(caught, HELD_PEG, st.held)
     st.grasp = np.where(caught[:, None], _centred(ex), st.grasp)
     st.pegs_left = st.pegs_left - caught
-    st.gripped = np.where(ex.live, HELD_PEG, st.gripped)
-    st.hidden["caught"] = caught  # for reports: the controller learns it only from a pass
+    st.gripped = np.where(ex.moving(GRIPPER), HELD_PEG, st.gripped)
+    # for reports: the controller learns it only from a pass
+    st.hidden["caught"] = np.where(ex.moving(GRIPPER), caught, st.hidden.get("caught", caught))
     emit_grasp(ex)
     return caught
 
@@ -60,7 +61,7 @@ def close_on_peg(ex: Executor) -> np.ndarray:
 def open_fingers(ex: Executor, into_bin: bool) -> None:
     """Open the fingers: the part is released (into the bin: a peg goes back in)."""
     st = ex.st
-    live = ex.live
+    live = ex.moving(GRIPPER)
     if into_bin:
         st.pegs_left = st.pegs_left + (live & (st.held == HELD_PEG))
     st.held = np.where(live, HELD_NONE, st.held)

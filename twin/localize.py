@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .tooth import Tooth
+
 M, N, P = 0, 1, 2
 
 
@@ -23,6 +25,19 @@ class BeamCalibration:
     residual_rms: np.ndarray  # (B, 3) mm
     module: int = 0  # the module whose reported frame the lines are in (0: the gripper)
     span_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # spread of each beam's crossings along x
+    #: the calibrating module's estimated tooth error (beyond the paper): the lines are then in its
+    #: corrected coordinates (`twin.tooth`); None: in its reported coordinates
+    tooth: Tooth | None = None
+    #: the fit's covariance of C's origin (B, 2, 2), mm^2, where the fit gives one
+    crossing_cov: np.ndarray | None = None
+
+    def reported(self, q: np.ndarray) -> np.ndarray:
+        """The calibrating module's reported position for a position in the lines' frame."""
+        return q if self.tooth is None else self.tooth.invert(q)
+
+    def corrected(self, r: np.ndarray) -> np.ndarray:
+        """A reported position of the calibrating module in the lines' frame."""
+        return r if self.tooth is None else self.tooth.apply(r)
 
     @property
     def crossing(self) -> np.ndarray:

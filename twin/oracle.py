@@ -13,7 +13,7 @@ def c_origin_world(truth: CellTruth, cal: BeamCalibration, cal_module: int, cal_
     """Where the calibration put C's origin, in true work-surface coordinates (B, 2).
     The calibration tool's unknown offset shifts every fitted line alike, so C's
     origin is defined by the calibration, not by the beams' true crossing."""
-    return true_xy(truth, cal_module, cal.crossing) + cal_offset
+    return true_xy(truth, cal_module, cal.reported(cal.crossing)) + cal_offset
 
 
 def at_c(truth: CellTruth, module: int, c_world: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -34,7 +34,7 @@ def calibration_errors(truth: CellTruth, cal: BeamCalibration, cal_module: int,
     platen's frame (fitted angle + platen rotation - true angle) and the
     fitted line's distance from the true line at the fitted point (mm)."""
     ang_err = cal.angle + truth.phi[:, None] - truth.beam_angle
-    p = true_xy(truth, cal_module, cal.point) + cal_offset[:, None]
+    p = true_xy(truth, cal_module, cal.reported(cal.point)) + cal_offset[:, None]
     n = np.stack([-np.sin(truth.beam_angle), np.cos(truth.beam_angle)], axis=-1)
     off_err = np.sum(n * (p - truth.beam_point), axis=-1)
     return {"angle_rad": ang_err, "offset_mm": off_err}

@@ -201,10 +201,30 @@ class CalibrationCfg(Strict):
     points_per_beam: Annotated[int, Field(ge=2, le=50)] = 4
     span_mm: Pos = Field(10.0, description="crossings spread over this length of x, centred on the cross-beam "
                                           "found by a coarse pass; cut per beam to what the aperture allows")
+    tooth_points_per_beam: Annotated[int, Field(ge=4, le=50)] = Field(
+        12, description="with strategy.tooth_correction: crossings per beam (at sub-pitch offsets), "
+                        "at least points_per_beam")
+
+
+#: what each beyond-the-paper option is when a scenario leaves it unset: the paper's
+#: strategy ("informed") uses none of them, the "informed_plus" preset all of them
+PRESETS: dict[str, dict[str, Any]] = {
+    "informed": {"cylinder_fit": "paper", "hole_pattern": "paper", "tooth_correction": False,
+                 "both_directions": False, "peg_repass": False, "fault_checks": False, "repick_limit": 0,
+                 "remeasure_limit": 0},
+    "informed_plus": {"cylinder_fit": "lsq", "hole_pattern": "circle", "tooth_correction": True,
+                      "both_directions": True, "peg_repass": True, "fault_checks": True, "repick_limit": 4,
+                      "remeasure_limit": 1},
+}
+PRESETS["baseline"] = PRESETS["informed"]
+BY_KIND = "; unset: by strategy.kind (off for 'informed', on for 'informed_plus')"
 
 
 class StrategyCfg(Strict):
-    kind: Literal["informed", "baseline"] = "informed"
+    kind: Literal["informed", "informed_plus", "baseline"] = Field(
+        "informed", description="'informed': the paper's strategy; 'informed_plus': the same cell and sensors "
+                                "used better (beyond the paper: every option below on unless set); "
+                                "'baseline': no sensing")
     pass_above_tip_mm: Pos = Field(2.0, description="beams cut the tool this far above its tip")
     pass_approach_mm: Pos = Field(30.0, description="constant-speed zone starts this far before beam M")
     spiral_pitch_mm: Annotated[float, Field(ge=0.05, allow_inf_nan=False)] = 2.0
@@ -215,12 +235,55 @@ class StrategyCfg(Strict):
         20.0, description="longest move while looking for a hole edge")
     stage_before_hole_mm: Pos = Field(200.0, description="gripper waits this far before the hole in y")
     latency_compensation: bool = False
-    cylinder_fit: Literal["paper", "lsq"] = Field(
-        "paper", description="'paper': equations 1-4 (y from M, x from N and P); 'lsq': least squares "
-                             "over all three beams, with an uncertainty (beyond the paper)")
-    hole_pattern: Literal["paper", "two_diameters"] = Field(
-        "paper", description="'paper': Fig. 6 (x from the first chord); 'two_diameters': x from a "
-                             "second crossing through the centre found (beyond the paper)")
+    cylinder_fit: Literal["paper", "lsq"] | None = Field(
+        None, description="'paper': equations 1-4 (y from M, x from N and P); 'lsq': least squares "
+                          "over all three beams, with an uncertainty (beyond the paper)" + BY_KIND)
+    hole_pattern: Literal["paper", "two_diameters", "circle"] | None = Field(
+        None, description="'paper': Fig. 6 (x from the first chord); 'two_diameters': x from a "
+                          "second crossing through the centre found; 'circle': Fig. 6 and more diameters, "
+                          "a least-squares circle over hole_edge_points points, with its covariance "
+                          "(both beyond the paper)" + BY_KIND)
+    hole_edge_points: Annotated[int, Field(ge=6, le=24, multiple_of=2)] = Field(
+        8, description="edge points of the 'circle' pattern: Fig. 6's four and (N - 4) / 2 more diameters")
+    tooth_correction: bool | None = Field(
+        None, description="estimate each module's microstepping error (periodic with the known tooth pitch) "
+                          "from crossings at sub-pitch offsets (the gripper's in the beam calibration, the "
+                          "sniffer's in its localization, which then crosses the beams instead of passing) "
+                          "and correct every reading and target" + BY_KIND)
+    both_directions: bool | None = Field(
+        None, description="crossings and passes alternate direction, so hysteresis and latency cancel in "
+                          "each estimate rather than only between two" + BY_KIND)
+    peg_repass: bool | None = Field(
+        None, description="before descent the peg passes the beams again (-y, then +y), while the sniffer "
+                          "sniffs: a slip in the fingers since the first pass shows, and the passes are "
+                          "averaged" + BY_KIND)
+    fault_checks: bool | None = Field(
+        None, description="check each fit's residual against the sensors' stated noise: a sniffer "
+                          "localization that disagrees with the calibration recalibrates; a flagged "
+                          "measurement is measured again, never inserted on" + BY_KIND)
+    repick_limit: Annotated[int, Field(ge=0, le=8)] | None = Field(
+        None, description="a pass that sees no peg (the pick missed) sends the gripper back to pick again, "
+                          "up to this many times, around the guess" + BY_KIND)
+    remeasure_limit: Annotated[int, Field(ge=0, le=4)] | None = Field(
+        None, description="extra peg passes allowed when the predicted miss probability is above "
+                          "miss_threshold" + BY_KIND)
+    miss_threshold: Annotated[float, Field(gt=0, lt=1)] = Field(
+        0.01, description="predicted miss probability above which the strategy measures again")
+    sniffer_crossings_per_beam: Annotated[int, Field(ge=2, le=50)] = Field(
+        8, description="with tooth_correction: the sniffer tip's crossings of each beam")
+    check_sigmas: Annotated[float, Field(gt=0, le=100)] = Field(
+        3.5, description="fault checks: a fit's residual chi-square is flagged beyond this many of its "
+                         "standard deviations above its degrees of freedom (and a re-pass beyond this many "
+                         "sigma from the first pass)")
+
+    def opt(self, name: str) -> Any:
+        """A beyond-the-paper option: as set, or as the kind's preset has it."""
+        v = getattr(self, name)
+        return PRESETS[self.kind][name] if v is None else v
+
+    @property
+    def informed(self) -> bool:
+        return self.kind != "baseline"
 
 
 class FaultsCfg(Strict):

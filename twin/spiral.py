@@ -37,7 +37,7 @@ def spiral(ex: Executor, module: int, centre: np.ndarray, verts: np.ndarray, cat
         r1[:, :2] = centre + np.asarray(corner) * reach
         check_move(ex.model, ex.truth, st, module, st.r[:, module], r1,
                    true_xy(ex.truth, module, r1[:, :2]), refuse=ex._refuser())
-    found = (st.sniff >= 0) | ~ex.live | (np.zeros(st.batch, bool) if active is None else ~active)
+    found = (st.sniff >= 0) | ~ex.moving(module) | (np.zeros(st.batch, bool) if active is None else ~active)
     todo = np.flatnonzero(~found)
     if todo.size == 0:
         return st.sniff >= 0, np.zeros(st.batch, bool)

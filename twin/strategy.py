@@ -15,6 +15,7 @@ from .events import Insertion, Pick
 from .executor import LEAVE, Executor
 from .gripper import close_on_peg, emit_grasp, open_fingers, release_where
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, hole_from_edges
+from .lsq import circle, flagged
 from .model import GRIPPER
 from .outcome import insertion_outcome
 from .search import search_hole
@@ -89,17 +90,22 @@ def _calibration(ex: Executor) -> BeamCalibration:
 
 
 # ---- Algorithm 1: localize a cylinder ----------------------------------------
-def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0, strict: bool = True) -> Op:
-    """Pass `tool` through the beams along +y at pass height and speed without
-    stopping; returns the Algorithm 1 estimate, with `ok` (all six switches) and
-    `seen` (any switch: a part was there). A gripper pass that sees nothing tells
-    the controller its fingers are empty. The module enters the zone at speed
-    from wherever it is and leaves towards `then_xy` (default: just past).
-    `strict`: a batch of one raises StrategyError when the pass is incomplete."""
+def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0, strict: bool = True,
+               direction: float = 1.0) -> Op:
+    """Pass `tool` through the beams along +y (direction -1: along -y) at pass
+    height and speed without stopping; returns the Algorithm 1 estimate, with
+    `ok` (all six switches) and `seen` (any switch: a part was there). A gripper
+    pass that sees nothing tells the controller its fingers are empty. The module
+    enters the zone at speed from wherever it is and leaves towards `then_xy`
+    (default: just past). `strict`: a batch of one raises StrategyError when the
+    pass is incomplete. With tooth correction the readings are corrected first,
+    and the estimate is in the module's corrected coordinates (`q`) too."""
     sc = ex.sc
     cal = _calibration(ex)
     module = tool_module(ex.model, tool)
     x, y0, y1 = pass_zone(ex, tool)
+    if direction < 0:
+        y0, y1 = y1, y0
     vp = sc.motion.pass_speed_mm_s
     if tool == TOOL_HELD and sc.motion.peg_pass_speed_mm_s is not None:
         vp = sc.motion.peg_pass_speed_mm_s
@@ -107,7 +113,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     here = ex.st.r[:, module]
     if np.any(np.abs(here[:, 2] - z) > 1e-9):
         yield from rise(ex, module, "transport")
-        ex.move(module, xy=_full(ex, [x, y0 - 40.0]), cat="transport")
+        ex.move(module, xy=_full(ex, [x, y0 - direction * 40.0]), cat="transport")
         yield
         ex.move(module, z=z, cat="transport")
         yield
@@ -119,43 +125,101 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     ok = lat.valid.all(axis=(1, 2))
     seen = lat.valid.any(axis=(1, 2))
     if tool == TOOL_HELD:  # the fingers closed on nothing: the pass shows it
-        learned = ex.live & ~seen & (ex.st.gripped != HELD_NONE)
+        learned = ex.moving(module) & ~seen & (ex.st.gripped != HELD_NONE)
         ex.st.gripped = np.where(learned, HELD_NONE, ex.st.gripped)
         if learned.any():
             emit_grasp(ex)
     if strict and ex.st.batch == 1 and not ok[0]:
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
-    if sc.strategy.cylinder_fit == "lsq":
-        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom_rad))  # the pass is along +y
+    tooth = module_tooth(ex, module)
+    if sc.strategy.opt("cylinder_fit") == "lsq":
+        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom_rad))  # the pass is along y
         lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * n_dot_u
         sigma = np.sqrt(0.5 * ex.sig_beam**2 + 0.5 * lat_sd**2)  # a midpoint of two readings
         r = lat.r_latch.copy()
-        r[..., 1] -= latency_shift(ex, vp)
-        est = cylinder_lsq(r, cal, sigma)
+        r[..., 1] -= direction * latency_shift(ex, vp)
+        est = cylinder_lsq(r if tooth is None else tooth.apply(r), cal, sigma)
         # three lines, two unknowns: a residual far above the readings' noise means
         # the lines are not where the calibration put them (a knocked beam) or a bad reading
         est["consistent"] = est["residual_rms"] < 5.0 * float(np.max(sigma))
+        est["chi2"] = 3.0 * est["residual_rms"] ** 2 / max(float(np.mean(sigma**2)), 1e-12)
+        est["q"] = np.stack([est["x"], est["y"]], axis=-1)
+        est["cov_noise"] = est["cov"]
+        est["cov"] = est["cov"] + tooth_var(ex, tooth)
+        if tooth is not None:
+            est["x"], est["y"] = tooth.invert(est["q"]).T
     else:
-        y_latch = lat.r_latch[..., 1] - latency_shift(ex, vp)
+        y_latch = lat.r_latch[..., 1] - direction * latency_shift(ex, vp)
         est = cylinder_from_pass(y_latch, np.full(ex.st.batch, x), cal)
     est["ok"], est["seen"] = ok, seen
-    target = _full(ex, [x, y1 + 20.0]) if then_xy is None else then_xy
+    target = _full(ex, [x, y1 + direction * 20.0]) if then_xy is None else then_xy
     ex.move(module, xy=target, speed=None, v0=vp, v1=v_out, cat="transport" if then_xy is not None else cat)
     yield
     return est
 
 
-def localize_sniffer(ex: Executor) -> Op:
-    est = yield from pass_beams(ex, TOOL_SNIFFER, "setup")
+def module_tooth(ex: Executor, module: int):
+    """The strategy's estimate of a module's tooth error, or None (not estimated)."""
+    if not ex.sc.strategy.opt("tooth_correction"):
+        return None
+    est = ex.st.estimates
+    cal = est.get("calibration")
+    if cal is not None and cal.module == module and cal.tooth is not None:
+        return cal.tooth
+    sn = est.get("sniffer")
+    if sn is not None and module == ex.model.sniffer_module and "tooth" in sn:
+        return sn["tooth"]
+    return None
+
+
+def localize_sniffer_by_passes(ex: Executor) -> Op:
+    """Algorithm 1 for the sniffer tip: one +y pass (or, both directions on, a pass
+    each way); the estimate is kept for every later cycle."""
+    if ex.sc.strategy.opt("both_directions"):
+        est = yield from two_way_pass(ex, TOOL_SNIFFER, "setup")
+    else:
+        est = yield from pass_beams(ex, TOOL_SNIFFER, "setup")
     module = ex.model.sniffer_module
     yield from rise(ex, module, "setup")
     ex.st.estimates["sniffer"] = est
     return est
 
 
+def combine(passes: list[dict], weights: list | None = None) -> dict:
+    """Several passes of one object averaged: x, y, q, diameter, the covariance of
+    the mean. `weights` (a scalar or (B,) each, default equal) per trial; a pass of
+    weight 0 is left out. ok: some weight, and every pass used is ok."""
+    b = passes[0]["x"].shape[0]
+    w = [np.broadcast_to(np.asarray(1.0 if weights is None else weights[i], dtype=float), (b,))
+         for i in range(len(passes))]
+    total = sum(w)
+    w = [wi / np.where(total > 0, total, 1.0) for wi in w]
+    out = dict(passes[0])
+    for key in ("x", "y", "diameter"):
+        out[key] = sum(wi * p[key] for wi, p in zip(w, passes))
+    if "q" in passes[0]:
+        out["q"] = sum(wi[:, None] * p["q"] for wi, p in zip(w, passes))
+        out["cov_noise"] = sum((wi**2)[:, None, None] * p["cov_noise"] for wi, p in zip(w, passes))
+        out["cov"] = out["cov_noise"] + (passes[0]["cov"] - passes[0]["cov_noise"])  # (the tooth: alike in each)
+        out["chi2"] = sum(np.where(wi > 0, p["chi2"], 0.0) for wi, p in zip(w, passes))
+        out["consistent"] = np.logical_and.reduce([p["consistent"] | (wi == 0) for wi, p in zip(w, passes)])
+    out["ok"] = (total > 0) & np.logical_and.reduce([p["ok"] | (wi == 0) for wi, p in zip(w, passes)])
+    out["seen"] = np.logical_or.reduce([p["seen"] for p in passes])
+    return out
+
+
+def two_way_pass(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0) -> Op:
+    """A pass along +y and one back along -y, averaged: hysteresis and latency,
+    which push each midpoint along the motion, cancel."""
+    x, y0, _ = pass_zone(ex, tool)
+    up = yield from pass_beams(ex, tool, cat, strict=False)
+    down = yield from pass_beams(ex, tool, cat, then_xy=_full(ex, [x, y0 - 40.0]), strict=False, direction=-1.0)
+    return combine([up, down])
+
+
 # ---- Algorithm 2: localize a hole ------------------------------------------------
-def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) -> Op:
+def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None, strict: bool = True) -> Op:
     """Go to the assumed hole location at standoff; spiral if the spot does not
     read HOLE; then Fig. 6: P0 (leave along -x), P1 (leave along +x), the chord's
     midpoint, P2 (leave along +y), P3 (leave along -y); equations 5-6.
@@ -198,7 +262,8 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
     ok = found & f0 & f1 & f2 & f3
     est = hole_from_edges(p0, p1, p2, p3)
     edges = [p0, p1, p2, p3]
-    if sc.strategy.hole_pattern == "two_diameters":
+    pattern = sc.strategy.opt("hole_pattern")
+    if pattern == "two_diameters":
         # beyond the paper: x from a second diameter through the centre found, not
         # from the first chord (short when the search enters near the top or bottom)
         ex.move(module, xy=np.where(ok[:, None], est["centre"], st.r[:, module, :2]), speed=v, cat="sniffing")
@@ -208,14 +273,71 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) 
         f5, p5 = ex.move_until(module, [1.0, 0.0], span, v, LEAVE, "sniffing")
         yield
         ok &= f4 & f5
-        est["centre"] = np.stack([0.5 * (p4[:, 0] + p5[:, 0]), est["centre"][:, 1]], axis=-1)
-        est["diameter"] = 0.5 * (est["diameter"] + np.abs(p5[:, 0] - p4[:, 0]))
         edges += [p4, p5]
+    elif pattern == "circle":
+        # beyond the paper: more diameters through the centre found, every point in one fit
+        extra = (sc.strategy.hole_edge_points - 4) // 2
+        c0 = np.where(ok[:, None], est["centre"], st.r[:, module, :2])
+        for i in range(extra):
+            a = (i + 0.5) * np.pi / extra
+            u = np.array([np.cos(a), np.sin(a)])
+            ex.move(module, xy=c0, cat="sniffing")
+            yield
+            fa, pa = ex.move_until(module, u, span, v, LEAVE, "sniffing")
+            yield
+            fb, pb = ex.move_until(module, -u, span, v, LEAVE, "sniffing")
+            yield
+            ok &= fa & fb
+            edges += [pa, pb]
     yield from rise(ex, module, "sniffer_travel")
-    if st.batch == 1 and not ok[0]:
+    if strict and st.batch == 1 and not ok[0]:
         raise StrategyError("hole sniffing lost the edge: an edge point was not found")
-    est.update(ok=ok, hole=hole, edges=np.stack(edges, axis=1), searched=searched)
+    pts = np.stack(edges, axis=1)
+    est = hole_estimate(ex, pts, pattern)
+    est.update(ok=ok, hole=hole, edges=pts, searched=searched)
     return est
+
+
+def sniff_sigma(ex: Executor) -> float:
+    """An edge point's noise along the radius, mm (the sniffer's stated level noise and
+    jitter, and its latency spread at sniffing speed)."""
+    lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * ex.sc.motion.sniff_speed_mm_s
+    return max(float(np.hypot(ex.sig_sniff, lat_sd)), 1e-6)  # (a noiseless model: 1 nm)
+
+
+def hole_estimate(ex: Executor, pts: np.ndarray, pattern: str) -> dict:
+    """Centre (reported and corrected, `q`), diameter and covariance of a hole from
+    its edge points (B, N, 2): Fig. 6's equations, the second diameter's x, or the
+    least-squares circle. The covariance of the Fig. 6 equations is their
+    midpoints' (two points per axis); the tooth error, estimated or not, is added."""
+    tooth = module_tooth(ex, ex.model.sniffer_module)
+    q = pts if tooth is None else tooth.apply(pts)
+    sig = sniff_sigma(ex)
+    if pattern == "circle":
+        est = circle(q, np.ones(q.shape[:2], dtype=bool), sig)
+        est["chord"] = np.abs(q[:, 1, 0] - q[:, 0, 0])
+        est["consistent"] = ~flagged(est["chi2"], est["dof"], ex.sc.strategy.check_sigmas)
+    else:
+        est = hole_from_edges(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        if pattern == "two_diameters":
+            est["centre"] = np.stack([0.5 * (q[:, 4, 0] + q[:, 5, 0]), est["centre"][:, 1]], axis=-1)
+            est["diameter"] = 0.5 * (est["diameter"] + np.abs(q[:, 5, 0] - q[:, 4, 0]))
+        est["cov"] = np.broadcast_to(np.eye(2) * 0.5 * sig**2, (q.shape[0], 2, 2)).copy()
+    est["cov"] = est["cov"] + tooth_var(ex, tooth)
+    est["q"] = est["centre"]
+    if tooth is not None:
+        est["centre"] = tooth.invert(est["q"])
+    return est
+
+
+def tooth_var(ex: Executor, tooth) -> np.ndarray:
+    """(B, 2, 2) variance that a module's tooth error adds at one place: what is left
+    of it after the correction, or, uncorrected, a sine of the stated amplitude at a
+    phase nobody knows (a^2 / 2 per axis)."""
+    if tooth is not None:
+        return np.einsum("bi,ij->bij", tooth.sd_mm() ** 2, np.eye(2))
+    a = ex.sc.modules.tooth_amplitude_um * 1e-3
+    return np.broadcast_to(np.eye(2) * 0.5 * a * a, (ex.st.batch, 2, 2)).copy()
 
 
 # ---- pick, transport, insert -------------------------------------------------------
@@ -246,15 +368,17 @@ def pick_point(ex: Executor) -> tuple[np.ndarray, str]:
     return c_g + ex.st.guess_pick_c, "cross-beam"
 
 
-def pick(ex: Executor) -> Op:
-    """Go to the guessed pick point, down into the tray, close the fingers. Whether
-    a peg was caught the controller learns only from the next pass."""
+def pick(ex: Executor, offset=None) -> Op:
+    """Go to the guessed pick point (plus `offset`, mm), down into the tray, close the
+    fingers. Whether a peg was caught the controller learns only from the next pass."""
     sc, st = ex.sc, ex.st
-    if np.any(st.gripped[ex.live] != HELD_NONE):
+    if np.any(st.gripped[ex.moving(GRIPPER)] != HELD_NONE):
         raise InterlockError("pick: the gripper already holds something")
-    if np.any(st.pegs_left[ex.live] <= 0):
+    if np.any(st.pegs_left[ex.moving(GRIPPER)] <= 0):
         raise InterlockError("pick: the parts bin is empty")
     target, aimed = pick_point(ex)
+    if offset is not None:
+        target = target + offset
     yield from rise(ex, GRIPPER, "transport")
     ex.move(GRIPPER, xy=target, cat="transport")
     yield

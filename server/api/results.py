@@ -126,6 +126,13 @@ class RowStats(Open):
     spiral_searches: int
     passes_flagged: int | None = None
     error_um: dict[str, ErrorStats | None] = Field(description="sniffer, hole, peg, insertion")
+    uncertainty: dict[str, dict[str, float | None]] | None = Field(
+        None, description="per estimate (sniffer, hole, peg, insertion): predicted_rms_um (from its own fit), "
+                          "observed_rms_um and their ratio; miss_rate: predicted beside observed. Null where "
+                          "the strategy's fits give no covariance (the paper's)")
+    faults: dict[str, int] | None = Field(
+        None, description="injected (trials where an injected fault acted), detected, inserted_on_fault, "
+                          "false_alarms (flags where none acted)")
     cycle_s: CycleSplit
 
 
