@@ -25,6 +25,7 @@ from .scenario import RowCfg, Scenario, row_scenario
 from .state import initial_state
 from .strategy import run
 from .truth import draw
+from .uncertainty import world_cov
 
 CHUNK = 8_000  # trials per batch (cache-sized arrays); fixed, so a seed means the same draws at any size
 Progress = Callable[[int, int], None]
@@ -93,13 +94,21 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
             out["pass_flagged"] = ~(peg["consistent"] & c_s["consistent"])
         # each estimate's predicted covariance (its own fit's), beside its observed error
         for name, est in (("sniffer", c_s), ("hole", hole_est), ("peg", peg), ("insertion", res.get("plan", {}))):
-            if "cov" in est:
-                out[f"sigma_{name}"] = np.where(np.isfinite(out[name]), np.sqrt(np.trace(est["cov"], axis1=1, axis2=2)),
-                                                np.nan)
+            cov = world_cov(st.estimates, name, est)
+            if cov is not None:
+                sig = np.sqrt(np.trace(cov, axis1=1, axis2=2))
+                out[f"sigma_{name}"] = np.where(np.isfinite(out[name]), sig, np.nan)
         if "plan" in res:
             out["p_miss"] = np.where(np.isfinite(out["insertion"]), res["plan"]["p_miss"], np.nan)
-        flags = st.estimates.get("flags", {})
-        out["flagged"] = running & np.logical_or.reduce([np.zeros(n, bool)] + [v for v in flags.values()])
+        flags = dict(st.estimates.get("flags", {}))
+        out.update({f"check_{k}": running & v for k, v in flags.items()})
+        # flagged: a check raised, or the strategy declined to insert on what it measured; a pick that
+        # truly missed (not an injected fault) was rightly flagged, or declined on
+        missed = st.hidden.get("missed_picks", np.zeros(n)) > 0
+        if "pick_missed" in flags:
+            flags["pick_missed"] = flags["pick_missed"] & ~missed
+        out["flagged"] = running & np.logical_or.reduce([declined & ~missed] + [v for v in flags.values()])
+        out.update({f"action_{k}": running & v for k, v in st.estimates.get("actions", {}).items()})
         fa = sc.faults
         acted = (st.hidden.get("dropped", np.zeros(n)) > 0) if fa.drop_reading_p > 0 else np.zeros(n, bool)
         out["fault_acted"] = running & (acted | (fa.beam_bump_mrad != 0) | (fa.peg_slip_um > 0))
@@ -144,14 +153,18 @@ def _uncertainty(cat: dict[str, np.ndarray], margin_mm: float) -> dict | None:
 def _faults(cat: dict[str, np.ndarray]) -> dict | None:
     """injected: trials where an injected fault acted; detected: of those, the ones the
     strategy flagged; inserted_on_fault: the ones it inserted in without a flag;
-    false_alarms: flags in trials where no fault acted."""
+    false_alarms: flags in trials where nothing was wrong (no fault acted, no pick truly
+    missed); checks: how many trials each check flagged, and each step the plan asked
+    for (a re-measure: not an alarm)."""
     if "flagged" not in cat:
         return None
     acted, flagged = cat["fault_acted"], cat["flagged"]
     inserted = np.isfinite(cat["insertion"])
+    checks = {k.removeprefix("check_"): int(v.sum()) for k, v in sorted(cat.items()) if k.startswith("check_")}
+    checks |= {k.removeprefix("action_"): int(v.sum()) for k, v in sorted(cat.items()) if k.startswith("action_")}
     return {"injected": int(acted.sum()), "detected": int((acted & flagged).sum()),
             "inserted_on_fault": int((acted & ~flagged & inserted).sum()),
-            "false_alarms": int((~acted & flagged).sum())}
+            "false_alarms": int((~acted & flagged).sum()), "checks": {k: v for k, v in checks.items() if v}}
 
 
 def _counts(reasons: np.ndarray) -> dict[str, int]:
@@ -189,7 +202,8 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
             done += n
             if progress is not None:
                 progress(done_before + done, grand_total or trials)
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    keys = dict.fromkeys(k for p in parts for k in p)  # a check no trial of a chunk needed is not in it
+    cat = {k: np.concatenate([p[k] if k in p else np.zeros(len(p["inserted"]), bool) for p in parts]) for k in keys}
     refused = _counts(cat["refused"])
     if sum(refused.values()) == trials:
         raise TwinError(f"{rsc.scenario.name}: every trial was refused ("

@@ -36,6 +36,7 @@ from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
 from .strategy import home as home_op
 from .strategy import pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
+from .uncertainty import sigma_report, world_cov
 
 DEG_PER_RAD = 180.0 / np.pi
 #: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it
@@ -245,11 +246,17 @@ class Cell:
             run(home_op(self.ex, SNIFFER, "setup"))
         return self._report_sniffer(est)
 
+    def _sigma(self, what: str, est: dict) -> dict:
+        """An estimate's standard deviation and 1-sigma ellipse from its own fit (where it has one)."""
+        cov = world_cov(self.state.estimates, what, est)
+        return sigma_report(None if cov is None else cov[0])
+
     def _report_sniffer(self, est) -> dict:
         sm = self.model.sniffer_module
         truth = oracle.at_c(self.truth, sm, self._c_world(), self.truth.sniffer_offset)
         rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm)}
+               "diameter": scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm),
+               **self._sigma("sniffer", est)}
         self.last["sniffer"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -285,7 +292,7 @@ class Cell:
     def _report_peg(self, est) -> dict:
         truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
         rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)}
+               "diameter": scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm), **self._sigma("peg", est)}
         self.last["peg"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -327,7 +334,7 @@ class Cell:
         truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
         rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
                "diameter": scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
-               "edges_mm": [xy_mm(p) for p in est["edges"][0]]}
+               "edges_mm": [xy_mm(p) for p in est["edges"][0]], **self._sigma("hole", est)}
         if path:
             rep["path_mm"] = closeup_path(path, est["centre"])
         self.state.estimates.setdefault("holes", {})[h] = est
@@ -362,9 +369,11 @@ class Cell:
                         else None,
                         "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
                         "clearance_um": self.scenario.hole.clearance_um},
-            "target": beside(res["target"][0], ideal),
+            "target": {**beside(res["target"][0], ideal), **self._sigma("insertion", res.get("plan", {}))},
             "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
         }
+        if "plan" in res:  # the strategy's own prediction, before the insertion
+            rep["target"]["p_miss"] = round(float(res["plan"]["p_miss"][0]), 6)
         if kind != "baseline":
             rep["hole_estimate"] = self._report_hole(h, res["hole"], path)
             rep["peg_estimate"] = self._report_peg(res["peg"])

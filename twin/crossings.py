@@ -60,7 +60,7 @@ def localize_by_crossings(ex: Executor, tool: int) -> Op:
     enough = np.all([valid[:, beam == j].sum(axis=1) >= 2 for j in range(3)], axis=0)
     return {"x": c_r[:, 0], "y": c_r[:, 1], "q": c_q, "cov": cov, "tooth": tooth, "diameter": coarse["diameter"],
             "ok": coarse["seen"] & enough, "seen": coarse["seen"], "chi2": fit["chi2"], "dof": fit["dof"],
-            "consistent": ~flagged(fit["chi2"], fit["dof"], sg.check_sigmas), "lost": lost}
+            "consistent": ~flagged(fit["chi2"], fit["dof"], sg.false_alarm_p), "lost": lost}
 
 
 def localize_sniffer(ex: Executor) -> Op:

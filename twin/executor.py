@@ -15,7 +15,7 @@ import numpy as np
 
 from . import motion
 from .errors import EstopEngaged, Stopped
-from .events import CellEvent, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
+from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
@@ -193,10 +193,25 @@ class Executor:
         p = self.sc.faults.drop_reading_p if self.inject else 0.0
         if p > 0:  # an injected fault: the switch happens, the controller never hears of it
             kept = self.rng.random(valid.shape) >= p
-            lost = (valid & ~kept).reshape(valid.shape[0], -1).sum(axis=1)
-            self.st.hidden["dropped"] = self.st.hidden.get("dropped", 0) + lost
+            lost = valid & ~kept
+            self.st.hidden["dropped"] = self.st.hidden.get("dropped", 0) + lost.reshape(valid.shape[0], -1).sum(axis=1)
             valid = valid & kept
+            if self.sc.strategy.opt("fault_checks"):
+                self._level_check(lost)
         return latch(seg, s, valid, self.lat, self.rng)
+
+    def _level_check(self, lost: np.ndarray) -> None:
+        """The controller reads each sensor's level at the end of a motion and compares
+        it with the edges it heard: one edge of a sensor lost in a motion leaves them
+        disagreeing (both lost, they agree, and nothing shows). Fault checks raise the
+        strategy's 'lost_reading' flag; the measurement that missed it knows anyway
+        (a pass short of six switches, an edge search that found nothing)."""
+        noticed = np.any(lost[..., 0] ^ lost[..., 1], axis=1) & self.live
+        flags = self.st.estimates.setdefault("flags", {})
+        flags["lost_reading"] = flags.get("lost_reading", np.zeros(self.st.batch, bool)) | noticed
+        if noticed[0]:
+            self.emit(Check(float(self.now()[0]), "a sensor's level disagrees with the edges heard: a "
+                            "reading was lost", "leave it out"))
 
     def _pace(self, t_end: np.ndarray) -> None:
         if self.pacer is not None:

@@ -54,6 +54,7 @@ def close_on_peg(ex: Executor) -> np.ndarray:
     st.gripped = np.where(ex.moving(GRIPPER), HELD_PEG, st.gripped)
     # for reports: the controller learns it only from a pass
     st.hidden["caught"] = np.where(ex.moving(GRIPPER), caught, st.hidden.get("caught", caught))
+    st.hidden["missed_picks"] = st.hidden.get("missed_picks", 0) + (ex.moving(GRIPPER) & ~caught)
     emit_grasp(ex)
     return caught
 

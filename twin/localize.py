@@ -30,6 +30,8 @@ class BeamCalibration:
     tooth: Tooth | None = None
     #: the fit's covariance of C's origin (B, 2, 2), mm^2, where the fit gives one
     crossing_cov: np.ndarray | None = None
+    #: the fit's covariance of each line's (angle, offset d in n . p = d) (B, 3, 2, 2), where it gives one
+    line_cov: np.ndarray | None = None
 
     def reported(self, q: np.ndarray) -> np.ndarray:
         """The calibrating module's reported position for a position in the lines' frame."""

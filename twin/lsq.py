@@ -14,9 +14,12 @@ Positions mm, angles rad; B trials first.
 
 from __future__ import annotations
 
+from dataclasses import replace
+from statistics import NormalDist
+
 import numpy as np
 
-from .localize import BeamCalibration, fit_line
+from .localize import BeamCalibration, N, P, fit_line
 from .tooth import Tooth, basis
 
 RIDGE = 1e-12  # relative: keeps a normal matrix invertible where a trial has no reading of a term
@@ -107,9 +110,33 @@ def lines_and_tooth(r_b: np.ndarray, r_m: np.ndarray, beam: np.ndarray, valid: n
         cj = qm[:, beam == j].mean(axis=1)
         point[:, j] = cj - (np.sum(nj * cj, axis=-1) - d[:, j])[:, None] * nj
     cal = BeamCalibration(theta.copy(), point, rms, module=module, span_mm=span_mm)
+    at = [N, P, 3 + N, 3 + P, 6, 7, 8, 9]
+    with np.errstate(invalid="ignore", divide="ignore"):  # (a trial that did not move has no lines)
+        cal = replace(cal, crossing_cov=crossing_cov(theta, inv[:, at][:, :, at], cal.crossing, pitch),
+                      line_cov=np.stack([inv[:, [j, 3 + j]][:, :, [j, 3 + j]] for j in range(3)], axis=1))
     dof = (w > 0).sum(axis=1) - (used.stop or 0)
     return cal, Tooth(x[:, 6:10].copy(), inv[:, 6:10, 6:10], pitch), {
         "chi2": np.sum(w * f**2, axis=1), "dof": dof, "radius": x[:, 10], "bias": x[:, 11]}
+
+
+def crossing_cov(theta: np.ndarray, cov: np.ndarray, p: np.ndarray, pitch: float) -> np.ndarray:
+    """(B, 2, 2) covariance of C's origin in the calibrating module's reported
+    coordinates, r = p - tau(r), p (B, 2) where lines N and P (n_j . p = d_j, n_j =
+    (-sin theta_j, cos theta_j)) cross, from the covariance (B, 8, 8) of (theta_N,
+    theta_P, d_N, d_P, the tooth's 4 coefficients): dp = A^-1 (dd_j - (dn_j/dtheta_j
+    . p) dtheta_j), d tau = basis(r) d coef."""
+    th = theta[:, [N, P]]
+    a = np.stack([-np.sin(th), np.cos(th)], axis=-1)  # rows n_N, n_P
+    dn = np.stack([-np.cos(th), -np.sin(th)], axis=-1)
+    det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]  # 0 only in a trial that did not calibrate
+    det = np.where(np.abs(det) > 1e-12, det, np.inf)
+    adj = np.stack([np.stack([a[:, 1, 1], -a[:, 0, 1]], -1), np.stack([-a[:, 1, 0], a[:, 0, 0]], -1)], 1)
+    ainv = adj / det[:, None, None]
+    g = np.zeros(p.shape[:1] + (2, 4))
+    g[:, [0, 1], [0, 1]] = -np.sum(dn * p[:, None], axis=-1)
+    g[:, [0, 1], [2, 3]] = 1.0
+    j = np.concatenate([ainv @ g, -basis(p, pitch)], axis=-1)
+    return j @ cov @ np.swapaxes(j, 1, 2)
 
 
 def offset_and_tooth(r_b: np.ndarray, r_m: np.ndarray, beam: np.ndarray, valid: np.ndarray, sigma: float,
@@ -134,8 +161,16 @@ def offset_and_tooth(r_b: np.ndarray, r_m: np.ndarray, beam: np.ndarray, valid: 
     x, inv = _solve(a, w, f0)
     res = f0 + np.einsum("bku,bu->bk", a, x)
     c_at = cal.crossing - x[:, :2]
+    # the residual's check counts the calibrated lines' own error at each switch beside the switch's
+    # noise (the fit cannot: it takes the lines as given)
+    w_check = w
+    if cal.line_cov is not None:
+        dn = np.stack([-np.cos(th), -np.sin(th)], axis=-1)
+        g = np.stack([np.sum(dn * (r + x[:, None, :2]), axis=-1), -np.ones(th.shape)], axis=-1)  # (B, 2K, 2)
+        var_line = np.einsum("bki,bkij,bkj->bk", g, cal.line_cov[:, beam2], g)
+        w_check = np.where(w > 0, 1.0 / (1.0 / np.where(w > 0, w, 1.0) + var_line), 0.0)
     return c_at, inv[:, :2, :2], Tooth(x[:, 2:6], inv[:, 2:6, 2:6], pitch), {
-        "chi2": np.sum(w * res**2, axis=1), "dof": (w > 0).sum(axis=1) - a.shape[-1], "radius": x[:, 6]}
+        "chi2": np.sum(w_check * res**2, axis=1), "dof": (w > 0).sum(axis=1) - a.shape[-1], "radius": x[:, 6]}
 
 
 def circle(points: np.ndarray, valid: np.ndarray, sigma: float) -> dict:
@@ -168,13 +203,15 @@ def circle(points: np.ndarray, valid: np.ndarray, sigma: float) -> dict:
             "dof": nv - 3}
 
 
-def flagged(chi2: np.ndarray, dof: np.ndarray, sigmas: float) -> np.ndarray:
-    """(B,) a fit's chi-square beyond the quantile of its distribution that a normal
-    variable reaches `sigmas` standard deviations out (Wilson-Hilferty: 4 sigma is a
-    false alarm in about 3 fits in 100,000 when the readings have the stated noise)."""
+def flagged(chi2: np.ndarray, dof: np.ndarray, p: float) -> np.ndarray:
+    """(B,) a fit's chi-square beyond its distribution's 1 - p quantile: a false alarm
+    in a fraction p of the fits when the readings have the stated noise. Two degrees
+    of freedom have it closed form (-2 ln p); others by Wilson-Hilferty, within a few
+    percent of the tail's probability from 3 degrees of freedom up."""
     k = np.maximum(dof, 1).astype(float)
     h = 2.0 / (9.0 * k)
-    return chi2 > k * (1.0 - h + sigmas * np.sqrt(h)) ** 3
+    z = NormalDist().inv_cdf(1.0 - p)
+    return chi2 > np.where(k == 2, -2.0 * np.log(p), k * (1.0 - h + z * np.sqrt(h)) ** 3)
 
 
 def miss_probability(cov: np.ndarray, margin: float, n_angles: int = 64) -> np.ndarray:

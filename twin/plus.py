@@ -13,7 +13,7 @@ from .crossings import merge
 from .events import Check
 from .executor import Executor
 from .gripper import open_fingers
-from .lsq import miss_probability
+from .lsq import flagged, miss_probability
 from .model import GRIPPER
 from .state import TOOL_HELD
 from .strategy import Op, _full, combine, grip, module_tooth, pass_beams, pass_z, pass_zone, pick, sniff_hole, tooth_var
@@ -24,9 +24,10 @@ REPICK_OFFSETS_MM = np.array([[1.5, 1.5], [-1.5, 1.5], [-1.5, -1.5], [1.5, -1.5]
 
 
 def note(ex: Executor, flag: str, mask: np.ndarray, what: str, action: str, value: float | None = None,
-         module: int = GRIPPER) -> None:
-    """Raise a strategy flag in the trials of `mask` (kept in estimates['flags']); say so on the stream."""
-    flags = ex.st.estimates.setdefault("flags", {})
+         module: int = GRIPPER, alarm: bool = True) -> None:
+    """Raise a strategy flag in the trials of `mask` (kept in estimates['flags'], or, not an
+    alarm but a step the plan asked for, in estimates['actions']); say so on the stream."""
+    flags = ex.st.estimates.setdefault("flags" if alarm else "actions", {})
     flags[flag] = flags.get(flag, np.zeros(ex.st.batch, dtype=bool)) | mask
     if mask[0]:
         ex.emit(Check(float(ex.st.clock[0, module]), what, action, value))
@@ -74,16 +75,17 @@ def _mahalanobis2(d: np.ndarray, cov: np.ndarray) -> np.ndarray:
 def repass(ex: Executor, first: dict, stage: np.ndarray) -> Op:
     """Before descent, back through the beams along -y and again along +y. The +y
     re-pass is compared with the first pass (same direction, same readings' tooth
-    error: only noise differs); beyond `check_sigmas` the peg has moved in the
-    fingers and the first pass is dropped. The passes used are weighted so that
-    each direction counts alike: hysteresis and latency cancel."""
+    error: only noise differs); beyond the 1 - `false_alarm_p` quantile of that
+    difference's chi-square the peg has moved in the fingers and the first pass is
+    dropped. The passes used are weighted so that each direction counts alike:
+    hysteresis and latency cancel."""
     x, y0, _ = pass_zone(ex, TOOL_HELD)
     down = yield from pass_beams(ex, TOOL_HELD, "localization", then_xy=_full(ex, [x, y0 - 40.0]), strict=False,
                                  direction=-1.0)
     up = yield from pass_beams(ex, TOOL_HELD, "localization", then_xy=stage, strict=False)
     both = first["ok"] & up["ok"]
     d2 = _mahalanobis2(first["q"] - up["q"], first["cov_noise"] + up["cov_noise"])
-    moved = ex.live & both & (d2 > ex.sc.strategy.check_sigmas ** 2)
+    moved = ex.live & both & flagged(d2, np.full(d2.shape, 2), ex.sc.strategy.false_alarm_p)
     note(ex, "peg_moved", moved, f"the re-pass is {np.sqrt(d2[0]):.1f} sigma from the first pass: the peg "
           "moved in the fingers", "use the re-pass", float(np.sqrt(d2[0])))
     lost = ex.live & ~(first["ok"] & down["ok"] & up["ok"])
@@ -127,7 +129,7 @@ def remeasure(ex: Executor, peg: dict, hole: dict, c_s: dict, stage: np.ndarray,
         if not high.any():
             break
         note(ex, "remeasured", high, f"predicted miss probability {p['p_miss'][0]:.3f} is above "
-              f"{sg.miss_threshold}", "pass the peg again", float(p["p_miss"][0]))
+              f"{sg.miss_threshold}", "pass the peg again", float(p["p_miss"][0]), alarm=False)
         x, y0, _ = pass_zone(ex, TOOL_HELD)
         with ex.only(GRIPPER, high):
             down = yield from pass_beams(ex, TOOL_HELD, "localization", then_xy=_full(ex, [x, y0 - 40.0]),

@@ -271,10 +271,10 @@ class StrategyCfg(Strict):
         0.01, description="predicted miss probability above which the strategy measures again")
     sniffer_crossings_per_beam: Annotated[int, Field(ge=2, le=50)] = Field(
         8, description="with tooth_correction: the sniffer tip's crossings of each beam")
-    check_sigmas: Annotated[float, Field(gt=0, le=100)] = Field(
-        3.5, description="fault checks: a fit's residual chi-square is flagged beyond this many of its "
-                         "standard deviations above its degrees of freedom (and a re-pass beyond this many "
-                         "sigma from the first pass)")
+    false_alarm_p: Annotated[float, Field(gt=0, lt=0.5)] = Field(
+        0.001, description="fault checks: each check's probability of a false alarm when the readings have "
+                           "their stated noise; its threshold is that quantile of the check's chi-square (a "
+                           "fit's residual on its degrees of freedom; a re-pass against the first pass on 2)")
 
     def opt(self, name: str) -> Any:
         """A beyond-the-paper option: as set, or as the kind's preset has it."""

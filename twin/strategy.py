@@ -316,7 +316,10 @@ def hole_estimate(ex: Executor, pts: np.ndarray, pattern: str) -> dict:
     if pattern == "circle":
         est = circle(q, np.ones(q.shape[:2], dtype=bool), sig)
         est["chord"] = np.abs(q[:, 1, 0] - q[:, 0, 0])
-        est["consistent"] = ~flagged(est["chi2"], est["dof"], ex.sc.strategy.check_sigmas)
+        # each point is off the circle by its noise and by what the tooth correction leaves
+        # there (about independent from point to point: they are pitches apart)
+        left = 0.0 if tooth is None else np.mean(tooth.sd_mm() ** 2, axis=1)
+        est["consistent"] = ~flagged(est["chi2"] * sig**2 / (sig**2 + left), est["dof"], ex.sc.strategy.false_alarm_p)
     else:
         est = hole_from_edges(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
         if pattern == "two_diameters":
@@ -335,7 +338,7 @@ def tooth_var(ex: Executor, tooth) -> np.ndarray:
     of it after the correction, or, uncorrected, a sine of the stated amplitude at a
     phase nobody knows (a^2 / 2 per axis)."""
     if tooth is not None:
-        return np.einsum("bi,ij->bij", tooth.sd_mm() ** 2, np.eye(2))
+        return tooth.var()
     a = ex.sc.modules.tooth_amplitude_um * 1e-3
     return np.broadcast_to(np.eye(2) * 0.5 * a * a, (ex.st.batch, 2, 2)).copy()
 

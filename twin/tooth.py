@@ -62,6 +62,10 @@ class Tooth:
             r = q - self.tau(r)
         return r
 
+    def var(self) -> np.ndarray:
+        """(B, 2, 2) the variance the correction leaves at one place of unknown phase."""
+        return np.einsum("bi,ij->bij", self.sd_mm() ** 2, np.eye(2))
+
     def sd_mm(self) -> np.ndarray:
         """(B, 2) rms error of the correction per axis, over the phase."""
         v = np.diagonal(self.cov, axis1=1, axis2=2)

@@ -7,14 +7,16 @@
  *   campaign(el, rows)                      p95 and mean error of each estimate, per Table 1 row,
  *                                           beside each row's insertion margin
  *   closeup(el, rep, magnify)               a hole's sniff: the path, edge points P0-P3, the
- *                                           fitted and the true circle, centred on the truth
+ *                                           fitted and the true circle, centred on the truth,
+ *                                           and the fitted centre's 1-sigma ellipse (own fit)
  * uPlot draws series over an ascending x; circles, paths and reference lines are drawn
  * in its `draw` hook at the chart's own scale (valToPos), so they zoom with it. */
 (() => {
   "use strict";
 
   const U = window.uPlot;
-  const C = { blue: "#1f6fd1", green: "#18a050", red: "#d42a2a", amber: "#e39a16", grey: "#8a93a3", ink: "#1d2330" };
+  const C = { blue: "#1f6fd1", green: "#18a050", red: "#d42a2a", amber: "#e39a16", grey: "#8a93a3", ink: "#1d2330",
+    purple: "#b0309a" };
   const ROWS = ["#1f6fd1", "#e39a16", "#18a050", "#9b59b6", "#d42a2a", "#00a2c7"];
   const UM = "µm";
   const f2 = (v) => (v == null || Number.isNaN(v) ? "" : Number(v).toFixed(2));
@@ -61,6 +63,16 @@
     ctx.strokeStyle = stroke; ctx.lineWidth = 1.5 * devicePixelRatio; ctx.setLineDash(dash.map((d) => d * devicePixelRatio));
     ctx.beginPath(); ctx.ellipse(x, y, rx, ry, 0, 0, 2 * Math.PI); ctx.stroke();
     ctx.restore();
+  }
+
+  // an ellipse in data units (semi-axes a, b; a's angle from x in degrees), as a polyline
+  function ellipse(u, cx, cy, a, b, angleDeg, stroke) {
+    const t = (angleDeg * Math.PI) / 180, c = Math.cos(t), s = Math.sin(t);
+    const pts = Array.from({ length: 65 }, (_, i) => {
+      const w = (i / 64) * 2 * Math.PI, x = a * Math.cos(w), y = b * Math.sin(w);
+      return [cx + c * x - s * y, cy + s * x + c * y];
+    });
+    polyline(u, pts, stroke, 2);
   }
 
   function polyline(u, pts, stroke, width = 1) {
@@ -191,6 +203,7 @@
     const edges = (rep.edges_mm || []).map((p) => um([p.x_mm, p.y_mm]));
     const rTrue = (rep.diameter.truth_mm / 2) * 1e3, rFit = (rep.diameter.estimate_mm / 2) * 1e3;
     const err = um([e.x_mm, e.y_mm]);
+    const el_ = rep.ellipse_um && rep.sigma_um ? rep.ellipse_um : null; // the centre's 1-sigma ellipse, µm
     const shown = [err[0] * magnify, err[1] * magnify]; // the fitted centre's offset, magnified
     let R = Math.max(rTrue, rFit) * 1.25;
     for (const p of path) R = Math.max(R, Math.abs(p[0]), Math.abs(p[1]));
@@ -208,6 +221,7 @@
         circle(u, 0, 0, rTrue, C.ink);
         circle(u, shown[0], shown[1], rFit, C.blue, [5, 3]);
         polyline(u, [[0, 0], shown], C.red, 2);
+        if (el_) ellipse(u, shown[0], shown[1], el_.major * magnify, el_.minor * magnify, el_.angle_deg, C.purple);
         pts.forEach((p) => text(u, `P${p.i}`, u.valToPos(p.x, "x", true) + 5 * devicePixelRatio,
           u.valToPos(p.y, "y", true) - 5 * devicePixelRatio, C.amber));
         const x0 = u.bbox.left + 10 * devicePixelRatio, y0 = u.bbox.top + u.bbox.height - 12 * devicePixelRatio;
@@ -218,9 +232,12 @@
         text(u, `${bar} ${UM}`, x0, y0 - 6 * devicePixelRatio, C.ink);
         text(u, `black: true hole · blue dashed: fitted${magnify > 1 ? ` (its offset ×${magnify})` : ""} · ` +
           `red: error ${f2(Math.hypot(...err))} ${UM}`, u.bbox.left + 4 * devicePixelRatio, u.bbox.top + 12 * devicePixelRatio, C.ink);
+        if (el_) text(u, `purple: 1σ of the fitted centre, from its own fit (σ ${f2(rep.sigma_um.radial)} ${UM}` +
+          `${magnify > 1 ? `, ×${magnify}` : ""})`, u.bbox.left + 4 * devicePixelRatio, u.bbox.top + 26 * devicePixelRatio, C.purple);
       }] },
     }, pts.length ? byX(pts, [() => true]) : [[0], [null]], { name: `hole-${rep.hole}-closeup.csv`,
       header: ["what", "x_um", "y_um"], rows: [...edges.map((p, i) => [`P${i}`, p[0], p[1]]), ["fitted_centre", err[0], err[1]],
+        ...(rep.sigma_um ? [["sigma_centre", rep.sigma_um.x, rep.sigma_um.y]] : []),
         ["true_centre", 0, 0], ["fitted_radius", rFit, ""], ["true_radius", rTrue, ""], ...path.map((p) => ["path", p[0], p[1]])] });
   }
 

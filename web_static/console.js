@@ -282,6 +282,12 @@
     return e && e.error_um ? `${f2(e.error_um.x)}, ${f2(e.error_um.y)}` : "–";
   }
 
+  // an estimate's standard deviation from its own fit (radial, and per axis in the tooltip)
+  function sigmaCell(rep) {
+    const g = rep && rep.sigma_um;
+    return g ? `<span title="σx ${f2(g.x)} µm, σy ${f2(g.y)} µm">± ${f2(g.radial)}</span>` : "–";
+  }
+
   function renderLocalizations(est) {
     const rows = [];
     for (const [key, rep] of Object.entries(est)) {
@@ -290,9 +296,10 @@
       rows.push(`<tr data-testid="loc-${esc(label.replace(" ", "-"))}"><td>${esc(label)}</td>` +
         `<td>${f3(rep.estimate.x_mm)}, ${f3(rep.estimate.y_mm)}</td><td>${f3(rep.truth.x_mm)}, ${f3(rep.truth.y_mm)}</td>` +
         `<td>${f2(rep.error_um.x)}, ${f2(rep.error_um.y)}</td><td>${f2(rep.error_um.radial)}</td>` +
+        `<td data-testid="sigma">${sigmaCell(rep)}</td>` +
         `<td>${rep.diameter ? f2(rep.diameter.error_um) : "–"}</td></tr>`);
     }
-    T("localizations").tBodies[0].innerHTML = rows.join("") || `<tr class="empty"><td colspan="6">nothing localized since the last reset</td></tr>`;
+    T("localizations").tBodies[0].innerHTML = rows.join("") || `<tr class="empty"><td colspan="7">nothing localized since the last reset</td></tr>`;
   }
 
   function renderCalibration(cal) {
@@ -455,12 +462,13 @@
     const o = rep.outcome;
     const tr = document.createElement("tr");
     tr.dataset.testid = "insertion-row";
-    const radial = (e) => (e && e.error_um ? f2(e.error_um.radial) : "–");
+    // each estimate's radial error, ± the sigma its own fit predicts (where it gives one)
+    const radial = (e) => (e && e.error_um ? f2(e.error_um.radial) + (e.sigma_um ? ` ± ${f2(e.sigma_um.radial)}` : "") : "–");
     const why = o.declined ? ` title="declined: ${esc(o.declined)}"` : "";
     const word = o.inserted ? "inserted" : (o.attempted === false ? "declined" : "missed");
     tr.innerHTML = `<td>${n}</td><td>${rep.hole}</td>` +
       `<td class="${o.inserted ? "ok" : "bad"}" data-testid="insertion-outcome"${why}>${word}</td>` +
-      `<td>${f2(o.radial_error_um)}</td><td>${f2(o.margin_um)}</td><td>${radial(rep.target)}</td>` +
+      `<td>${f2(o.radial_error_um)}</td><td>${f2(o.margin_um)}</td><td data-testid="target-error"${rep.target && rep.target.p_miss != null ? ` title="predicted P(miss) ${rep.target.p_miss}"` : ""}>${radial(rep.target)}</td>` +
       `<td>${radial(rep.hole_estimate)}</td><td>${radial(rep.peg_estimate)}</td><td>${radial(rep.sniffer_estimate)}</td>` +
       `<td>${rep.cycle_s ? f2(rep.cycle_s.total) : "–"}</td><td class="split">${window.WorkcellSplit.bar(rep.cycle_s)}</td>`;
     return tr;

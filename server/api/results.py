@@ -130,9 +130,9 @@ class RowStats(Open):
         None, description="per estimate (sniffer, hole, peg, insertion): predicted_rms_um (from its own fit), "
                           "observed_rms_um and their ratio; miss_rate: predicted beside observed. Null where "
                           "the strategy's fits give no covariance (the paper's)")
-    faults: dict[str, int] | None = Field(
+    faults: dict[str, int | dict[str, int]] | None = Field(
         None, description="injected (trials where an injected fault acted), detected, inserted_on_fault, "
-                          "false_alarms (flags where none acted)")
+                          "false_alarms (flags where none acted), checks ({check: trials it flagged})")
     cycle_s: CycleSplit
 
 

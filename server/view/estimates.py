@@ -12,15 +12,19 @@ from collections.abc import Callable
 
 import numpy as np
 
-from server.view.scene import M, Nodes, beam_ends, circle, mm3
+from server.view.scene import M, Nodes, beam_ends, circle, ellipse, mm3
 from twin.model import BEAMS, MODULES, CellModel
 from twin.truth import CellTruth
+
+#: the hole's 1-sigma ellipse is drawn this many times its size (a few um in a 6 mm hole)
+SIGMA_MAGNIFY = 100.0
 
 World = Callable[[str, np.ndarray], np.ndarray]  # (module, reported xy (N, 2)) -> true axis xy (N, 2), mm
 
 
 def draw_hole_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: World, rep: dict) -> None:
-    """The fitted circle and the four detected edge points, in the hole's own frame."""
+    """The fitted circle, the detected edge points and the centre's 1-sigma ellipse
+    (x SIGMA_MAGNIFY), in the hole's own frame."""
     sm = MODULES[model.sniffer_module]
     h = int(rep["hole"])
     off = truth.sniffer_offset[0]
@@ -30,11 +34,19 @@ def draw_hole_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: 
     hole = nodes.holes[h]
     hole.fit.points = circle(c[0], c[1], rep["diameter"]["estimate_mm"] / 2, 0.4).astype(np.float32)
     hole.fit.visible = True
+    el = rep.get("ellipse_um")
+    if el:  # the fit's own uncertainty of the centre, magnified, about the fitted centre
+        k = SIGMA_MAGNIFY * 1e-3
+        hole.sigma.points = ellipse(c[0], c[1], el["major"] * k, el["minor"] * k, np.radians(el["angle_deg"]),
+                                    0.45).astype(np.float32)
+    hole.sigma.visible = bool(el)
     edges = np.array([[e["x_mm"], e["y_mm"]] for e in rep.get("edges_mm", [])])
     if len(edges):
         for node, p in zip(hole.edges, world(sm, edges) + off - origin):
             node.position = mm3(p[0], p[1], 0.4)
             node.visible = True
+    for node in hole.edges[len(edges):]:  # (a pattern of fewer points than the most a hole shows)
+        node.visible = False
 
 
 def draw_c_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: World, rep: dict,

@@ -126,12 +126,16 @@ def status_markdown(t_s: float, pace: float, beams: dict[str, bool], reading: st
 
 
 def errors_markdown(last: dict[str, dict]) -> str:
+    """Each estimate's error (um) beside the standard deviation its own fit predicts
+    (sigma, radial; '-' where the strategy's fits give none)."""
     rows = []
     for key in sorted(last):
         rep = last[key]
         if "error_um" in rep and isinstance(rep["error_um"], dict):
             e = rep["error_um"]
-            rows.append(f"| {key} | {e['x']:+.2f} | {e['y']:+.2f} | {e['radial']:.2f} |")
+            sig = f"{rep['sigma_um']['radial']:.2f}" if isinstance(rep.get("sigma_um"), dict) else "-"
+            rows.append(f"| {key} | {e['x']:+.2f} | {e['y']:+.2f} | {e['radial']:.2f} | {sig} |")
     if not rows:
         return "(nothing localized yet)"
-    return "| what | x | y | radial |\n|---|---:|---:|---:|\n" + "\n".join(rows)
+    return ("| what | x | y | radial | sigma |\n|---|---:|---:|---:|---:|\n" + "\n".join(rows)
+            + "\n\nsigma: from the estimate's own fit (the hole's magenta ellipse: 1 sigma x 100)")

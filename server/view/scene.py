@@ -37,7 +37,7 @@ BROKEN = (235, 45, 45)
 COLOR = {
     "platen": (120, 135, 160), "gripper": (60, 110, 200), "sniffer": (225, 140, 40), "head": (70, 72, 82),
     "plate": (175, 178, 188), "hole": (20, 20, 26), "rim": (60, 60, 70), "peg": (205, 210, 220),
-    "pin": (235, 195, 60), "tray": (120, 95, 70), "fit": (0, 190, 255), "edge": (255, 220, 0),
+    "pin": (235, 195, 60), "tray": (120, 95, 70), "fit": (0, 190, 255), "sigma": (230, 60, 200), "edge": (255, 220, 0),
     "belief": (120, 170, 255), "nominal": (150, 150, 255), "quill": (150, 155, 165),
 }
 SPOT = {"hole": (40, 200, 90), "surface": (240, 170, 30), "out_of_range": (120, 120, 120)}
@@ -57,6 +57,15 @@ def circle(cx: float, cy: float, r: float, z: float, n: int = 64) -> np.ndarray:
     """A circle as (n, 2, 3) line segments, mm in, metres out."""
     a = np.linspace(0, 2 * np.pi, n + 1)
     p = np.stack([cx + r * np.cos(a), cy + r * np.sin(a), np.full_like(a, z)], axis=-1) * M
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def ellipse(cx: float, cy: float, a: float, b: float, angle_rad: float, z: float, n: int = 64) -> np.ndarray:
+    """An ellipse (semi-axes a, b; a's angle from x) as (n, 2, 3) line segments, mm in, metres out."""
+    t = np.linspace(0, 2 * np.pi, n + 1)
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    x, y = a * np.cos(t), b * np.sin(t)
+    p = np.stack([cx + c * x - s * y, cy + s * x + c * y, np.full_like(t, z)], axis=-1) * M
     return np.stack([p[:-1], p[1:]], axis=1)
 
 
@@ -92,6 +101,7 @@ class HoleNodes:
     fit: viser.LineSegmentsHandle
     edges: list[viser.IcosphereHandle]
     peg: viser.CylinderHandle
+    sigma: viser.LineSegmentsHandle  # the fitted centre's 1-sigma ellipse, magnified (SIGMA_MAGNIFY)
 
 
 @dataclass
@@ -223,11 +233,13 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
         fit = scene.add_line_segments(f"{base}/fit", circle(0, 0, 1.0, 0.4), COLOR["fit"], thickness=2.0,
                                       thickness_units="screen", visible=False)
         edges = [scene.add_icosphere(f"{base}/edge{k}", radius=0.25 * M, color=COLOR["edge"], position=mm3(0, 0, 0.4),
-                                     visible=False) for k in range(4)]
+                                     visible=False) for k in range(max(4, sc.strategy.hole_edge_points))]
+        sigma = scene.add_line_segments(f"{base}/sigma", circle(0, 0, 1.0, 0.45), COLOR["sigma"], thickness=2.0,
+                                        thickness_units="screen", visible=False)
         peg = scene.add_cylinder(f"{base}/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
                                  color=COLOR["peg"], position=mm3(0, 0, sc.peg.length_mm / 2 - sc.insertion.depth_mm),
                                  visible=bool(filled.get(i)))
-        hole_nodes.append(HoleNodes(frame, fit, edges, peg))
+        hole_nodes.append(HoleNodes(frame, fit, edges, peg, sigma))
     # the drawing's holes: where the controller believes them before sniffing
     for i, (nx, ny) in enumerate(model.holes_nom_mm):
         scene.add_line_segments(f"/cell/belief/nominal_hole{i}", circle(nx, ny, model.hole_r_eff_mm, top + 0.3),

@@ -318,6 +318,10 @@ def test_charts_have_axes_in_micrometres_a_close_up_and_csv(page: Page, instant_
     fitted = next(line for line in close if line.startswith("fitted_centre")).split(",")
     assert [float(fitted[1]), float(fitted[2])] == pytest.approx(
         [hole["error_um"]["x"], hole["error_um"]["y"]], abs=0.01)
+    # the fitted centre's sigma from its own fit: in the close-up's CSV and beside the estimate
+    sigma = next(line for line in close if line.startswith("sigma_centre")).split(",")
+    assert [float(sigma[1]), float(sigma[2])] == pytest.approx([hole["sigma_um"]["x"], hole["sigma_um"]["y"]], abs=1e-3)
+    expect(page.locator(tid("loc-hole-1")).locator(tid("sigma"))).to_have_text(f"± {hole['sigma_um']['radial']:.2f}")
     page.check(tid("closeup-magnify"))
     expect(page.locator(tid("closeup")).locator("canvas")).to_have_count(1)
     # Table 1 marks a row whose interval misses the paper's figure (40 µm microstepping error: few insert)

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from server.view.estimates import SIGMA_MAGNIFY
 from server.view.live import CellView
 from server.view.scene import BROKEN, MADE, M
 from server.view.timeline import INSTANT, SimClock, Track, movement_from
@@ -143,11 +144,17 @@ def test_a_hole_localization_draws_edges_fit_and_path(rig):
     rep = cell.localize_hole(1)
     view.settle()
     hole = view.nodes.holes[1]
-    assert hole.fit.visible and all(e.visible for e in hole.edges)
+    shown = [e for e in hole.edges if e.visible]
+    assert hole.fit.visible and len(shown) == len(rep["edges_mm"])
+    # the fitted centre's 1-sigma ellipse, x SIGMA_MAGNIFY: its semi-axes are the report's
+    assert hole.sigma.visible
+    pts = hole.sigma.points[:, 0, :2] / M
+    half = (pts.max(axis=0) - pts.min(axis=0)) / 2 / (SIGMA_MAGNIFY * 1e-3)  # um, an axis-aligned ellipse here
+    assert sorted(half) == pytest.approx(sorted([rep["ellipse_um"]["major"], rep["ellipse_um"]["minor"]]), rel=0.01)
     true_c = cell.truth.holes[0, 1]
     r_eff = cell.model.hole_r_eff_mm
     assert hole.frame.position[:2] / M == pytest.approx(true_c, rel=1e-5)
-    for node in hole.edges:  # each detected edge lies on the true rim, in the hole's own frame
+    for node in shown:  # each detected edge lies on the true rim, in the hole's own frame
         assert np.hypot(*(node.position[:2] / M)) == pytest.approx(r_eff, abs=0.01)
     centre = hole.fit.points.reshape(-1, 3)[:, :2].mean(axis=0) / M  # the fitted centre, local
     # drawn where the estimate puts it: off the true axis by the estimate's error (um)

@@ -10,7 +10,7 @@ from twin.campaign import trial_batch
 from twin.executor import Executor
 from twin.lsq import circle, miss_probability
 from twin.model import compile_model
-from twin.scenario import load
+from twin.scenario import load, row_scenario
 from twin.state import initial_state
 from twin.strategy import run
 from twin.truth import draw
@@ -68,18 +68,65 @@ def test_the_preset_beats_the_paper_on_the_same_cell_within_a_fifth_more_time(ca
     assert np.nanmean(plus["t_total"]) <= 1.2 * np.nanmean(paper["t_total"])
 
 
-def test_the_predicted_sigma_of_the_insertion_matches_its_error(campaigns):
+@pytest.mark.parametrize("what", ["sniffer", "hole", "peg", "insertion"])
+def test_each_estimates_predicted_sigma_matches_its_error_within_a_fifth(campaigns, what):
+    # the sniffer's and the peg's against the truth count the calibration's own error at C
+    # (`twin.uncertainty.world_cov`); the insertion's, in which it cancels, does not
     out = campaigns["informed_plus"]
-    ok = np.isfinite(out["sigma_insertion"]) & np.isfinite(out["insertion"])
-    ratio = np.sqrt(np.mean(out["insertion"][ok] ** 2)) / np.sqrt(np.mean(out["sigma_insertion"][ok] ** 2))
+    ok = np.isfinite(out[f"sigma_{what}"]) & np.isfinite(out[what])
+    ratio = np.sqrt(np.mean(out[what][ok] ** 2)) / np.sqrt(np.mean(out[f"sigma_{what}"][ok] ** 2))
     assert 0.8 <= ratio <= 1.2, ratio
 
 
 def test_a_slipped_peg_is_caught_by_the_repass_and_not_inserted_on():
     sc = load("scenarios/paper-1993.toml", {"strategy.kind": "informed_plus", "faults.peg_slip_um": 10.0})
     out = trial_batch(sc, np.random.default_rng(12), 600)
-    assert out["flagged"].mean() >= 0.95
+    assert out["flagged"].mean() >= 0.93  # (>= 95% over faults.toml's 1000 trials below; 95.9% over 4000)
     assert out["inserted"].mean() >= 0.99  # the re-pass measured the peg where it now is
     clean = trial_batch(load("scenarios/paper-1993.toml", {"strategy.kind": "informed_plus"}),
                         np.random.default_rng(12), 600)
-    assert clean["flagged"].mean() <= 0.015  # (the issue asks <= 0.5%: measured about 0.7%, not yet met)
+    assert clean["flagged"].mean() <= 0.01  # (faults.toml's 4000-trial row: 0.5%)
+
+
+@pytest.fixture(scope="module")
+def faults():
+    sc = load("scenarios/faults.toml")
+    return {row.label: trial_batch(row_scenario(sc, row), np.random.default_rng(13), 1000) for row in sc.rows
+            if "paper strategy" not in row.label}
+
+
+@pytest.mark.parametrize("fault", ["1% of readings dropped", "beam N knocked 3 mrad", "peg slips 10 um"])
+def test_each_fault_is_detected_where_it_acts(faults, fault):
+    out = faults[fault]
+    acted = out["fault_acted"]
+    assert acted.sum() > 500
+    assert (out["flagged"] & acted).sum() >= 0.95 * acted.sum()
+
+
+def test_fault_free_trials_raise_few_false_alarms_and_a_real_missed_pick_is_no_false_alarm(faults):
+    out = faults["no fault"]
+    assert not out["fault_acted"].any()
+    assert out["flagged"].mean() <= 0.01
+    assert out["check_pick_missed"].sum() > out["flagged"].sum() - 10  # rightly flagged picks are not counted
+
+
+def test_a_lost_reading_is_seen_by_the_level_check():
+    # every edge the controller misses leaves the sensor's level and the edges heard disagreeing
+    sc = load("scenarios/paper-1993.toml", {"strategy.kind": "informed_plus", "faults.drop_reading_p": 0.05})
+    out = trial_batch(sc, np.random.default_rng(14), 300)
+    assert out["fault_acted"].mean() > 0.9
+    assert out["check_lost_reading"][out["fault_acted"]].mean() > 0.97
+
+
+def test_the_cell_reports_each_estimates_sigma_and_the_miss_probability():
+    from twin.cell import Cell
+    cell = Cell(load("scenarios/beyond-paper.toml"))
+    cell.calibrate()
+    rep = cell.insert(0)
+    for est in (rep["target"], rep["hole_estimate"], rep["peg_estimate"], rep["sniffer_estimate"]):
+        s, e = est["sigma_um"], est["ellipse_um"]
+        assert 0.3 < s["radial"] < 10.0
+        assert s["radial"] ** 2 == pytest.approx(s["x"] ** 2 + s["y"] ** 2, rel=1e-3)
+        assert e["major"] >= e["minor"] > 0 and e["major"] ** 2 + e["minor"] ** 2 == pytest.approx(
+            s["radial"] ** 2, rel=1e-3)
+    assert 0.0 <= rep["target"]["p_miss"] < 0.05
