@@ -49,6 +49,21 @@ def failure_lines(result: dict) -> list[str]:
     return (["failed trials, by reason:"] + out) if out else []
 
 
+def fault_lines(result: dict) -> list[str]:
+    """Per row with injected faults or checks that fired: the trials where a fault
+    acted, how many the strategy flagged, inserted on unflagged, and false alarms."""
+    out = []
+    for r in result["rows"]:
+        f = r.get("faults")
+        if not f or not (f["injected"] or f["false_alarms"] or f.get("checks")):
+            continue
+        det = f"{f['detected']} ({f['detected'] / f['injected']:.1%})" if f["injected"] else "-"
+        checks = ", ".join(f"{k} {v}" for k, v in (f.get("checks") or {}).items())
+        out.append(f"  {r['label']}: injected {f['injected']}, detected {det}, inserted_on_fault "
+                   f"{f['inserted_on_fault']}, false alarms {f['false_alarms']}" + (f" [{checks}]" if checks else ""))
+    return (["faults (trials; [checks: trials each flagged or acted on]):"] + out) if out else []
+
+
 def format_table(result: dict) -> str:
     body = table_rows(result)
     widths = [max(len(c) for c in col) for col in zip(COLUMNS, *body)]
@@ -66,4 +81,4 @@ def format_table(result: dict) -> str:
         "insertion (paper: 13 s = 2 s sniffing + 0 s localization + 11 s pick, place and transport)",
         line(COLUMNS),
     ]
-    return "\n".join(head + [line(r) for r in body] + failure_lines(result)) + "\n"
+    return "\n".join(head + [line(r) for r in body] + failure_lines(result) + fault_lines(result)) + "\n"
