@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from . import motion, oracle
+from . import jog, oracle
 from .calibration import calibrate
 from .crossings import localize_sniffer
 from .cycle import insertion_cycle, setup
@@ -39,8 +39,6 @@ from .truth import draw
 from .uncertainty import sigma_report, world_cov
 
 DEG_PER_RAD = 180.0 / np.pi
-#: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it
-MIN_JOG_SPEED_MM_S = 0.01
 
 
 class Cell:
@@ -130,24 +128,10 @@ class Cell:
         """(module index, goal, legs, speeds) of a jog, every leg checked (its speed, its
         duration, the interlocks) before the first moves: a refused jog moves nothing."""
         m = self.module_index(module)
-        here = self.state.r[0, m].copy()
-        goal = self._jog_goal(here, delta_mm, target_mm)
-        if speed_mm_s is not None and not speed_mm_s >= MIN_JOG_SPEED_MM_S:
-            raise ValueError(f"speed_mm_s must be at least {MIN_JOG_SPEED_MM_S} mm/s")
-        steps = self._jog_steps(here, goal)
-        speeds = [self._speed(speed_mm_s, kind) for kind, _ in steps]
-        self._check_duration(here, steps, speeds)
+        goal, steps, speeds = jog.plan(self.scenario.motion, self.state.r[0, m].copy(), delta_mm, target_mm,
+                                       speed_mm_s, self.max_motion_s)
         self.ex.check_moves(m, steps)
         return m, goal, steps, speeds
-
-    @staticmethod
-    def _jog_goal(here: np.ndarray, delta_mm, target_mm) -> np.ndarray:
-        """Where a jog ends: `here` + `delta_mm`, or `target_mm` with None keeping an axis."""
-        if (delta_mm is None) == (target_mm is None):
-            raise ValueError("give exactly one of delta_mm or target_mm")
-        if delta_mm is not None:
-            return here + np.asarray(delta_mm, dtype=float)
-        return np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
 
     def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
         """Would this jog be allowed? Nothing moves: its target, and the interlock's reason
@@ -155,52 +139,9 @@ class Cell:
         try:
             _, goal, _, _ = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
         except InterlockError as err:
-            goal = self._jog_goal(self.state.r[0, self.module_index(module)], delta_mm, target_mm)
+            goal = jog.goal(self.state.r[0, self.module_index(module)], delta_mm, target_mm)
             return {"module": module, "allowed": False, "reason": str(err), "target_mm": xyz_mm(goal)}
         return {"module": module, "allowed": True, "reason": None, "target_mm": xyz_mm(goal)}
-
-    def _check_duration(self, here: np.ndarray, steps, speeds) -> None:
-        """Refuse a jog planned to take longer than `max_motion_s` (it would hold the cell)."""
-        if self.max_motion_s is None:
-            return
-        mo = self.scenario.motion
-        r0, total = here[None].copy(), 0.0
-        for (kind, target), v in zip(steps, speeds):
-            r1 = r0.copy()
-            if kind == "xy":
-                r1[:, :2] = target
-                seg = motion.plan(r0, r1, v or mo.xy_speed_mm_s, mo.xy_accel_mm_s2)
-            else:
-                r1[:, 2] = target
-                seg = motion.plan(r0, r1, v or mo.z_speed_mm_s, mo.z_accel_mm_s2)
-            total += float(seg.duration[0])
-            r0 = r1
-        if total > self.max_motion_s:
-            raise ValueError(f"the jog would take {total:.4g} s, beyond the limit of {self.max_motion_s:g} s: "
-                             "give a higher speed_mm_s or a shorter move")
-
-    @staticmethod
-    def _jog_steps(here, goal) -> list[tuple[str, object]]:
-        """Up first, across, then down: a move in both xy and z never sweeps low."""
-        steps: list[tuple[str, object]] = []
-        z_change = abs(goal[2] - here[2]) > 1e-12
-        if z_change and goal[2] > here[2]:
-            steps.append(("z", float(goal[2])))
-            z_change = False
-        if np.any(np.abs(goal[:2] - here[:2]) > 1e-12):
-            steps.append(("xy", goal[None, :2]))
-        if z_change:
-            steps.append(("z", float(goal[2])))
-        return steps
-
-    def _speed(self, v: float | None, axis: str) -> float | None:
-        if v is None:
-            return None
-        mo = self.scenario.motion
-        cap = mo.xy_speed_mm_s if axis == "xy" else mo.z_speed_mm_s
-        if v > cap:
-            raise ValueError(f"speed_mm_s {v} exceeds the {axis} limit {cap} mm/s")
-        return v
 
     def calibrate(self, module: str = "gripper", points_per_beam: int | None = None) -> dict:
         m = self.module_index(module)

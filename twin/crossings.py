@@ -11,12 +11,11 @@ from dataclasses import fields, replace
 import numpy as np
 
 from .calibration import calibrate, cross_beam, crossing_spans, sub_pitch, switch_sigma
-from .events import Check
 from .executor import Executor
 from .lsq import flagged, offset_and_tooth
 from .model import GRIPPER
 from .state import TOOL_SNIFFER, tool_module
-from .strategy import Op, _calibration, home, localize_sniffer_by_passes, pass_beams, rise
+from .strategy import Op, _calibration, home, localize_sniffer_by_passes, pass_beams, rise, run
 from .tooth import Tooth
 
 
@@ -92,16 +91,13 @@ def checked_setup(ex: Executor, localize) -> None:
     disagree with the calibrated lines beyond the sensors' noise, the beams have
     moved since they were calibrated; recalibrate them and localize again, in
     those trials only. `localize` runs the localization to its end."""
-    from .strategy import run
     est = ex.st.estimates["sniffer"]
-    flags = ex.st.estimates.setdefault("flags", {})
     stale = ex.live & ~est["consistent"]
-    flags["calibration_stale"] = stale
+    ex.flag("calibration_stale", stale, "the sniffer's crossings disagree with the calibration "
+            f"(chi-square {float(est['chi2'][0]):.1f} on {int(est['dof'][0])} dof)", "recalibrate",
+            float(est["chi2"][0]))
     if not stale.any():
         return
-    ex.emit(Check(float(ex.now()[0]), "the sniffer's crossings disagree with the calibration "
-                  f"(chi-square {float(est['chi2'][0]):.1f} on {int(est['dof'][0])} dof)", "recalibrate",
-                  float(est["chi2"][0])))
     old_cal = ex.st.estimates["calibration"]
     sm = ex.model.sniffer_module
     with ex.only(sm, stale):  # out of the gripper's way

@@ -162,6 +162,18 @@ class Executor:
     def now(self) -> np.ndarray:
         return self.st.clock.max(axis=1)
 
+    def flag(self, name: str, mask: np.ndarray, what: str, action: str, value: float | None = None,
+             module: int | None = None, alarm: bool = True) -> None:
+        """A strategy check fired in the trials of `mask`: kept per trial in
+        estimates['flags'] (or, not an alarm but a step the plan asked for, in
+        estimates['actions']), and said on the stream (a `check` event at `module`'s
+        clock, default the latest) when it fired in the trial shown."""
+        kept = self.st.estimates.setdefault("flags" if alarm else "actions", {})
+        kept[name] = kept.get(name, np.zeros(self.st.batch, dtype=bool)) | mask
+        if mask[0]:
+            t = self.now()[0] if module is None else self.st.clock[0, module]
+            self.emit(Check(float(t), what, action, value))
+
     def sync(self) -> None:
         """Serial command: every module's clock jumps to the latest."""
         self.st.clock[:] = self.now()[:, None]
@@ -207,11 +219,8 @@ class Executor:
         strategy's 'lost_reading' flag; the measurement that missed it knows anyway
         (a pass short of six switches, an edge search that found nothing)."""
         noticed = np.any(lost[..., 0] ^ lost[..., 1], axis=1) & self.live
-        flags = self.st.estimates.setdefault("flags", {})
-        flags["lost_reading"] = flags.get("lost_reading", np.zeros(self.st.batch, bool)) | noticed
-        if noticed[0]:
-            self.emit(Check(float(self.now()[0]), "a sensor's level disagrees with the edges heard: a "
-                            "reading was lost", "leave it out"))
+        self.flag("lost_reading", noticed, "a sensor's level disagrees with the edges heard: a reading was lost",
+                  "leave it out")
 
     def _pace(self, t_end: np.ndarray) -> None:
         if self.pacer is not None:

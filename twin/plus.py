@@ -10,27 +10,17 @@ from __future__ import annotations
 import numpy as np
 
 from .crossings import merge
-from .events import Check
 from .executor import Executor
+from .fits import combine, module_tooth, tooth_var
 from .gripper import open_fingers
 from .lsq import flagged, miss_probability
 from .model import GRIPPER
 from .state import TOOL_HELD
-from .strategy import Op, _full, combine, grip, module_tooth, pass_beams, pass_z, pass_zone, pick, sniff_hole, tooth_var
+from .strategy import Op, _full, grip, pass_beams, pass_z, pass_zone, pick, sniff_hole
 
 #: where a second pick tries, around the guess (mm): the guess is off by up to +-2 mm per
 #: axis, so a miss is most likely towards a corner of that square
 REPICK_OFFSETS_MM = np.array([[1.5, 1.5], [-1.5, 1.5], [-1.5, -1.5], [1.5, -1.5]])
-
-
-def note(ex: Executor, flag: str, mask: np.ndarray, what: str, action: str, value: float | None = None,
-         module: int = GRIPPER, alarm: bool = True) -> None:
-    """Raise a strategy flag in the trials of `mask` (kept in estimates['flags'], or, not an
-    alarm but a step the plan asked for, in estimates['actions']); say so on the stream."""
-    flags = ex.st.estimates.setdefault("flags" if alarm else "actions", {})
-    flags[flag] = flags.get(flag, np.zeros(ex.st.batch, dtype=bool)) | mask
-    if mask[0]:
-        ex.emit(Check(float(ex.st.clock[0, module]), what, action, value))
 
 
 def resniff(ex: Executor, hole_index: np.ndarray, hole: dict) -> Op:
@@ -39,8 +29,8 @@ def resniff(ex: Executor, hole_index: np.ndarray, hole: dict) -> Op:
     sm = ex.model.sniffer_module
     lost = ex.live & ~hole["ok"]
     bad_fit = ex.live & hole["ok"] & ~hole.get("consistent", np.ones(ex.st.batch, dtype=bool))
-    note(ex, "lost_reading", lost, "hole sniffing lost an edge point", "sniff again", module=sm)
-    note(ex, "hole_residual", bad_fit, "the hole's edge points do not fit one circle", "sniff again", module=sm)
+    ex.flag("lost_reading", lost, "hole sniffing lost an edge point", "sniff again", module=sm)
+    ex.flag("hole_residual", bad_fit, "the hole's edge points do not fit one circle", "sniff again", module=sm)
     again_mask = lost | bad_fit
     if not again_mask.any():
         return hole
@@ -56,7 +46,7 @@ def repick(ex: Executor, peg: dict, stage: np.ndarray) -> Op:
         empty = ex.live & ~peg["seen"]
         if not empty.any():
             break
-        note(ex, "pick_missed", empty, "the pass saw no peg: the pick missed", "pick again")
+        ex.flag("pick_missed", empty, "the pass saw no peg: the pick missed", "pick again", module=GRIPPER)
         with ex.only(GRIPPER, empty):
             yield from grip(ex, False, "transport", "open on nothing")
             open_fingers(ex, into_bin=False)
@@ -86,10 +76,10 @@ def repass(ex: Executor, first: dict, stage: np.ndarray) -> Op:
     both = first["ok"] & up["ok"]
     d2 = _mahalanobis2(first["q"] - up["q"], first["cov_noise"] + up["cov_noise"])
     moved = ex.live & both & flagged(d2, np.full(d2.shape, 2), ex.sc.strategy.false_alarm_p)
-    note(ex, "peg_moved", moved, f"the re-pass is {np.sqrt(d2[0]):.1f} sigma from the first pass: the peg "
-          "moved in the fingers", "use the re-pass", float(np.sqrt(d2[0])))
+    ex.flag("peg_moved", moved, f"the re-pass is {np.sqrt(d2[0]):.1f} sigma from the first pass: the peg "
+            "moved in the fingers", "use the re-pass", float(np.sqrt(d2[0])), module=GRIPPER)
     lost = ex.live & ~(first["ok"] & down["ok"] & up["ok"])
-    note(ex, "lost_reading", lost, "a pass came back short of six switches", "leave it out")
+    ex.flag("lost_reading", lost, "a pass came back short of six switches", "leave it out", module=GRIPPER)
     use_first = both & ~moved  # an unchecked first pass is not trusted either
     w_up1 = np.where(use_first, 1.0, 0.0) * first["ok"]
     w_up3 = up["ok"].astype(float)
@@ -128,8 +118,8 @@ def remeasure(ex: Executor, peg: dict, hole: dict, c_s: dict, stage: np.ndarray,
         high = ex.live & ok & (p["p_miss"] > sg.miss_threshold)
         if not high.any():
             break
-        note(ex, "remeasured", high, f"predicted miss probability {p['p_miss'][0]:.3f} is above "
-              f"{sg.miss_threshold}", "pass the peg again", float(p["p_miss"][0]), alarm=False)
+        ex.flag("remeasured", high, f"predicted miss probability {p['p_miss'][0]:.3f} is above "
+                f"{sg.miss_threshold}", "pass the peg again", float(p["p_miss"][0]), module=GRIPPER, alarm=False)
         x, y0, _ = pass_zone(ex, TOOL_HELD)
         with ex.only(GRIPPER, high):
             down = yield from pass_beams(ex, TOOL_HELD, "localization", then_xy=_full(ex, [x, y0 - 40.0]),

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 Step = Annotated[float, Field(ge=-2000, le=2000, allow_inf_nan=False)]
 Coord = Annotated[float, Field(ge=-5000, le=5000, allow_inf_nan=False)]
-Speed = Annotated[float, Field(ge=0.01, le=10_000, allow_inf_nan=False)]  # (twin.cell.MIN_JOG_SPEED_MM_S)
+Speed = Annotated[float, Field(ge=0.01, le=10_000, allow_inf_nan=False)]  # (twin.jog.MIN_JOG_SPEED_MM_S)
 Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
 Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based")]
 Name = Annotated[str, Field(min_length=1, max_length=128)]

@@ -107,7 +107,10 @@ def test_fault_free_trials_raise_few_false_alarms_and_a_real_missed_pick_is_no_f
     out = faults["no fault"]
     assert not out["fault_acted"].any()
     assert out["flagged"].mean() <= 0.01
-    assert out["check_pick_missed"].sum() > out["flagged"].sum() - 10  # rightly flagged picks are not counted
+    # a pick that truly missed (the pass saw no peg) is flagged rightly: with no other check, no alarm
+    others = np.logical_or.reduce([v for k, v in out.items() if k.startswith("check_") and k != "check_pick_missed"])
+    only_missed = out["check_pick_missed"] & ~others
+    assert only_missed.any() and not out["flagged"][only_missed].any()
 
 
 def test_a_lost_reading_is_seen_by_the_level_check():
