@@ -13,7 +13,7 @@
 
   const SHOWN = 3, KEEP = 200, AUTO_ACK_MS = 8000;
   const SEVERITY = { error: "error", warn: "warning", info: "info", ok: "ok" };
-  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  const { esc } = window.WorkcellApi; // api.js
   const A = { entries: [], seq: 0, open: false };
 
   function bar() { return document.querySelector('[data-testid="alarms"]'); }
@@ -87,5 +87,5 @@
     render();
   }
 
-  window.WorkcellAlarms = { say, note, clearNear, ack, build, entries: A.entries };
+  window.WorkcellAlarms = { say, clearNear, build };
 })();

@@ -4,7 +4,7 @@
  * of this tab (sessionStorage "workcell-token") on anything but GET, and answers
  * {data, res}; an error answer (an RFC 9457 problem) or an unreachable server throws
  * WorkcellApi.ApiError, whose .problem is the problem body. WorkcellApi.viewerFrame(url)
- * is the address at which to embed a 3D view. */
+ * is the address at which to embed a 3D view; WorkcellApi.esc(text) escapes text for HTML. */
 (() => {
   "use strict";
 
@@ -78,5 +78,8 @@
     } catch { return url; }
   }
 
-  window.WorkcellApi = { call, ApiError, viewerFrame };
+  // text for innerHTML: the five characters HTML gives meaning to, escaped
+  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+
+  window.WorkcellApi = { call, ApiError, viewerFrame, esc };
 })();

@@ -6,7 +6,7 @@
  *   histogram(el, title, values, ref)       radial errors of one estimate, with a reference line
  *   campaign(el, rows)                      p95 and mean error of each estimate, per Table 1 row,
  *                                           beside each row's insertion margin
- *   closeup(el, rep, magnify)               a hole's sniff: the path, edge points P0-P3, the
+ *   closeup(el, rep, magnify)               a hole's sniff: the path, its edge points P0, P1, ..., the
  *                                           fitted and the true circle, centred on the truth,
  *                                           and the fitted centre's 1-sigma ellipse (own fit)
  * uPlot draws series over an ascending x; circles, paths and reference lines are drawn
@@ -215,7 +215,7 @@
       width: size, height: size, cursor: zoom2d,
       scales: { x: { time: false, range: [-R, R] }, y: { range: [-R, R] } },
       axes: [axis(`x from the true centre (${UM})`), axis(`y (${UM})`)],
-      series: [{ label: "x", value: (u, v) => (v == null ? "–" : `${f2(v)} ${UM}`) }, dots("edge points P0-P3", C.amber, 9)],
+      series: [{ label: "x", value: (u, v) => (v == null ? "–" : `${f2(v)} ${UM}`) }, dots(`edge points P0-P${Math.max(0, pts.length - 1)}`, C.amber, 9)],
       hooks: { draw: [(u) => {
         polyline(u, path, "rgba(24,160,80,0.8)", 1);
         circle(u, 0, 0, rTrue, C.ink);

@@ -9,7 +9,7 @@
 
   const T = (id) => document.querySelector(`[data-testid="${id}"]`);
   const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  const { esc } = window.WorkcellApi; // api.js
   const f3 = (v) => (v == null || Number.isNaN(v) ? "–" : Number(v).toFixed(3));
   const f2 = (v) => (v == null || Number.isNaN(v) ? "–" : Number(v).toFixed(2));
   const MODULES = ["gripper", "sniffer"];
@@ -107,7 +107,8 @@
 
   // a job's name for people: "insertion 3", "campaign 1" (its id stays in the event log's tooltips)
   function jobName(j) {
-    const kind = j.kind || S.jobKind[j.job_id] || "job";
+    const kind = j.kind || S.jobKind[j.job_id];
+    if (!kind) return "a job"; // its kind not heard yet: named (and counted) once it is
     if (!S.jobNames[j.job_id]) {
       S.jobCounts[kind] = (S.jobCounts[kind] || 0) + 1;
       S.jobNames[j.job_id] = `${kind} ${S.jobCounts[kind]}`;
@@ -400,7 +401,7 @@
         showJob(ev);
         break;
       case "job_progress":
-        showJob({ ...ev, kind: S.jobKind[ev.job_id] || "job", status: "running" });
+        showJob({ ...ev, kind: S.jobKind[ev.job_id], status: "running" });
         break;
       case "insertion_result":
         addInsertion(ev);
@@ -561,7 +562,8 @@
     if (key === S.closeupKey) return; // the same sniff: keep the chart (and its zoom) as it is
     S.closeupKey = key;
     if (!rep) { el.innerHTML = `<p class="hint">Localize a hole (or insert) to see its sniff here.</p>`; return; }
-    window.WorkcellCharts.closeup(el, rep, T("closeup-magnify").checked ? 100 : 1);
+    const mag = T("closeup-magnify");
+    window.WorkcellCharts.closeup(el, rep, mag.checked ? Number(mag.dataset.factor) : 1);
   }
 
   // ---- controls ------------------------------------------------------------------------------
@@ -569,7 +571,7 @@
   const ctxOf = () => ({ S, T, say, command, api, f2, esc, renderPose });
 
   function localizationSaid(label, rep) {
-    if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} µm (radial ${f2(rep.error_um.radial)} um)`);
+    if (rep && rep.error_um) say("ok", `${label}: done`, `error ${f2(rep.error_um.x)}, ${f2(rep.error_um.y)} µm (radial ${f2(rep.error_um.radial)} µm)`);
   }
 
   function wire() {

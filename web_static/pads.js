@@ -62,7 +62,7 @@
       clearTimeout(previewTimers[m]);
       const ask = (asked[m] = (asked[m] || 0) + 1); // a late answer to an older question is dropped
       const el = T(`jog-${m}-preview`);
-      if (!Object.keys(body).length || S.estop) { asked[m] = (asked[m] || 0) + 1; el.textContent = ""; el.dataset.state = ""; return; }
+      if (!Object.keys(body).length || S.estop) { el.textContent = ""; el.dataset.state = ""; return; }
       previewTimers[m] = setTimeout(async () => {
         const q = new URLSearchParams(Object.entries(body).map(([k, v]) => [k, String(v)]));
         try {
@@ -91,5 +91,5 @@
     buildPad(pad);
   }
 
-  window.WorkcellPads = { build, STEPS };
+  window.WorkcellPads = { build };
 })();

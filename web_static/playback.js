@@ -13,7 +13,7 @@
   const root = document.querySelector('[data-testid="playback-panel"]');
   if (!root) return;
   const SPEEDS = [[0.125, "1/8×"], [0.25, "1/4×"], [0.5, "1/2×"], [1, "1×"], [2, "2×"], [4, "4×"], [8, "8×"]];
-  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+  const { esc } = window.WorkcellApi; // api.js
   const f3 = (v) => (v == null || Number.isNaN(Number(v)) ? "–" : Number(v).toFixed(3));
   const f2 = (v) => (v == null || Number.isNaN(Number(v)) ? "–" : Number(v).toFixed(2));
   const P = { state: null, timeline: null, dragging: false, timer: null, epoch: 0, chain: Promise.resolve(), viewer: null };

@@ -43,5 +43,5 @@
     return `<span class="sw" style="background:${p.color}"></span>${p.label}`;
   }
 
-  window.WorkcellSplit = { bar, legend, PARTS };
+  window.WorkcellSplit = { bar, legend };
 })();

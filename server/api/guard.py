@@ -71,10 +71,7 @@ class RequestGuard:
         if method in STATE_CHANGING and "content-length" not in headers and path != ESTOP:
             receive = await self._buffered(receive)  # a chunked body: count it whole first
             if receive is None:
-                limit = self.settings.max_body_bytes
-                return await response(problem(413, "body-too-large", "Request body too large",
-                                              f"request bodies are limited to {limit} bytes", path))(
-                    scope, self._drained, send)
+                return await response(problem(*self._too_large(), path))(scope, self._drained, send)
         if method == "HEAD" and path != EVENT_STREAM:  # a GET without its body
             scope, send = {**scope, "method": "GET"}, _headers_only(send)
         return await self.app(scope, receive, send)
@@ -94,14 +91,17 @@ class RequestGuard:
                     "own console (and clients without a browser) may")
         size = headers.get("content-length")
         if size is not None and (not size.isdigit() or int(size) > self.settings.max_body_bytes):
-            return (413, "body-too-large", "Request body too large",
-                    f"request bodies are limited to {self.settings.max_body_bytes} bytes")
+            return self._too_large()
         has_body = (size is not None and size != "0") or "transfer-encoding" in headers
         ctype = headers.get("content-type", "").split(";")[0].strip().lower()
         if method == "POST" and has_body and ctype != "application/json":
             return (415, "unsupported-media-type", "Unsupported media type",
                     f"a request body must be application/json, not {ctype or 'untyped'!r}")
         return None
+
+    def _too_large(self) -> tuple[int, str, str, str]:
+        return (413, "body-too-large", "Request body too large",
+                f"request bodies are limited to {self.settings.max_body_bytes} bytes")
 
     def _same_origin(self, origin: str, host: str) -> bool:
         o = urlsplit(origin)

@@ -76,7 +76,6 @@ class CycleSplit(Open):
 
 
 class InsertionResult(Open):
-    model_config = ConfigDict(extra="allow", title="InsertionResult")
     n: int | None = Field(None, description="this cell's insertion number since its reset, from 1")
     hole: int
     strategy: str

@@ -19,7 +19,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from server.errors import Cancelled, InternalFault, problem_for
+from server.errors import Cancelled, CellBusy, InternalFault, problem_for
 from server.hosting.bus import EventBus
 from server.hosting.commands import COMMANDS
 from server.hosting.jsonable import jsonable
@@ -99,6 +99,22 @@ class CellHost:
         if self.estop_engaged:
             raise EstopEngaged("insert: the e-stop is engaged; release it (POST /api/estop/release) first")
         self.cell.check_insert(hole, now=idle)  # the cell's own interlocks, one place
+
+    def check_jog(self, params: dict) -> dict:
+        """Would this jog be allowed, against the cell as it stands (`Cell.check_jog`)?
+        An engaged e-stop refuses it too; CellBusy while a command runs (the lock is let
+        go while a paced motion waits: a command running is what says busy)."""
+        if self.current is None and self.lock.acquire(timeout=0.25):
+            try:
+                out = self.cell.check_jog(**params) if self.current is None else None
+            finally:
+                self.lock.release()
+            if out is not None:
+                if self.estop_engaged and out["allowed"]:
+                    out = {**out, "allowed": False,
+                           "reason": "the e-stop is engaged: every motion is refused until it is released"}
+                return out
+        raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
 
     def where(self) -> str:
         """Where each module stands and what the gripper holds, in words (for a stop's message)."""

@@ -122,7 +122,9 @@ class Timeline:
         self.keys = keys
         self.order = sorted(range(n), key=lambda i: (self.times[i], i))
         self.sorted_times = [self.times[i] for i in self.order]
-        self.duration_s = max([0.0] + [t + _end_time(e) - _f(e.get("t_s")) for t, e in zip(self.times, self.events)])
+        # when each event's motion (or dwell) ends on the playback clock
+        self.ends = [t + _end_time(e) - _f(e.get("t_s")) for t, e in zip(self.times, self.events)]
+        self.duration_s = max([0.0] + self.ends)
         self.cell = Cell(scenario_of(rec.header), rec.seed)  # the recorded start: home poses, the hidden truth
         snap = self.cell.snapshot()
         self.home = {m: np.array([snap["modules"][m]["reported_mm"][k] for k in "xyz"]) for m in MODULES}
@@ -172,11 +174,10 @@ class Timeline:
         """Each module's busy spans, [t0, t1, category], in time order: its motions,
         paths and dwells (what the timeline draws as one lane per module)."""
         out: dict[str, list[list]] = {m: [] for m in MODULES}
-        for t, ev in zip(self.times, self.events):
+        for t, t1, ev in zip(self.times, self.ends, self.events):
             mod = ev.get("module")
             if ev.get("type") not in ("motion", "path", "dwell") or mod not in out:
                 continue
-            t1 = t + _end_time(ev) - _f(ev.get("t_s"))
             cat = str(ev.get("category") or ev.get("type"))
             spans = out[mod]
             if spans and spans[-1][2] == cat and t - spans[-1][1] <= LANE_MERGE_S:

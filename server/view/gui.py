@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from server.view.estimates import SIGMA_MAGNIFY
 from twin.model import CellModel
 from twin.truth import CellTruth
 
@@ -138,4 +139,4 @@ def errors_markdown(last: dict[str, dict]) -> str:
     if not rows:
         return "(nothing localized yet)"
     return ("| what | x | y | radial | sigma |\n|---|---:|---:|---:|---:|\n" + "\n".join(rows)
-            + "\n\nsigma: from the estimate's own fit (the hole's magenta ellipse: 1 sigma x 100)")
+            + f"\n\nsigma: from the estimate's own fit (the hole's magenta ellipse: 1 sigma x {SIGMA_MAGNIFY:g})")

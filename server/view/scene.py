@@ -190,11 +190,10 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
                     position=mm3(0, 0, PLATEN_Z_MM))
     # the keep-out around the cross-beam heads: below head height, only the aperture is open
     ylo, yhi = cb.keepout_y_mm
-    cx0, hx0 = cb.aperture_center_x_mm, cb.keepout_half_x_mm
-    scene.add_line_segments("/cell/crossbeam/keepout", rectangle(cx0 - hx0, ylo, cx0 + hx0, yhi, 0.5),
+    cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
+    scene.add_line_segments("/cell/crossbeam/keepout", rectangle(cx - hx, ylo, cx + hx, yhi, 0.5),
                             (214, 120, 40), thickness=1.5, thickness_units="screen")
     # cross-beam array: true beams between their heads
-    cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
     beams, belief_beams = {}, {}
     for j, b in enumerate(BEAMS):
         ang = float(truth.beam_angle[0, j])
@@ -304,5 +303,4 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
                         position=mm3(c[0], c[1] - 30, cb.head_clear_z_mm + 10)),
         scene.add_label("/cell/labels/fixture", f"fixture: holes 0-{len(holes) - 1}",
                         position=mm3(centre[0], centre[1] - hs[1] - 10, top + 5))]
-    labels["Bin"] = labels["Overview"]
     return Nodes(mods, beams, belief_beams, hole_nodes, tip, spot, belief, trail, c_marks, tray_peg, labels)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from twin.scenario import Scenario
+
 pytestmark = pytest.mark.anyio
 
 
@@ -124,16 +126,22 @@ async def test_a_jog_is_checked_without_moving(client):
     r = await client.get("/api/modules/gripper/jog/check", params={"x_mm": 10})
     assert r.status_code == 200
     body = r.json()
-    assert body["allowed"] is False and "off the 800.0 x 1300.0 mm platen" in body["reason"]
-    assert body["target_mm"] == {"x": 10.0, "y": 230.0, "z": 80.0}
+    platen = Scenario().platen  # the server's default scenario's platen
+    assert body["allowed"] is False and f"off the {platen.size_x_mm} x {platen.size_y_mm} mm platen" in body["reason"]
+    here = before["modules"]["gripper"]["reported_mm"]
+    assert body["target_mm"] == {"x": 10.0, "y": here["y"], "z": here["z"]}
     ok = (await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5})).json()
-    assert ok["allowed"] is True and ok["reason"] is None and ok["target_mm"]["x"] == 405.0
+    assert ok["allowed"] is True and ok["reason"] is None and ok["target_mm"]["x"] == pytest.approx(here["x"] + 5)
     after = (await client.get("/api/cell")).json()
     assert after["modules"] == before["modules"] and after["t_s"] == before["t_s"]
     assert (await client.get("/api/health")).json()["last_event_seq"] == seq  # no command, no event
     # the same validation as the jog itself
     bad = await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 5, "x_mm": 3})
     assert bad.status_code == 422 and bad.headers["content-type"].startswith("application/problem+json")
+    problem = bad.json()  # the same problem as POST .../jog's: each error with its place in the query
+    assert problem["type"].endswith("validation-error") and problem["errors"][0]["loc"][0] == "query"
+    far = await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 1e9})  # beyond a step's limit
+    assert far.status_code == 422 and far.json()["errors"][0]["loc"] == ["query", "dx_mm"]
     assert (await client.get("/api/modules/nope/jog/check", params={"dx_mm": 1})).status_code == 404
 
 

@@ -68,6 +68,6 @@ def test_a_generated_client_drives_an_insertion_with_typed_results(tmp_path, mon
             split = res.cycle_s  # sniffing overlaps the gripper's work, so the parts need not sum to the total
             assert split.total > split.transport > 0 and all(
                 isinstance(v, float) for v in (split.sniffing, split.localization, split.wait))
-            assert res.hole_estimate.what == "hole" and len(res.hole_estimate.edges_mm) == 4
+            assert res.hole_estimate.what == "hole" and len(res.hole_estimate.edges_mm) == 4  # Fig. 6: P0-P3
     finally:
         stop(proc)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+from urllib.parse import urlsplit
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -380,3 +381,18 @@ async def test_the_viewer_page_connects_only_to_this_server_s_viewers(client):
         assert r.headers["content-type"].startswith("application/problem+json")
         assert "not one of this server's 3D viewers" in r.json()["detail"]
     assert (await client.get("/viewer/")).status_code == 422  # no websocket at all
+
+
+async def test_the_viewer_page_opens_this_server_s_own_viewer_and_nothing_beside_it(app_with):
+    """With the real 3D viewer running: its own port is served (the CSP names it), the
+    same port on a foreign host is not, nor a parameter viser's page does not take."""
+    pytest.importorskip("server.view")
+    async with app_with(viewer=True, viewer_port=0) as c:
+        port = urlsplit((await c.get("/api/health")).json()["viewer_url"]).port
+        ok = await c.get("/viewer/", params={"websocket": f"ws://127.0.0.1:{port}"})
+        assert ok.status_code == 200 and f"ws://127.0.0.1:{port}" in ok.headers["content-security-policy"]
+        six = await c.get("/viewer/", params={"websocket": f"ws://[::1]:{port}"})  # loopback, IPv6
+        assert six.status_code == 200 and f"ws://[::1]:{port}" in six.headers["content-security-policy"]
+        for bad in ({"websocket": f"ws://evil.example:{port}"}, {"websocket": f"ws://127.0.0.1:{port}", "x": "1"}):
+            r = await c.get("/viewer/", params=bad)
+            assert r.status_code == 422 and r.headers["content-type"].startswith("application/problem+json"), bad

@@ -17,7 +17,7 @@ from server.view.live import CellView
 from server.view.scene import BROKEN, MADE, M
 from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from twin.cell import Cell
-from twin.model import GRIPPER, SNIFFER
+from twin.model import BEAMS, GRIPPER, MODULES, SNIFFER
 from twin.motion import position_at_event
 from twin.scenario import Scenario
 from twin.truth import true_xy
@@ -149,8 +149,8 @@ def test_a_hole_localization_draws_edges_fit_and_path(rig):
     # the fitted centre's 1-sigma ellipse, x SIGMA_MAGNIFY: its semi-axes are the report's
     assert hole.sigma.visible
     pts = hole.sigma.points[:, 0, :2] / M
-    half = (pts.max(axis=0) - pts.min(axis=0)) / 2 / (SIGMA_MAGNIFY * 1e-3)  # um, an axis-aligned ellipse here
-    assert sorted(half) == pytest.approx(sorted([rep["ellipse_um"]["major"], rep["ellipse_um"]["minor"]]), rel=0.01)
+    r = np.hypot(*(pts - pts.mean(axis=0)).T) / (SIGMA_MAGNIFY * 1e-3)  # um from its centre, at any angle
+    assert [r.max(), r.min()] == pytest.approx([rep["ellipse_um"]["major"], rep["ellipse_um"]["minor"]], rel=0.01)
     true_c = cell.truth.holes[0, 1]
     r_eff = cell.model.hole_r_eff_mm
     assert hole.frame.position[:2] / M == pytest.approx(true_c, rel=1e-5)
@@ -290,7 +290,10 @@ def test_labels_follow_the_camera_preset():
     try:
         view.step()
         groups = view.nodes.labels
-        assert len(groups["Overview"]) == 4 and len(groups["Cross-beam"]) == 4 and len(groups["Fixture"]) == 3
+        # the overview: each module, the cross-beam and the fixture; the cross-beam: each beam and C; the
+        # fixture: each hole
+        assert len(groups["Overview"]) == len(MODULES) + 2 and len(groups["Cross-beam"]) == len(BEAMS) + 1
+        assert len(groups["Fixture"]) == view.model.n_holes
         assert all(h.visible for h in groups["Overview"]) and not any(h.visible for h in groups["Fixture"])
         show_labels(view.nodes, "Fixture")
         assert all(h.visible for h in groups["Fixture"]) and not any(h.visible for h in groups["Overview"])

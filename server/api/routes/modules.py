@@ -6,11 +6,12 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from pydantic import ValidationError
 
 from server.api.deps import Caller, HostDep, RunnerDep, run_command
 from server.api.problems import responses
 from server.api.schemas import JogCheck, JogRequest, JogResponse, Pose
-from server.errors import CellBusy
 
 router = APIRouter(prefix="/api/modules", tags=["modules"])
 
@@ -49,20 +50,9 @@ async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Q
     409 while a command runs."""
     given = {k: v for k, v in {"dx_mm": dx_mm, "dy_mm": dy_mm, "dz_mm": dz_mm, "x_mm": x_mm, "y_mm": y_mm,
                                "z_mm": z_mm, "speed_mm_s": speed_mm_s}.items() if v is not None}
-    params = JogRequest(**given).params(module)
+    try:  # the body's model, for the query: its limits and its one-kind rule, answered as POST .../jog answers
+        params = JogRequest(**given).params(module)
+    except ValidationError as err:
+        raise RequestValidationError([{**e, "loc": ("query", *e["loc"])} for e in err.errors()]) from None
     host.cell.module_index(module)  # 404 for an unknown module
-
-    def check() -> dict:
-        # (the lock is let go while a paced motion waits: a command running is what says busy)
-        if host.current is None and host.lock.acquire(timeout=0.25):
-            try:
-                out = host.cell.check_jog(**params) if host.current is None else None
-            finally:
-                host.lock.release()
-            if out is not None:
-                if host.estop_engaged and out["allowed"]:
-                    out = {**out, "allowed": False,
-                           "reason": "the e-stop is engaged: every motion is refused until it is released"}
-                return out
-        raise CellBusy("the cell is running a command: a jog can be checked once it has stopped")
-    return await run_in_threadpool(check)
+    return await run_in_threadpool(host.check_jog, params)

@@ -22,7 +22,9 @@ from urllib.parse import urlsplit
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse
 
+from server.api.guard import _hostname
 from server.errors import ViewerMissing
+from server.settings import is_loopback
 
 router = APIRouter(include_in_schema=False)
 
@@ -59,13 +61,14 @@ def _own_viewer_ports(request: Request) -> set[int]:
 async def viewer_frame(request: Request, websocket: str) -> HTMLResponse:
     ws = urlsplit(websocket)
     ports = _own_viewer_ports(request)
-    host = (request.headers.get("host") or "").rsplit(":", 1)[0].strip("[]").lower()
-    if ws.scheme not in ("ws", "wss") or ws.port not in ports or (ws.hostname or "").lower() not in (
-            {host, "localhost", "127.0.0.1", "::1"}):
+    host = _hostname(request.headers.get("host") or "")
+    name = (ws.hostname or "").lower()
+    if ws.scheme not in ("ws", "wss") or ws.port not in ports or not (name == host or is_loopback(name)):
         raise ValueError(f"websocket {websocket!r} is not one of this server's 3D viewers "
                          f"(ports {sorted(ports) or 'none running'})")
     if set(request.query_params) - {"websocket", "fixedDpr"}:
         raise ValueError("the viewer page takes only websocket and fixedDpr")
-    sources = " ".join(f"ws://{h}:{p} wss://{h}:{p}" for p in sorted(ports) for h in (ws.hostname, host))
+    hosts = [f"[{h}]" if ":" in h else h for h in dict.fromkeys((name, host))]  # (an IPv6 address in brackets)
+    sources = " ".join(f"ws://{h}:{p} wss://{h}:{p}" for p in sorted(ports) for h in hosts)
     return HTMLResponse(_page(), headers={"Cache-Control": "no-cache",
                                           "Content-Security-Policy": f"connect-src 'self' data: blob: {sources}"})
