@@ -10,6 +10,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numpy as np
 
@@ -50,23 +51,29 @@ class Moved:
 class _Sense:
     beams: dict
     sniff: tuple | None
+    whole: bool = True  # the hits end where the segment does (not a longer line's, retimed)
 
 
 def _NO_READING(b: int, g: int) -> Latched:
     z = np.zeros((b, g, 2))
-    return Latched(z, np.zeros((b, g, 2), dtype=bool), z, z, np.zeros((b, g, 2, 2)))
+    return Latched.fixed(z, np.zeros((b, g, 2), dtype=bool), z, z, np.zeros((b, g, 2, 2)))
 
 
 def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
     """The same switches on the same line, timed by another profile (latencies kept)."""
     def one(pair):
         h, lat = pair
-        b = lat.s.shape[0]
-        t = motion.t_at(seg, lat.s.reshape(b, -1)).reshape(lat.s.shape)
-        tl = t + (lat.t_latch - lat.t)
-        r = motion.point_at_t(seg, tl.reshape(b, -1))[..., :2].reshape(lat.r_latch.shape)
-        return h, replace(lat, t=t, t_latch=tl, r_latch=r)
-    return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff))
+
+        @cache
+        def solve():
+            b = lat.s.shape[0]
+            t = motion.t_at(seg, lat.s.reshape(b, -1)).reshape(lat.s.shape)
+            tl = t + (lat.t_latch - lat.t)
+            r = motion.point_at_t(seg, tl.reshape(b, -1))[..., :2].reshape(lat.r_latch.shape)
+            return lat.s, t, tl, r
+        return h, Latched(lat.valid, solve)
+    return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
+                  whole=False)
 
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
@@ -201,7 +208,7 @@ class Executor:
         self.emit(EstopStop(float(t_s), MODULES[module], mm(self.st.r[:, module])))
         raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {t_s:.3f} s")
 
-    def _latch(self, seg, s, valid) -> Latched:
+    def _latch(self, seg, s: Callable[[], np.ndarray], valid) -> Latched:
         p = self.sc.faults.drop_reading_p if self.inject else 0.0
         if p > 0:  # an injected fault: the switch happens, the controller never hears of it
             kept = self.rng.random(valid.shape) >= p
@@ -244,13 +251,13 @@ class Executor:
                 if np.any(near) or np.any(st.blocked[:, tool]):
                     h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
                                     st.beam_noise[:, tool], m.beam_half_hyst_mm, self.sig_beam, self.rng)
-                    beams[tool] = (h, self._latch(seg, h.s[:, 0], h.valid[:, 0]))
+                    beams[tool] = (h, self._latch(seg, lambda h=h: h.s[:, 0], h.valid[:, 0]))
                 if tool == TOOL_SNIFFER:
                     ok = self.in_range(seg.r0[:, 2])
                     if np.any(ok):
                         hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff_mm, st.sniff, st.sniff_noise,
                                           ok, m.sniff_half_hyst_mm, self.sig_sniff, self.rng)
-                        sniff = (hs, self._latch(seg, hs.s[:, 0], hs.valid[:, 0]))
+                        sniff = (hs, self._latch(seg, lambda hs=hs: hs.s[:, 0], hs.valid[:, 0]))
             else:
                 beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
         return _Sense(beams, sniff)
@@ -300,7 +307,7 @@ class Executor:
         end_noise = np.where(vm, after[..., 1], np.where(vb, after[..., 0], pend))
         hits = BeamHits(s[:, None], valid[:, None], ((blocked0 | vb) & ~vm)[:, None], end_noise[:, None],
                         after[:, None])
-        return hits, self._latch(seg, s, valid)
+        return hits, self._latch(seg, lambda: s, valid)
 
     # ---- committing ----------------------------------------------------
     def _finish(self, module: int, seg: motion.Segment, sense: _Sense, p1: np.ndarray, cat: str,
@@ -349,19 +356,19 @@ class Executor:
         for t in range(2):
             if t not in mine:
                 other |= st.blocked[:, t]
+        # every switch of a whole segment happened: its switch points are not needed to say so
+        cut_at = None if full and interrupted is None and sense.whole else s_cut
         beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
         for tool, (h, lat) in sense.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
-                h, st.blocked[:, tool], st.beam_noise[:, tool], s_cut)
+                h, st.blocked[:, tool], st.beam_noise[:, tool], cut_at)
             seen = v & lat.valid & ~other[..., None]  # (lost readings; another tool holds the beam broken)
-            beams[tool] = replace(lat, valid=seen, t=lat.t + t0[:, None, None],
-                                  t_latch=lat.t_latch + t0[:, None, None])
+            beams[tool] = lat.seen(seen, t0)
         sniff = None
         if sense.sniff is not None:
             h, lat = sense.sniff
-            v, st.sniff, st.sniff_noise = sniff_state_at(h, st.sniff, st.sniff_noise, s_cut)
-            sniff = replace(lat, valid=v & lat.valid, t=lat.t + t0[:, None, None],
-                            t_latch=lat.t_latch + t0[:, None, None])
+            v, st.sniff, st.sniff_noise = sniff_state_at(h, st.sniff, st.sniff_noise, cut_at)
+            sniff = lat.seen(v & lat.valid, t0)
         elif any(t == TOOL_SNIFFER for t in tools_on(self.model, module)):
             self._static_sniff(module)
         if self.sink is not None:

@@ -4,7 +4,8 @@ hits where a motion stops early. Shared by every move, pass, search and e-stop."
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -12,31 +13,75 @@ from . import motion
 from .sensors import BeamHits, SniffHits
 
 
-@dataclass(frozen=True)
 class Latched:
     """Readings of one sensor group over one segment, K = 1 squeezed.
-    Axis -1 of the event arrays is the switch kind (0: break/enter, 1: make/leave)."""
+    Axis -1 of the event arrays is the switch kind (0: break/enter, 1: make/leave).
 
-    s: np.ndarray  # (B, G, 2) path coordinate of the true switch, mm
-    valid: np.ndarray  # (B, G, 2)
-    t: np.ndarray  # (B, G, 2) true switch time, s from the segment's start
-    t_latch: np.ndarray  # (B, G, 2) latch time
-    r_latch: np.ndarray  # (B, G, 2, 2) reported xy latched by the controller, mm
+    Which switches happened (`valid`) and every random draw (latencies included) are
+    fixed when the motion runs; the switch points are taken to full precision (the
+    sensors' Newton steps on the exact path) and timed when a reading is first read.
+    A reading nobody reads (an approach move's, another beam's) costs nothing, and
+    reading it later gives the very numbers it would have given at once."""
+
+    def __init__(self, valid: np.ndarray, solve: Callable[[], tuple], t0: np.ndarray | None = None):
+        self.valid = valid  # (B, G, 2)
+        self._solve = solve  # () -> (s, t, t_latch, r_latch) from the segment's start, memoized
+        self._t0 = t0  # (B,) the segment's start time, s (None: times from the segment's start)
+
+    @classmethod
+    def fixed(cls, s, valid, t, t_latch, r_latch) -> Latched:
+        return cls(valid, lambda: (s, t, t_latch, r_latch))
+
+    def seen(self, valid: np.ndarray, t0: np.ndarray) -> Latched:
+        """The same readings restricted to `valid`, timed from `t0` (B,) on the module's clock."""
+        return Latched(valid, self._solve, t0)
+
+    @cached_property
+    def _at(self) -> tuple:
+        s, t, tl, r = self._solve()
+        if self._t0 is not None:
+            t, tl = t + self._t0[:, None, None], tl + self._t0[:, None, None]
+        return s, t, tl, r
+
+    @property
+    def s(self) -> np.ndarray:
+        """(B, G, 2) path coordinate of the true switch, mm."""
+        return self._at[0]
+
+    @property
+    def t(self) -> np.ndarray:
+        """(B, G, 2) true switch time, s."""
+        return self._at[1]
+
+    @property
+    def t_latch(self) -> np.ndarray:
+        """(B, G, 2) latch time, s."""
+        return self._at[2]
+
+    @property
+    def r_latch(self) -> np.ndarray:
+        """(B, G, 2, 2) reported xy latched by the controller, mm."""
+        return self._at[3]
 
 
-def latch(seg: motion.Segment, s: np.ndarray, valid: np.ndarray, lat_range_s: tuple[float, float],
+def latch(seg: motion.Segment, s: Callable[[], np.ndarray], valid: np.ndarray, lat_range_s: tuple[float, float],
           rng: np.random.Generator) -> Latched:
-    """s, valid: (B, G, 2). Latency is drawn per switch, uniform in lat_range_s."""
-    b = s.shape[0]
+    """s() (B, G, 2) the switch points (solved on first use), valid (B, G, 2).
+    Latency is drawn per switch, uniform in lat_range_s, now."""
+    b = valid.shape[0]
     if not valid.any():  # nothing switched: no reading to latch
-        z = np.zeros(s.shape)
-        return Latched(s, valid, z, z, np.zeros(s.shape + (2,)))
-    flat = s.reshape(b, -1)
-    t = motion.t_at(seg, flat)
-    lat = rng.uniform(lat_range_s[0], lat_range_s[1], flat.shape)
-    tl = t + lat
-    r = motion.point_at_t(seg, tl)[..., :2]
-    return Latched(s, valid, t.reshape(s.shape), tl.reshape(s.shape), r.reshape(s.shape + (2,)))
+        z = np.zeros(valid.shape)
+        return Latched.fixed(z, valid, z, z, np.zeros(valid.shape + (2,)))
+    lat = rng.uniform(lat_range_s[0], lat_range_s[1], (b, valid[0].size))
+
+    @cache
+    def solve():
+        sv = s()
+        t = motion.t_at(seg, sv.reshape(b, -1))
+        tl = t + lat
+        r = motion.point_at_t(seg, tl)[..., :2]
+        return sv, t.reshape(sv.shape), tl.reshape(sv.shape), r.reshape(sv.shape + (2,))
+    return Latched(valid, solve)
 
 
 def _pending(after: np.ndarray, v: np.ndarray, noise0: np.ndarray) -> np.ndarray:
@@ -45,17 +90,19 @@ def _pending(after: np.ndarray, v: np.ndarray, noise0: np.ndarray) -> np.ndarray
 
 
 def beam_state_at(h: BeamHits, blocked0: np.ndarray, noise0: np.ndarray,
-                  s_cut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(valid restricted to s <= s_cut, blocking state, pending noise there), K = 1."""
-    v = h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
+                  s_cut: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(valid restricted to s <= s_cut, blocking state, pending noise there), K = 1;
+    s_cut None: the whole segment (its switch points are not needed)."""
+    v = h.valid[:, 0] if s_cut is None else h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
     broke, made = v[..., 0], v[..., 1]
     return v, (blocked0 | broke) & ~made, _pending(h.after[:, 0], v, noise0)
 
 
 def sniff_state_at(h: SniffHits, hole0: np.ndarray, noise0: np.ndarray,
-                   s_cut: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(valid restricted to s <= s_cut, hole index, pending noise there), K = 1."""
-    v = h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
+                   s_cut: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(valid restricted to s <= s_cut, hole index, pending noise there), K = 1;
+    s_cut None: the whole segment."""
+    v = h.valid[:, 0] if s_cut is None else h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
     nh = v.shape[1]
     inside0 = hole0[:, None] == np.arange(nh)[None]
     now_in = (inside0 | v[..., 0]) & ~v[..., 1]

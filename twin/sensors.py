@@ -21,16 +21,21 @@ Distances in mm.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from .truth import CellTruth, platen_rows, true_xy
+from .truepath import TruePath
+from .truth import CellTruth
 
 #: a switch level crossed by less than this at a segment's start is taken as touched, not
 #: crossed (a module that stopped exactly on a level, up to rounding), mm
 TOUCH = 1e-9
-NEWTON_STEPS = 3  # the bend's slope is ~0.012: 2 um -> 0.03 -> 3e-4 -> 4e-6 um
+#: Newton steps with the path's own slope (quadratic): the tooth's curvature is ~0.08 /mm, so even
+#: a pass 4 deg off a beam, its chord estimate ~60 um off, goes 60 um -> 2 um -> 2e-3 um -> 2e-9 um
+NEWTON_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -88,11 +93,17 @@ class BeamHits:
     """Events of one tool against the three beams over (B, K) segments.
     Axis -1 of s/valid is (break, make)."""
 
-    s: np.ndarray  # (B, K, 3, 2) path coordinate of each switch, mm
+    raw: np.ndarray  # (B, K, 3, 2) path coordinate of each switch on the chord (closed form), mm
     valid: np.ndarray  # (B, K, 3, 2) bool
     blocked_end: np.ndarray  # (B, K, 3) bool, tool blocks the beam at the segment's end
     noise_end: np.ndarray  # (B, K, 3) pending level noise after each segment
     after: np.ndarray  # (B, K, 3, 2) the pending noise each switch leaves behind
+    solve: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        """(B, K, 3, 2) path coordinate of each switch on the exact path, mm (solved on first use)."""
+        return self.raw if self.solve is None else self.solve(self.raw)
 
 
 def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, rad: np.ndarray,
@@ -148,29 +159,30 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
             ends[:, j], noise_end[:, j] = state, pend
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
-    if refine.any():
-        s = _refine_beam(truth, module, offset, ch, n, q, gs, s, target, refine)
-    return BeamHits(s, out_v, ends, noise_end, after)
+    solve = None
+    if refine.any():  # taken to the exact path only when a reading is read (see hits.Latched)
+        def solve(s0):
+            return _refine_beam(truth, module, offset, ch, n, q, gs, s0, target, refine)
+    return BeamHits(s, out_v, ends, noise_end, after, solve)
 
 
 def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
     """Newton on the exact path, only at the switches that happened: g_true(s)
-    equals the level crossed; the chord's slope is the derivative (the bend is
-    a few um over a mm, so each step gains about two digits)."""
+    equals the level crossed, with the path's own derivative (see truepath)."""
     ib, ik, ig, ie = np.nonzero(mask)
-    rows = ib
-    sub = platen_rows(truth, rows)
-    sv = s[ib, ik, ig, ie]
     r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
     nn, qq = n[ib, 0, ig], q[ib, 0, ig]
     tgt = target[ib, ik, ig, ie]
-    slope = gs[ib, ik, ig]
+    slope = gs[ib, ik, ig]  # the chord's: where the path's own vanishes (grazing), a safe step
     slope = np.where(np.abs(slope) > 1e-12, slope, 1.0)
     off = offset[ib]
+    sv = s[ib, ik, ig, ie]
+    path = TruePath(truth, module, ib, r0, u, sv)
     for _ in range(NEWTON_STEPS):
-        p = true_xy(sub, module, r0 + u * sv[:, None]) + off
-        g = dot2(nn, p - qq)
-        sv = np.clip(sv - (g - tgt) / slope, 0.0, L)
+        p, dp = path.at(sv)
+        d = dot2(nn, dp)
+        d = np.where(np.abs(d) > 1e-12, d, slope)
+        sv = np.clip(sv - (dot2(nn, p + off - qq) - tgt) / d, 0.0, L)
     out = s.copy()
     out[ib, ik, ig, ie] = sv
     return out
@@ -180,11 +192,17 @@ def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
 class SniffHits:
     """Sniffer events over (B, K) segments; axis -1 is (enter, leave); axis -2 the hole."""
 
-    s: np.ndarray  # (B, K, H, 2)
+    raw: np.ndarray  # (B, K, H, 2) switch points on the chord (closed form), mm
     valid: np.ndarray  # (B, K, H, 2)
     hole_end: np.ndarray  # (B, K) hole index the spot is in at each segment's end, -1 surface
     noise_end: np.ndarray  # (B, K, H) pending level noise per hole after each segment
     after: np.ndarray  # (B, K, H, 2) the pending noise each switch leaves behind
+    solve: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        """(B, K, H, 2) switch points on the exact path, mm (solved on first use)."""
+        return self.raw if self.solve is None else self.solve(self.raw)
 
 
 def _enter_at(A, beta, C, r_in):
@@ -300,24 +318,27 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
     refine[..., 1] &= ~turned
+    solve = None
     if refine.any():
-        s = _refine_sniff(truth, module, offset, ch, holes, s, rho, refine)
-    return SniffHits(s, out_v, ends, noise_end, after)
+        def solve(s0):
+            return _refine_sniff(truth, module, offset, ch, holes, s0, rho, refine)
+    return SniffHits(s, out_v, ends, noise_end, after, solve)
 
 
 def _refine_sniff(truth, module, offset, ch, holes, s, rho, mask):
     """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
     ib, ik, ih, ie = np.nonzero(mask)
-    sub = platen_rows(truth, ib)
-    sv = s[ib, ik, ih, ie]
-    r0, u, L, w = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], ch.w[ib, ik]
+    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
     c = holes[ib, 0, ih]
     rr = rho[ib, ik, ih, ie]
     off = offset[ib]
+    sv = s[ib, ik, ih, ie]
+    path = TruePath(truth, module, ib, r0, u, sv)
     for _ in range(NEWTON_STEPS):
-        dv = true_xy(sub, module, r0 + u * sv[:, None]) + off - c
+        p, dp = path.at(sv)
+        dv = p + off - c
         dist = np.linalg.norm(dv, axis=-1)
-        fp = dot2(w, dv) / np.maximum(dist, 1e-12)
+        fp = dot2(dp, dv) / np.maximum(dist, 1e-12)
         ok = np.abs(fp) > 1e-6
         sv = np.clip(sv - np.where(ok, (dist - rr) / np.where(ok, fp, 1.0), 0.0), 0.0, L)
     out = s.copy()

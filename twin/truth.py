@@ -10,7 +10,8 @@ All arrays have the batch axis first; positions are mm.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -40,6 +41,14 @@ class CellTruth:
     @property
     def batch(self) -> int:
         return self.phi.shape[0]
+
+    @cached_property
+    def field_curvature(self) -> float:
+        """A bound on the platen field's second derivative along any unit line,
+        sum A |k|^2 over its terms, the largest in the batch, 1/mm."""
+        if self.field_amp.size == 0:
+            return 0.0
+        return float(np.max(np.sum(np.abs(self.field_amp) * np.sum(self.field_k**2, axis=-1), axis=(1, 2))))
 
 
 def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
@@ -75,15 +84,6 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
         holes=model.holes_nom_mm[None] + (u(-1, 1, (n, 2)) * sc.fixture.displacement_mm)[:, None],
         bin_pick=model.bin_pick_nom_mm[None] + u(-1, 1, (n, 2)) * sc.bin.displacement_mm,
     )
-
-
-PLATEN_FIELDS = ("phi", "scale", "field_amp", "field_k", "field_phase", "b", "mod_scale", "tooth_phase")
-
-
-def platen_rows(truth: CellTruth, rows: np.ndarray) -> CellTruth:
-    """A truth whose batch is `rows` of this one, for the platen map only (the
-    other fields are left as they are: do not read them)."""
-    return replace(truth, **{k: getattr(truth, k)[rows] for k in PLATEN_FIELDS})
 
 
 def _expand(x: np.ndarray, extra: int) -> np.ndarray:

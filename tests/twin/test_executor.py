@@ -202,6 +202,27 @@ def test_a_vertical_move_breaks_and_remakes_a_beam():
     assert not st.blocked.any()
 
 
+def test_a_reading_read_later_is_the_reading_read_at_once():
+    """Switch points are solved when a reading is first read (hits.Latched): read
+    after two more moves (one a pass of its own), a pass's readings are the very
+    numbers the same pass gave when read at once, and so is everything after it."""
+    def session(read_at_once: bool):
+        model, truth, st, ex = start(n=6, seed=9)
+        x = model.scenario.crossbeam.aperture_center_x_mm
+        ex.move(SNIFFER, xy=np.tile([x, 600.0], (6, 1)))
+        ex.move(SNIFFER, z=model.beam_z_mm - 2.0)
+        first = ex.move(SNIFFER, xy=np.tile([x, 700.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
+        early = [first.s.copy(), first.t_latch.copy(), first.r_latch.copy()] if read_at_once else []
+        back = ex.move(SNIFFER, xy=np.tile([x + 2.0, 600.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
+        ex.move(SNIFFER, z=80.0)
+        assert first.valid.all() and back.valid.all()  # six switches each way
+        return early or [first.s, first.t_latch, first.r_latch], [back.r_latch, st.r, st.beam_noise, st.clock]
+
+    (early, after), (late, after_late) = session(True), session(False)
+    for x, y in zip(early + after, late + after_late, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
 # ---- the spiral motion ------------------------------------------------------------------------------
 def test_spiral_stops_on_the_first_hole_reading():
     model, truth, st, ex = start(**NOISELESS)

@@ -233,8 +233,12 @@ def test_plus_y_pass_all_six_switches(cell):
     print(f"+y pass: worst |Newton - bisection| = {worst * 1e6:.2e} nm")
 
 
-@pytest.mark.parametrize("phi_deg", [15.0, 70.0, 100.0, 160.0, -120.0])
+@pytest.mark.parametrize("phi_deg", [15.0, 70.0, 100.0, 160.0, -120.0, 46.0, -31.0])
 def test_passes_at_angles(cell, phi_deg):
+    """Straight passes through the N/P crossing at any angle, to the same 0.001 um;
+    46 and -31 deg graze N (+40 deg) and P (-35 deg) at 6 and 4 deg, where the
+    chord's estimate is ~60 um off along the path (a Newton step with the chord's
+    slope, not the path's own, gained only a factor 6 there and missed by 0.002 um)."""
     model, truth = cell
     off = truth.sniffer_offset
     c = truth.beam_point[:, 1]  # the true N/P crossing

@@ -10,7 +10,8 @@ import pytest
 from twin.guesses import draw_guesses, true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
-from twin.truth import PLATEN_FIELDS, draw, platen_rows, reported_for_true, true_xy
+from twin.truepath import FIELD_TOL_MM, TruePath
+from twin.truth import draw, reported_for_true, true_xy
 
 B = 64
 PLATEN_OFF = {"platen.rotation_mrad": 0.0, "platen.scale_ppm": 0.0, "platen.field_amplitude_um": 0.0}
@@ -121,19 +122,33 @@ def test_tooth_error_is_periodic_with_the_pitch_on_each_own_axis():
     assert np.abs(err[GRIPPER][..., 0] - err[SNIFFER][..., 0]).max() > amp  # phases differ
 
 
-def test_platen_rows_picks_the_platen_of_those_rows():
-    _, truth = cell(15, 8)
-    rows = np.array([5, 0, 0, 7, 2])
-    sub = platen_rows(truth, rows)
-    r = points(np.random.default_rng(16), 8)
-    for module in (GRIPPER, SNIFFER):
-        np.testing.assert_array_equal(true_xy(sub, module, r[rows]), true_xy(truth, module, r)[rows])
-        off = np.full((5, 2), 0.3)
-        np.testing.assert_array_equal(reported_for_true(sub, module, r[rows], off),
-                                      reported_for_true(truth, module, r, np.full((8, 2), 0.3))[rows])
-    for name in PLATEN_FIELDS:
-        assert getattr(sub, name).shape[0] == rows.size
-    assert sub.holes is truth.holes  # the rest is left as it was
+@pytest.mark.parametrize("module", [GRIPPER, SNIFFER])
+def test_true_path_is_true_xy_along_its_lines(module):
+    """The refinements' path (twin.truepath): along each point's own reported line,
+    near its anchor and far beyond the field's linear reach (evaluated afresh there),
+    it is true_xy to its stated tolerance (1e-9 mm, a millionth of the 0.001 um the
+    sensors promise), at the anchor to rounding; its slope is true_xy's."""
+    _, truth = cell(21, 16, **{"platen.field_amplitude_um": 60.0})  # 4x the default field: a harder test
+    rng = np.random.default_rng(22)
+    n = 400
+    rows = rng.integers(0, 16, n)
+    r0 = points(rng, n)
+    a = rng.uniform(0, 2 * np.pi, n)
+    u = np.stack([np.cos(a), np.sin(a)], axis=-1)
+    s0 = rng.uniform(0, 40, n)
+
+    def exact(s):
+        full = np.broadcast_to((r0 + u * s[:, None])[None], (16, n, 2))
+        return true_xy(truth, module, np.ascontiguousarray(full))[rows, np.arange(n)]
+
+    path = TruePath(truth, module, rows, r0, u, s0)
+    assert path.reach < 0.02  # a strong field: 20 um of travel already calls for a fresh anchor
+    for ds in (0.0, 3e-3, -8e-3, 0.05, 2.0):
+        s = s0 + ds * rng.uniform(0.5, 1.0, n)
+        p, dp = path.at(s)
+        np.testing.assert_allclose(p, exact(s), rtol=0, atol=1e-12 if ds == 0 else FIELD_TOL_MM)
+        h = 1e-4
+        np.testing.assert_allclose(dp, (exact(s + h) - exact(s - h)) / (2 * h), rtol=0, atol=1e-6)
 
 
 # ---- the drawn cell -----------------------------------------------------------------------------
