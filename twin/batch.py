@@ -12,7 +12,7 @@ import numpy as np
 from .guesses import draw_guesses
 from .model import CellModel
 from .state import CellState
-from .truth import CellTruth
+from .truth import CellTruth, draw_plate_rotation, turn_plate
 
 
 def repeat(obj, n: int, total: int):
@@ -40,6 +40,9 @@ def trials_of_cells(model: CellModel, truth: CellTruth, state: CellState, per_ce
     u = rng.uniform
     holes = model.holes_nom_mm[None] + (u(-1, 1, (total, 2)) * sc.fixture.displacement_mm)[:, None]
     pick = model.bin_pick_nom_mm[None] + u(-1, 1, (total, 2)) * sc.bin.displacement_mm
-    t = dataclasses.replace(t, holes=holes, bin_pick=pick)
+    rot = draw_plate_rotation(model, rng, total)
+    if model.plate_rotation_rad:
+        holes = turn_plate(holes, rot)
+    t = dataclasses.replace(t, holes=holes, bin_pick=pick, plate_rot=rot)
     s.guess_holes_c, s.guess_pick_c = draw_guesses(model, t, rng)  # the operator's guesses of the new setup
     return t, s

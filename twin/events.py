@@ -87,6 +87,18 @@ class Motion(CellEvent):
 
 
 @dataclass(frozen=True)
+class Turn(CellEvent):
+    """The gripper's theta axis turning (reported angles, deg) with a trapezoidal profile."""
+
+    TYPE: ClassVar[str] = "turn"
+    module: str
+    from_deg: float
+    to_deg: float
+    duration_s: float
+    category: str
+
+
+@dataclass(frozen=True)
 class Path(CellEvent):
     """A polyline at search speed (the spiral): its vertices and when each is reached."""
 
@@ -231,7 +243,7 @@ class InsertionResult(CellEvent):
 
 
 KINDS: dict[str, type[CellEvent]] = {k.TYPE: k for k in (
-    Reset, Motion, Path, Switch, Dwell, Wait, EstopStop, Grasp, Pick, Insertion, Fault, Check, Calibration,
+    Reset, Motion, Turn, Path, Switch, Dwell, Wait, EstopStop, Grasp, Pick, Insertion, Fault, Check, Calibration,
     Estimate,
     InsertionResult)}
 _FLAT = ("report",)  # fields whose contents are the event's own keys on the wire

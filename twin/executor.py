@@ -20,6 +20,7 @@ from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pac
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
+from .prism import beam_reach, is_prism, section_terms, switch_height
 from .sensors import BeamHits, beam_events, chord, dot2, sniff_events
 from .state import (
     TOOL_NAMES,
@@ -246,8 +247,12 @@ class Executor:
             tip1 = tool_tip_z(m, st, tool, seg.r1[:, 2])
             if xy_move:
                 ch = chord(p0[:, None], p1[:, None], off, seg.r0[:, None, :2], seg.r1[:, None, :2])
-                rad = tool_radius_at(m, st, tool, m.beam_z_mm - tip0)
-                near = (rad > 0) & self._near_beams(ch, rad)
+                rad = beam_reach(m, self.truth, st, tool, m.beam_z_mm - tip0) if m.polygon else \
+                    tool_radius_at(m, st, tool, m.beam_z_mm - tip0)
+                widest = rad if rad.ndim == 1 else rad.max(axis=(1, 2))
+                near = (widest > 0) & self._near_beams(ch, widest)
+                if rad.ndim > 1:
+                    near = near[:, None, None]
                 if np.any(near) or np.any(st.blocked[:, tool]):
                     h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
                                     st.beam_noise[:, tool], m.beam_half_hyst_mm, self.sig_beam, self.rng)
@@ -281,17 +286,26 @@ class Executor:
         p = self.st.p_true[:, module] + self.st.eps[:, module] + off
         th = self.truth.beam_angle
         n = np.stack([-np.sin(th), np.cos(th)], axis=-1)
-        g = np.abs(dot2(n, p[:, None] - self.truth.beam_point))  # (B, 3)
+        g_signed = dot2(n, p[:, None] - self.truth.beam_point)  # (B, 3)
+        g = np.abs(g_signed)
         # section radius at which it switches: break at |g| + hyst/2, make at |g| - hyst/2,
         # each with the pending level noise (a make's level is drawn at the break)
         fresh = self.rng.standard_normal(g.shape + (2,)) * self.sig_beam
         pend = st.beam_noise[:, tool]
         level = np.stack([g + m.beam_half_hyst_mm - pend, g - m.beam_half_hyst_mm - pend], axis=-1)
         rad, cham = tool_section(m, st, tool)
-        rad, cham = rad[:, None, None], cham[:, None, None]
         # height above the tip at which the section's radius reaches `level`
-        h_sw = np.where(level <= rad - cham, 0.0, level - (rad - cham))
-        reach = level < rad
+        h_sw = np.where(level <= (rad - cham)[:, None, None], 0.0, level - (rad - cham)[:, None, None])
+        reach = level < rad[:, None, None]
+        prism = is_prism(m, st, tool)
+        if prism.any():  # its reach on the side its axis is, vertex by vertex
+            a, c = section_terms(m, self.truth, st)
+            side = np.where(g_signed > 0, 0, 1)[:, :, None, None]
+            a = np.take_along_axis(a, side, axis=2)[:, :, 0]
+            c = np.take_along_axis(c, side, axis=2)[:, :, 0]
+            h_p, reach_p = switch_height(a, c, cham, level)
+            h_sw = np.where(prism[:, None, None], h_p, h_sw)
+            reach = np.where(prism[:, None, None], reach_p, reach)
         h0 = (m.beam_z_mm - tip0)[:, None]
         h1 = (m.beam_z_mm - tip1)[:, None]
         blocked0 = st.blocked[:, tool]

@@ -31,6 +31,14 @@ def _centred(ex: Executor) -> np.ndarray:
     return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
 
+def _turned(ex: Executor) -> np.ndarray:
+    """A prism's turn in the fingers, uniform +- peg.grasp_rotation_deg, (B,) rad; a
+    cylinder's turn changes nothing and is not drawn."""
+    if not ex.model.polygon:
+        return np.zeros(ex.st.batch)
+    return ex.rng.uniform(-1, 1, ex.st.batch) * np.radians(ex.sc.peg.grasp_rotation_deg)
+
+
 def take_pin(ex: Executor) -> None:
     """Close on the calibration pin (it sits in a fixed holder: always captured)."""
     st = ex.st
@@ -38,6 +46,7 @@ def take_pin(ex: Executor) -> None:
     st.held[live] = HELD_PIN
     st.gripped[live] = HELD_PIN
     st.grasp = np.where(live[:, None], _centred(ex), st.grasp)
+    st.grasp_rot = np.where(live, 0.0, st.grasp_rot)  # the round pin's turn is of no account
     emit_grasp(ex)
 
 
@@ -50,6 +59,7 @@ def close_on_peg(ex: Executor) -> np.ndarray:
     caught &= st.pegs_left > 0
     st.held = np.where(caught, HELD_PEG, st.held)
     st.grasp = np.where(caught[:, None], _centred(ex), st.grasp)
+    st.grasp_rot = np.where(caught, _turned(ex), st.grasp_rot)
     st.pegs_left = st.pegs_left - caught
     st.gripped = np.where(ex.moving(GRIPPER), HELD_PEG, st.gripped)
     # for reports: the controller learns it only from a pass

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .polygon import moved, symmetry_order
 from .scenario import RAD_PER_DEG, Scenario
 
 MODULES = ("gripper", "sniffer")
@@ -37,6 +38,16 @@ class CellModel:
     # sensor constants
     beam_half_hyst_mm: float  # mm
     sniff_half_hyst_mm: float  # mm
+    # prismatic parts (twin-physics section 8); None for a cylinder
+    peg_poly_mm: np.ndarray | None = None  # (V, 2) the peg's section in its part frame
+    hole_poly_mm: np.ndarray | None = None  # (V, 2) the hole's: the peg's, every edge out by c / 2
+    sniff_poly_mm: np.ndarray | None = None  # (V, 2) where the sniffer flips: the hole's edges, out by its chamfer
+    peg_symmetry: int = 0  # the section's rotational symmetry order (1: none)
+    plate_rotation_rad: float = 0.0  # bound on the fixture plate's rotation, rad
+
+    @property
+    def polygon(self) -> bool:
+        return self.peg_poly_mm is not None
 
     @property
     def n_holes(self) -> int:
@@ -101,6 +112,10 @@ def compile_model(sc: Scenario) -> CellModel:
     hole_radius = 0.5 * sc.peg.diameter_mm + 0.5 * sc.hole.clearance_um * UM
     w = max(sc.peg.chamfer_mm, sc.hole.chamfer_mm)
     slide = min(w, sc.insertion.force_n / sc.insertion.stiffness_n_mm) if w > 0 else 0.0
+    poly = sc.peg.polygon
+    rot_deg = sc.fixture.rotation_deg
+    rot_deg = (1.0 if poly is not None else 0.0) if rot_deg is None else rot_deg
+    hole_poly = None if poly is None else moved(poly, 0.5 * sc.hole.clearance_um * UM)
     return CellModel(
         scenario=sc,
         beam_angle_nom_rad=np.array([b.angle_deg * RAD_PER_DEG for b in beams]),
@@ -118,4 +133,9 @@ def compile_model(sc: Scenario) -> CellModel:
         bin_pick_nom_mm=np.array(sc.bin.pick_mm, dtype=float),
         beam_half_hyst_mm=0.5 * cb.hysteresis_um * UM,
         sniff_half_hyst_mm=0.5 * sc.sniffer.hysteresis_um * UM,
+        peg_poly_mm=poly,
+        hole_poly_mm=hole_poly,
+        sniff_poly_mm=None if poly is None else moved(hole_poly, sc.hole.chamfer_mm),
+        peg_symmetry=0 if poly is None else symmetry_order(poly),
+        plate_rotation_rad=rot_deg * RAD_PER_DEG,
     )

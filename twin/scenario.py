@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .errors import ScenarioError
+from .polygon import inradius, square, validate_vertices
 
 Pos2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -73,6 +74,11 @@ class ModulesCfg(Strict):
     z_min_mm: Real = 0.0
     z_max_mm: Pos = 100.0
     safe_z_mm: Pos = 80.0
+    theta_speed_deg_s: Pos = Field(180.0, description="the gripper's theta axis (turns a held part)")
+    theta_accel_deg_s2: Pos = 720.0
+    theta_scale_ppm: NonNeg = Field(100.0, description="theta's true turn is the reported one times (1 + this), "
+                                                       "uniform +-")
+    theta_repeatability_mrad: NonNeg = Field(0.1, description="sigma of theta at each stop")
     gripper: ModuleCfg = ModuleCfg(home_mm=[400.0, 230.0])
     sniffer: ModuleCfg = ModuleCfg(home_mm=[650.0, 1050.0])
 
@@ -171,17 +177,49 @@ class FixtureCfg(Strict):
     plate_top_mm: Pos = 10.0
     plate_half_size_mm: Pos2 = [80.0, 40.0]
     displacement_mm: NonNeg = 10.0
+    rotation_deg: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] | None = Field(
+        None, description="the plate's rotation about z, uniform +- this about its holes' centre; unset: 1 deg "
+                          "for polygonal parts (a plate placed by hand is not square to the platen), 0 for round "
+                          "ones (the paper's cells)")
     guess: Guess = Field("rough", description=GUESS_HELP.format(what="hole"))
     guess_error_mm: NonNeg = Field(2.0, description="a rough guess is the truth plus uniform +- this per axis")
 
 
 class PegCfg(Strict):
-    diameter_mm: Pos = 6.35
+    shape: Literal["cylinder", "polygon"] = Field(
+        "cylinder", description="'cylinder': a round pin of diameter_mm; 'polygon': a prism whose section is "
+                                "vertices_mm (twin-physics section 8)")
+    diameter_mm: Pos = Field(6.35, description="a cylinder's diameter; a polygon's default is a square of this side")
+    vertices_mm: Annotated[list[Pos2], Field(min_length=3, max_length=32)] | None = Field(
+        None, description="polygon: the section's vertices in the part frame (mm), convex, counter-clockwise, "
+                          "around the part's axis; its shape is known to the strategy (CAD), its pose is not. "
+                          "Unset: a square of side diameter_mm")
     length_mm: Pos = 25.0
     protrusion_mm: Pos = Field(15.0, description="held peg's tip below the gripper's fingertips; the "
                                                  "gripper's tool height is the held peg's tip")
     chamfer_mm: NonNeg = 0.0
     grasp_offset_mm: NonNeg = Field(0.3, description="peg axis in gripper: uniform within this radius")
+    grasp_rotation_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)] = Field(
+        5.0, description="polygon: the grasp's rotation about the gripper axis, uniform +- this (a three-finger "
+                         "gripper centres a prism but does not square it)")
+
+    @model_validator(mode="after")
+    def _shape(self) -> PegCfg:
+        if self.vertices_mm is not None:
+            if self.shape != "polygon":
+                raise ValueError("vertices_mm is for peg.shape = 'polygon'")
+            try:
+                validate_vertices(self.vertices_mm)
+            except ValueError as err:
+                raise ValueError(f"vertices_mm: {err}") from None
+        return self
+
+    @property
+    def polygon(self):
+        """(V, 2) the section's vertices, mm, or None for a cylinder."""
+        if self.shape != "polygon":
+            return None
+        return square(self.diameter_mm) if self.vertices_mm is None else validate_vertices(self.vertices_mm)
 
 
 class HoleCfg(Strict):
@@ -362,11 +400,14 @@ class Scenario(Strict):
             raise ValueError("modules.safe_z_mm must lie in (z_min_mm, z_max_mm]")
         if self.peg.protrusion_mm > self.peg.length_mm:
             raise ValueError("peg.protrusion_mm cannot exceed peg.length_mm")
-        if self.sniffer.spot_mm >= self.peg.diameter_mm:
-            raise ValueError(f"sniffer.spot_mm = {self.sniffer.spot_mm} must be below the hole diameter "
-                             f"(peg.diameter_mm = {self.peg.diameter_mm} plus the clearance)")
-        if self.strategy.spiral_pitch_mm >= self.peg.diameter_mm:
-            raise ValueError("strategy.spiral_pitch_mm must be below the hole diameter")
+        poly = self.peg.polygon
+        width = self.peg.diameter_mm if poly is None else 2 * inradius(poly)  # the narrowest across the hole
+        what = "the hole diameter (peg.diameter_mm" if poly is None else "the hole's narrowest width (the polygon's"
+        if self.sniffer.spot_mm >= width:
+            raise ValueError(f"sniffer.spot_mm = {self.sniffer.spot_mm} must be below {what} = {width:g} plus "
+                             "the clearance)")
+        if self.strategy.spiral_pitch_mm >= width:
+            raise ValueError(f"strategy.spiral_pitch_mm must be below {what} = {width:g})")
         sg = self.strategy
         vertices = math.pi * sg.spiral_max_radius_mm**2 / (sg.spiral_pitch_mm * sg.spiral_step_mm)
         if vertices > MAX_SPIRAL_VERTICES:

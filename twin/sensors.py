@@ -110,7 +110,10 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
                 blocked0: np.ndarray, noise0: np.ndarray, half_hyst: float, sigma: float,
                 rng: np.random.Generator) -> BeamHits:
     """Break/make events of a cylinder of radius `rad` (B,) at beam height
-    (rad <= 0: the tool does not reach the beams) moving along chords `ch`.
+    (rad <= 0: the tool does not reach the beams) moving along chords `ch`; or,
+    `rad` (B, 3, 2), of a part that reaches that far towards each beam's line from
+    either side (a prism: see twin.prism; side 0 is its reach with its axis on the
+    +n side of the line).
     `blocked0` (B, 3) is the tool's blocking state at the start of segment 0 and
     `noise0` (B, 3) the noise of the level at which it next switches (drawn at
     the previous switch, so a sensor at rest never chatters); with K > 1 the
@@ -121,9 +124,14 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     q = truth.beam_point[:, None]  # (B, 1, 3, 2)
     g0 = dot2(n, ch.p0[:, :, None, :] - q)  # (B, K, 3)
     gs = dot2(n, ch.w[:, :, None, :])
-    reach = (rad > 0)[:, None]
+    if rad.ndim == 1:
+        reach = (rad > 0)[:, None]
+        near_side = far_side = lambda g: rad[:, None]  # noqa: E731
+    else:
+        reach = rad[..., 0] > 0
+        near_side = lambda g: np.where(g > 0, rad[..., 0], rad[..., 1])  # noqa: E731
+        far_side = near_side  # the axis leaves on the side it moves to: sign(v)
     fresh = _level_noise(rng, (b, k, 3, 2), sigma)
-    rad3 = rad[:, None]
     out_s = np.zeros((b, k, 3, 2))
     out_v = np.zeros((b, k, 3, 2), dtype=bool)
     target = np.zeros((b, k, 3, 2))
@@ -136,13 +144,13 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
             g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
 
             def brk(pend, g=g, v=v):  # |g| falling through its level (moving towards the line)
-                lb = rad3 - half_hyst + pend
+                lb = near_side(g) - half_hyst + pend
                 toward = g * v < 0
                 return np.where(toward, np.where(np.abs(g) > lb, (np.sign(g) * lb - g) / v, 0.0), np.inf), \
                     np.sign(g) * lb
 
             def make(noise, g=g, v=v, state=state):  # |g| rising through its level, on the far side
-                lm = rad3 + half_hyst + noise
+                lm = far_side(v) + half_hyst + noise
                 s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
                 return np.where(state & (g * v > 0) & (np.abs(g) >= lm), 0.0, s_m), np.sign(v) * lm
 

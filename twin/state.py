@@ -37,6 +37,8 @@ class CellState:
     guess_holes_c: np.ndarray  # (B, H, 2) the controller's initial guess of each hole, from C's origin, mm
     guess_pick_c: np.ndarray  # (B, 2) its guess of the bin's pick point, from C's origin, mm
     refused: np.ndarray  # (B,) object: why the controller stopped this trial ("" = running; campaigns only)
+    theta: np.ndarray  # (B, 2) the gripper's theta axis [reported, true], rad (prismatic parts turn with it)
+    grasp_rot: np.ndarray  # (B,) true rotation of the held part in the fingers, rad
     estimates: dict = field(default_factory=dict)  # controller beliefs: name -> result
     hidden: dict = field(default_factory=dict)  # oracle-only bookkeeping (e.g. the calibration tool's offset)
 
@@ -83,7 +85,15 @@ def initial_state(model: CellModel, truth: CellTruth, rng: np.random.Generator) 
         guess_holes_c=holes_c,
         guess_pick_c=pick_c,
         refused=np.full(b, "", dtype=object),
+        theta=np.zeros((b, 2)),
+        grasp_rot=np.zeros(b),
     )
+
+
+def part_angle(truth: CellTruth, state: CellState) -> np.ndarray:
+    """(B,) the held part's true orientation on the work surface, rad: the platen
+    grid's rotation (the forcer rides it), the theta axis, and the grasp's turn."""
+    return truth.phi + state.theta[:, 1] + state.grasp_rot
 
 
 def tool_module(model: CellModel, tool: int) -> int:

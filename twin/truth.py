@@ -10,7 +10,7 @@ All arrays have the batch axis first; positions are mm.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -37,6 +37,8 @@ class CellTruth:
     beam_point: np.ndarray  # (B, 3, 2) mm, a true point on each beam line
     holes: np.ndarray  # (B, H, 2) true hole centres, mm
     bin_pick: np.ndarray  # (B, 2) true pick point, mm
+    plate_rot: np.ndarray | None = None  # (B,) the fixture plate's rotation about z, rad (its holes' angle)
+    theta_scale: np.ndarray | None = None  # (B,) the gripper theta axis's scale error
 
     @property
     def batch(self) -> int:
@@ -51,8 +53,25 @@ class CellTruth:
         return float(np.max(np.sum(np.abs(self.field_amp) * np.sum(self.field_k**2, axis=-1), axis=(1, 2))))
 
 
+def turn_plate(holes: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Hole centres (B, H, 2) of plates turned by rot (B,) rad about their holes' centre."""
+    c = holes.mean(axis=1, keepdims=True)
+    d = holes - c
+    cr, sr = np.cos(rot)[:, None], np.sin(rot)[:, None]
+    return c + np.stack([cr * d[..., 0] - sr * d[..., 1], sr * d[..., 0] + cr * d[..., 1]], axis=-1)
+
+
+def draw_plate_rotation(model: CellModel, rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n,) plate rotations, uniform +- the bound; none drawn (zeros) when it is 0."""
+    if model.plate_rotation_rad == 0:
+        return np.zeros(n)
+    return rng.uniform(-1, 1, n) * model.plate_rotation_rad
+
+
 def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
-    """Draw n independent cells (each with its own displaced fixture and bin)."""
+    """Draw n independent cells (each with its own displaced fixture and bin).
+    A prismatic part's cell draws its plate's rotation and the theta axis's scale
+    last, so a round part's cell draws exactly what it always did."""
     sc = model.scenario
     pl, mo, cb = sc.platen, sc.modules, sc.crossbeam
     u = rng.uniform
@@ -66,7 +85,7 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
     beam_angle = model.beam_angle_nom_rad[None] + ang_err
     normal = np.stack([-np.sin(beam_angle), np.cos(beam_angle)], axis=-1)
     beam_point = model.beam_point_nom_mm[None] + normal * (u(-1, 1, (n, 3)) * cb.install_offset_mm)[..., None]
-    return CellTruth(
+    truth = CellTruth(
         phi=u(-1, 1, n) * pl.rotation_mrad * 1e-3,
         scale=u(-1, 1, n) * pl.scale_ppm * 1e-6,
         field_amp=amp,
@@ -84,6 +103,10 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
         holes=model.holes_nom_mm[None] + (u(-1, 1, (n, 2)) * sc.fixture.displacement_mm)[:, None],
         bin_pick=model.bin_pick_nom_mm[None] + u(-1, 1, (n, 2)) * sc.bin.displacement_mm,
     )
+    rot = draw_plate_rotation(model, rng, n)
+    theta_scale = u(-1, 1, n) * mo.theta_scale_ppm * 1e-6 if model.polygon else np.zeros(n)
+    holes = turn_plate(truth.holes, rot) if model.plate_rotation_rad else truth.holes
+    return replace(truth, holes=holes, plate_rot=rot, theta_scale=theta_scale)
 
 
 def _expand(x: np.ndarray, extra: int) -> np.ndarray:
