@@ -15,13 +15,15 @@ from functools import cache
 import numpy as np
 
 from . import motion
+from .chords import chord, dot2
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
+from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
 from .prism import beam_reach, is_prism, section_terms, switch_height
-from .sensors import BeamHits, beam_events, chord, dot2, sniff_events
+from .sensors import BeamHits, beam_events, sniff_events
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
@@ -186,6 +188,10 @@ class Executor:
         """Serial command: every module's clock jumps to the latest."""
         self.st.clock[:] = self.now()[:, None]
 
+    def hole_shape(self):
+        """The holes as the sniffer's spot sees them (round, or a prism's polygon turned with its plate)."""
+        return hole_shape(self.model, self.truth)
+
     def in_range(self, z_module: np.ndarray) -> np.ndarray:
         return self.model.sniffer_in_range(z_module)
 
@@ -260,7 +266,7 @@ class Executor:
                 if tool == TOOL_SNIFFER:
                     ok = self.in_range(seg.r0[:, 2])
                     if np.any(ok):
-                        hs = sniff_events(self.truth, module, off, ch, m.hole_r_eff_mm, st.sniff, st.sniff_noise,
+                        hs = sniff_events(self.truth, module, off, ch, self.hole_shape(), st.sniff, st.sniff_noise,
                                           ok, m.sniff_half_hyst_mm, self.sig_sniff, self.rng)
                         sniff = (hs, self._latch(seg, lambda hs=hs: hs.s[:, 0], hs.valid[:, 0]))
             else:
@@ -397,9 +403,10 @@ class Executor:
         st, m = self.st, self.model
         ok = self.in_range(st.r[:, module, 2])
         p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
-        d = np.linalg.norm(p[:, None] - self.truth.holes, axis=-1)
+        shape = self.hole_shape()
+        d = shape.distance(p, self.truth.holes)
         inside0 = st.sniff[:, None] == np.arange(m.n_holes)[None]
-        level = m.hole_r_eff_mm + np.where(inside0, m.sniff_half_hyst_mm, -m.sniff_half_hyst_mm) + st.sniff_noise
+        level = shape.r_eff + np.where(inside0, m.sniff_half_hyst_mm, -m.sniff_half_hyst_mm) + st.sniff_noise
         now_in = ok[:, None] & np.where(inside0, d < level, d <= level)
         hole = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
         fresh = self.rng.standard_normal(now_in.shape) * self.sig_sniff

@@ -27,42 +27,13 @@ from functools import cached_property
 
 import numpy as np
 
-from .truepath import TruePath
+from .chords import Chord, dot2, refine_line
+from .holeshape import RoundHole
 from .truth import CellTruth
 
 #: a switch level crossed by less than this at a segment's start is taken as touched, not
 #: crossed (a module that stopped exactly on a level, up to rounding), mm
 TOUCH = 1e-9
-#: Newton steps with the path's own slope (quadratic): the tooth's curvature is ~0.08 /mm, so even
-#: a pass 4 deg off a beam, its chord estimate ~60 um off, goes 60 um -> 2 um -> 2e-3 um -> 2e-9 um
-NEWTON_STEPS = 3
-
-
-@dataclass(frozen=True)
-class Chord:
-    """A batch of straight xy segments and their true tool paths."""
-
-    r0: np.ndarray  # (B, K, 2) reported start
-    u: np.ndarray  # (B, K, 2) reported unit direction
-    length: np.ndarray  # (B, K) reported length
-    p0: np.ndarray  # (B, K, 2) true tool position at s = 0
-    w: np.ndarray  # (B, K, 2) true tool displacement per reported mm along the chord
-
-
-def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The dot product over a last axis of length 2: a0 b0 + a1 b1, the very sum
-    np.sum(a * b, axis=-1) makes, without the reduction's overhead on small rows."""
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
-
-
-def chord(p0: np.ndarray, p1: np.ndarray, offset: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> Chord:
-    """Chords for segments r0 -> r1 (B, K, 2) reported xy whose module axis is
-    truly at p0 -> p1 (B, K, 2); the tool sits at `offset` (B, 2) from the axis."""
-    d = r1 - r0
-    length = np.linalg.norm(d, axis=-1)
-    safe = np.where(length > 0, length, 1.0)[..., None]
-    off = offset[:, None, :]
-    return Chord(r0, d / safe, length, p0 + off, (p1 - p0) / safe)
 
 
 def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
@@ -176,23 +147,11 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
 
 def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
     """Newton on the exact path, only at the switches that happened: g_true(s)
-    equals the level crossed, with the path's own derivative (see truepath)."""
+    equals the level crossed (see chords.refine_line)."""
     ib, ik, ig, ie = np.nonzero(mask)
-    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
-    nn, qq = n[ib, 0, ig], q[ib, 0, ig]
-    tgt = target[ib, ik, ig, ie]
-    slope = gs[ib, ik, ig]  # the chord's: where the path's own vanishes (grazing), a safe step
-    slope = np.where(np.abs(slope) > 1e-12, slope, 1.0)
-    off = offset[ib]
-    sv = s[ib, ik, ig, ie]
-    path = TruePath(truth, module, ib, r0, u, sv)
-    for _ in range(NEWTON_STEPS):
-        p, dp = path.at(sv)
-        d = dot2(nn, dp)
-        d = np.where(np.abs(d) > 1e-12, d, slope)
-        sv = np.clip(sv - (dot2(nn, p + off - qq) - tgt) / d, 0.0, L)
     out = s.copy()
-    out[ib, ik, ig, ie] = sv
+    out[ib, ik, ig, ie] = refine_line(truth, module, offset, ch, ib, ik, n[ib, 0, ig], q[ib, 0, ig],
+                                      target[ib, ik, ig, ie], gs[ib, ik, ig], s[ib, ik, ig, ie])
     return out
 
 
@@ -213,39 +172,7 @@ class SniffHits:
         return self.raw if self.solve is None else self.solve(self.raw)
 
 
-def _enter_at(A, beta, C, r_in):
-    """Path coordinate at which a chord first comes within r_in of a hole axis
-    while nearing it (beta < 0): 0 if it starts within r_in and nearing, inf if
-    never. A spot within r_in but receding does not enter (the comparator
-    switches with the signal's direction)."""
-    disc = beta**2 - A * (C - r_in**2)
-    nearing = beta < 0
-    first = np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf)
-    outside = C > r_in**2
-    return np.where(nearing & ~outside, 0.0, np.where(nearing & outside & (first >= 0), first, np.inf))
-
-
-def _leave_at(A, beta, C, r_out):
-    """(s, turned): the path coordinate at which a chord first recedes through
-    r_out from a hole axis (0 if it starts beyond r_out and receding). A chord
-    that never comes within r_out (levels crossed by noise) leaves where it
-    turns away (`turned`: no level crossing to refine)."""
-    disc = beta**2 - A * (C - r_out**2)
-    turned = (disc <= 0) & (A > 0)
-    s_out = np.where(disc > 0, (-beta + np.sqrt(np.maximum(disc, 0))) / A,
-                     np.maximum(-beta / np.where(A > 0, A, 1.0), 0.0))
-    s_out = np.where(A > 0, s_out, np.inf)
-    at_once = (beta > 0) & (C >= r_out**2)
-    return np.where(at_once, 0.0, s_out), turned & ~at_once
-
-
-def _chord_to_holes(ch: Chord, holes: np.ndarray):
-    d = ch.p0[:, :, None, :] - holes  # (B, K, H, 2)
-    w = ch.w[:, :, None, :]
-    return dot2(w, w), dot2(w, d), dot2(d, d)
-
-
-def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
+def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff,
                 noise0: np.ndarray, half_hyst: float, sigma: float, rng: np.random.Generator):
     """The first HOLE reading along K consecutive chords that start on the
     surface (a search): until that switch nothing changes, so every chord is
@@ -253,9 +180,9 @@ def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_
     after the switch), each (B,)."""
     b, k = ch.length.shape
     holes = truth.holes[:, None]
-    A, beta, C = _chord_to_holes(ch, holes)
+    shape = _shape(r_eff)
     with np.errstate(invalid="ignore", divide="ignore"):
-        s_in = _enter_at(A, beta, C, r_eff - half_hyst + noise0[:, None, :])
+        s_in = shape.enter_all(shape.terms(ch, holes), shape.r_eff - half_hyst + noise0[:, None, :])
     s_in = np.where((s_in >= 0) & (s_in <= ch.length[..., None]), s_in, np.inf)
     flat = s_in.reshape(b, -1)
     # first chord with an entry, then the earliest hole along it
@@ -270,26 +197,34 @@ def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_
     sfull = np.zeros(s_in.shape + (2,))
     sfull[rows, kk, hh, 0] = np.where(found, sv, 0.0)
     rho = np.zeros(s_in.shape + (2,))
-    rho[rows, kk, hh, 0] = r_eff - half_hyst + noise0[rows, hh]
+    rho[rows, kk, hh, 0] = shape.r_eff - half_hyst + noise0[rows, hh]
     mask &= sfull > 0
     if mask.any():
-        sfull = _refine_sniff(truth, module, offset, ch, holes, sfull, rho, mask)
+        sfull = shape.refine(truth, module, offset, ch, holes, sfull, rho, mask)
     after = _level_noise(rng, b, sigma)  # the leave level, drawn afresh at the enter
     return found, kk, hh, sfull[rows, kk, hh, 0], after
 
 
-def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff: float,
+def _shape(r_eff):
+    """A hole shape (twin.holeshape), or a round hole's r_eff (mm)."""
+    return RoundHole(r_eff) if np.isscalar(r_eff) else r_eff
+
+
+def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff,
                  hole0: np.ndarray, noise0: np.ndarray, in_range: np.ndarray, half_hyst: float,
                  sigma: float, rng: np.random.Generator) -> SniffHits:
     """HOLE/SURFACE events of the reflective sniffer's spot along chords `ch`.
     `hole0` (B,) is the hole the spot is in at the start (-1 surface), `noise0`
     (B, H) the pending level noise per hole, `in_range` (B,) whether the sniffer
     is at its standoff (else it reads nothing). Per hole and straight segment
-    there is at most an enter then a leave."""
+    there is at most an enter then a leave. `r_eff`: a round hole's radius at
+    which the reading flips, mm, or a hole shape (twin.holeshape)."""
     b, k = ch.length.shape
     holes = truth.holes[:, None]  # (B, 1, H, 2)
     h = holes.shape[2]
-    A, beta, C = _chord_to_holes(ch, holes)
+    shape = _shape(r_eff)
+    r_eff = shape.r_eff
+    terms = shape.terms(ch, holes)
     fresh = _level_noise(rng, (b, k, h, 2), sigma)
     idx = np.arange(h)
     out_s = np.zeros((b, k, h, 2))
@@ -303,16 +238,16 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     ok = in_range[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         for j in range(k):
-            a_, be, c_, L = A[:, j], beta[:, j], C[:, j], ch.length[:, j, None]
+            L = ch.length[:, j, None]
             inside = state[:, None] == idx[None]  # (B, H)
 
-            def enter(pend, a_=a_, be=be, c_=c_):
+            def enter(pend, j=j):
                 r_in = r_eff - half_hyst + pend
-                return _enter_at(a_, be, c_, r_in), r_in
+                return shape.enter_at(terms, j, r_in), r_in
 
-            def leave(noise, a_=a_, be=be, c_=c_, j=j):
+            def leave(noise, j=j):
                 r_out = r_eff + half_hyst + noise
-                s_out, turned[:, j] = _leave_at(a_, be, c_, r_out)
+                s_out, turned[:, j] = shape.leave_at(terms, j, r_out)
                 return s_out, r_out
 
             s_in, s_out, ve, vl, r_in, r_out, pend, now_in = _comparator_step(
@@ -329,26 +264,5 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     solve = None
     if refine.any():
         def solve(s0):
-            return _refine_sniff(truth, module, offset, ch, holes, s0, rho, refine)
+            return shape.refine(truth, module, offset, ch, holes, s0, rho, refine)
     return SniffHits(s, out_v, ends, noise_end, after, solve)
-
-
-def _refine_sniff(truth, module, offset, ch, holes, s, rho, mask):
-    """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
-    ib, ik, ih, ie = np.nonzero(mask)
-    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
-    c = holes[ib, 0, ih]
-    rr = rho[ib, ik, ih, ie]
-    off = offset[ib]
-    sv = s[ib, ik, ih, ie]
-    path = TruePath(truth, module, ib, r0, u, sv)
-    for _ in range(NEWTON_STEPS):
-        p, dp = path.at(sv)
-        dv = p + off - c
-        dist = np.linalg.norm(dv, axis=-1)
-        fp = dot2(dp, dv) / np.maximum(dist, 1e-12)
-        ok = np.abs(fp) > 1e-6
-        sv = np.clip(sv - np.where(ok, (dist - rr) / np.where(ok, fp, 1.0), 0.0), 0.0, L)
-    out = s.copy()
-    out[ib, ik, ih, ie] = sv
-    return out

@@ -14,11 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from . import motion
+from .chords import chord
 from .events import Interrupted, Path, Switch, mm
 from .executor import Executor, take
+from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import MODULES
-from .sensors import chord, first_entry
+from .sensors import first_entry
 from .state import TOOL_SNIFFER, tool_offset
 from .truth import true_xy
 
@@ -116,7 +118,8 @@ def _spiral_hits(ex: Executor, module, centre, verts, cum, todo):
     d = tr.holes - (p_c + off[todo])[:, None]  # (A, H, 2)
     rel = np.stack([(jy[:, None, 1] * d[..., 0] - jy[:, None, 0] * d[..., 1]) / det[:, None],
                     (-jx[:, None, 1] * d[..., 0] + jx[:, None, 0] * d[..., 1]) / det[:, None]], axis=-1)
-    reach = ex.model.hole_r_eff_mm + 0.1 + 0.5 * sg.spiral_step_mm
+    shape = hole_shape(ex.model, tr_all)
+    reach = shape.reach + 0.1 + 0.5 * sg.spiral_step_mm
     vnorm = np.linalg.norm(verts, axis=1)  # grows along the spiral
     dist = np.linalg.norm(rel, axis=-1)  # (A, H)
     # only holes within the spiral's reach can be found: keep those, nearest first
@@ -156,7 +159,7 @@ def _spiral_hits(ex: Executor, module, centre, verts, cum, todo):
         tr = take(tr_all, todo)
         pv = true_xy(tr, module, rv)
         ch = chord(pv[:, :-1], pv[:, 1:], off[todo], rv[:, :-1], rv[:, 1:])
-        got, kk, hh, s_hit, after = first_entry(tr, module, off[todo], ch, ex.model.hole_r_eff_mm,
+        got, kk, hh, s_hit, after = first_entry(tr, module, off[todo], ch, hole_shape(ex.model, tr),
                                                  st.sniff_noise[todo], ex.model.sniff_half_hyst_mm,
                                                  ex.sig_sniff, ex.rng)
         sel = todo[got]

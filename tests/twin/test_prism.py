@@ -133,3 +133,36 @@ def test_a_prism_cell_turns_its_plate_and_a_round_one_does_not():
     assert round_model.plate_rotation_rad == 0 and not round_model.polygon
     t_round = draw(round_model, np.random.default_rng(5), B)
     assert (t_round.plate_rot == 0).all()
+
+
+# ---- the sniffer over a polygonal hole --------------------------------------------------------------
+def wall_distance(truth1, model, h):
+    """The reference's signed distance of the spot from hole h's walls (negative
+    inside), from the turned vertices edge by edge (not twin.polygon's normals)."""
+    v = rotate(model.sniff_poly_mm, truth1.plate_rot)[0] + truth1.holes[0, h]
+    edges = [(v[i], v[(i + 1) % len(v)]) for i in range(len(v))]
+
+    def dist(p):
+        out = []
+        for a, b in edges:
+            t = (b - a) / np.linalg.norm(b - a)
+            out.append((p - a) @ np.array([t[1], -t[0]]))  # outward for counter-clockwise
+        return np.max(out, axis=0)
+    return dist
+
+
+@pytest.mark.parametrize("vertices", [None, KEYED], ids=["square", "keyed"])
+@pytest.mark.parametrize(("phi_deg", "dy"), [(0.0, 0.0), (0.0, 2.5), (90.0, -1.0), (33.0, 0.5), (-120.0, 1.5)])
+def test_the_spot_flips_on_a_polygonal_hole_s_walls(vertices, phi_deg, dy):
+    """Chords across hole 1 of a turned plate at several angles and heights: enter
+    then leave, where the spot crosses a wall's level, to < 0.001 um."""
+    from tests.twin.test_sensors import run_sniff_shape
+    model, truth, _ = held_prism(vertices)
+    from twin.model import SNIFFER
+    off = truth.sniffer_offset
+    u = np.array([np.cos(np.radians(phi_deg)), np.sin(np.radians(phi_deg))])
+    c = truth.holes[:, 1] + dy * np.array([-u[1], u[0]])
+    verts = reported_line(truth, SNIFFER, off, c - 8.0 * u, c + 8.0 * u)
+    hits = run_sniff_shape(model, truth, SNIFFER, off, verts,
+                           lambda t1, h: wall_distance(t1, model, h), r_eff=0.0)
+    assert hits.valid[:, 0, 1].all() and (hits.hole_end[:, 0] == -1).all()

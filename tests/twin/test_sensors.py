@@ -28,11 +28,12 @@ import itertools
 import numpy as np
 import pytest
 
-from twin import sensors
+from twin import chords
+from twin.chords import chord
 from twin.guesses import true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
-from twin.sensors import beam_events, chord, first_entry, sniff_events
+from twin.sensors import beam_events, first_entry, sniff_events
 from twin.state import HELD_PEG, TOOL_HELD, initial_state, level_sigmas, tool_radius_at
 from twin.truth import draw, true_xy
 
@@ -191,12 +192,21 @@ def run_beams(model, truth, module, offset, verts, rad, blocked0=None, half_hyst
 
 
 def run_sniff(model, truth, module, offset, verts, hole0=None, half_hyst=None, in_range=None):
+    return run_sniff_shape(model, truth, module, offset, verts, hole_dist, model.hole_r_eff_mm, hole0, half_hyst,
+                           in_range, with_worst=True)
+
+
+def run_sniff_shape(model, truth, module, offset, verts, dist_fn, r_eff, hole0=None, half_hyst=None,
+                    in_range=None, with_worst=False):
+    """The sniffer kernel on the model's holes (round, or a prism's: twin.holeshape) against
+    the reference, whose distance of the spot from hole h is dist_fn(truth of one trial, h)."""
+    from twin.holeshape import hole_shape
     hh = model.sniff_half_hyst_mm if half_hyst is None else half_hyst
     H = model.n_holes
     hole0 = np.full(B, -1) if hole0 is None else hole0
     ok = np.ones(B, bool) if in_range is None else in_range
     ch = kernel_chord(truth, module, offset, verts)
-    hits = sniff_events(truth, module, offset, ch, model.hole_r_eff_mm, hole0, np.zeros((B, H)), ok, hh, 0.0,
+    hits = sniff_events(truth, module, offset, ch, hole_shape(model, truth), hole0, np.zeros((B, H)), ok, hh, 0.0,
                         np.random.default_rng(0))
     worst = 0.0
     for b in range(B):
@@ -204,11 +214,11 @@ def run_sniff(model, truth, module, offset, verts, hole0=None, half_hyst=None, i
             assert not hits.valid[b].any()
             continue
         t1 = take(truth, np.array([b]))
-        ref = ref_switches(t1, module, offset[b], verts[b], [hole_dist(t1, h) for h in range(H)],
-                           [hole0[b] == h for h in range(H)], model.hole_r_eff_mm - hh, model.hole_r_eff_mm + hh)
+        ref = ref_switches(t1, module, offset[b], verts[b], [dist_fn(t1, h) for h in range(H)],
+                           [hole0[b] == h for h in range(H)], r_eff - hh, r_eff + hh)
         for h in range(H):
             worst = max(worst, compare(kernel_list(hits.s[b, :, h], hits.valid[b, :, h]), ref[h]))
-    return hits, worst
+    return (hits, worst) if with_worst else hits
 
 
 def reported_line(truth, module, offset, p_true_a, p_true_b):
@@ -373,7 +383,7 @@ def test_newton_is_what_gets_below_a_nanometre(cell, monkeypatch):
     closed form alone misses the bent path by more than 0.001 um, so the
     comparison above is sensitive to the refinement."""
     model, truth = cell
-    monkeypatch.setattr(sensors, "NEWTON_STEPS", 0)
+    monkeypatch.setattr(chords, "NEWTON_STEPS", 0)
     off = truth.sniffer_offset
     x = truth.beam_point[:, 1, 0] - truth.b[:, SNIFFER, 0]
     verts = np.stack([np.stack([x, np.full(B, 620.0)], -1), np.stack([x, np.full(B, 700.0)], -1)], axis=1)
