@@ -22,7 +22,7 @@ from .errors import Stopped, TwinError
 from .executor import Executor
 from .model import GRIPPER, compile_model
 from .scenario import RowCfg, Scenario, row_scenario
-from .state import initial_state
+from .state import initial_state, part_angle
 from .strategy import run
 from .truth import draw
 from .uncertainty import world_cov
@@ -90,6 +90,13 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
         out["peg"] = np.where(running & peg["ok"], out["peg"], np.nan)
         out["searched"] = running & hole_est["searched"]
         out["hole"] = np.where(running & hole_est["ok"], np.linalg.norm(hole_est["centre"] - t_h, axis=-1), np.nan)
+        if "phi" in peg:  # a prism: its angle, the hole's and the insertion's, in the modules' frame (rad)
+            frame = truth.phi  # both modules ride the platen grid: their frame is turned by it
+            out["angle_peg"] = np.where(running & peg["ok"], peg["phi"] - (part_angle(truth, st) - frame), np.nan)
+            out["angle_hole"] = np.where(running & hole_est["ok"], hole_est["phi"] - (truth.plate_rot - frame),
+                                         np.nan)
+            out["angle_insertion"] = np.where(np.isfinite(out["insertion"]), res["outcome"]["angle_error"], np.nan)
+            out["ambiguous"] = running & peg["ambiguous"]
         if "consistent" in peg:  # least-squares passes check themselves
             out["pass_flagged"] = ~(peg["consistent"] & c_s["consistent"])
         # each estimate's predicted covariance (its own fit's), beside its observed error
@@ -124,6 +131,16 @@ def _stats_um(x: np.ndarray | None) -> dict | None:
         return None
     return {"mean": round(float(x.mean()), 3), "p95": round(float(np.percentile(x, 95)), 3),
             "max": round(float(x.max()), 3)}
+
+
+def _angles(cat: dict[str, np.ndarray]) -> dict:
+    """A prism's angle errors (mrad, |error|: mean, p95, max) beside its position errors,
+    and how many of its pass fits were ambiguous; nothing for a cylinder."""
+    if "angle_peg" not in cat:
+        return {}
+    return {"angle_error_mrad": {name: _stats_um(np.abs(cat[f"angle_{name}"])) for name in
+                                 ("hole", "peg", "insertion")},
+            "ambiguous_fits": int(cat["ambiguous"].sum())}
 
 
 def _uncertainty(cat: dict[str, np.ndarray], margin_mm: float) -> dict | None:
@@ -230,6 +247,7 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
         "spiral_searches": int(cat["searched"].sum()) if "searched" in cat else 0,
         "passes_flagged": int(cat["pass_flagged"].sum()) if "pass_flagged" in cat else None,
         "error_um": {name: _stats_um(cat.get(name)) for name in ("sniffer", "hole", "peg", "insertion")},
+        **_angles(cat),
         "uncertainty": _uncertainty(cat, compile_model(rsc).insert_margin_mm),
         "faults": _faults(cat),
         "cycle_s": {name: _mean(cat[f"t_{name}"]) for name in ("total", "sniffing", "localization", "transport",

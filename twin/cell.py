@@ -30,9 +30,10 @@ from .executor import Executor
 from .gripper import open_fingers
 from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
-from .report import beside, closeup_path, scalar_beside, xy_mm, xyz_mm
+from .prism_strategy import sniff_polygon_hole
+from .report import angle_beside, beside, closeup_path, scalar_beside, xy_mm, xyz_mm
 from .scenario import Scenario, load
-from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state
+from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state, part_angle
 from .strategy import home as home_op
 from .strategy import pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
@@ -233,7 +234,12 @@ class Cell:
     def _report_peg(self, est) -> dict:
         truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
         rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm), **self._sigma("peg", est)}
+               **self._sigma("peg", est)}
+        if "phi" in est:  # a prism: its angle in the gripper's frame (the platen grid's), beside the truth
+            rep["angle"] = angle_beside(est["phi"], part_angle(self.truth, self.state) - self.truth.phi)
+            rep["angle_ambiguous"] = bool(est["ambiguous"][0])
+        else:
+            rep["diameter"] = scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)
         self.last["peg"] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
@@ -243,7 +249,12 @@ class Cell:
         self.ex.sync()
         guess = None if guess_mm is None else np.asarray(guess_mm, dtype=float)[None, :2]
         with self._sniff_trace() as path:
-            est = run(sniff_hole(self.ex, np.array([h]), guess))
+            if self.model.polygon:
+                if guess is not None:
+                    raise ValueError("a polygonal hole is sniffed from the controller's own guess (no guess_mm)")
+                est = run(sniff_polygon_hole(self.ex, np.array([h])))
+            else:
+                est = run(sniff_hole(self.ex, np.array([h]), guess))
         if not self.model.fig3:
             run(home_op(self.ex, SNIFFER, "sniffer_travel"))
         return self._report_hole(h, est, path)
@@ -274,8 +285,11 @@ class Cell:
         sm = self.model.sniffer_module
         truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
         rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
-               "diameter": scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm),
                "edges_mm": [xy_mm(p) for p in est["edges"][0]], **self._sigma("hole", est)}
+        if "phi" in est:  # a polygonal hole: its angle in the sniffer's frame, beside the plate's
+            rep["angle"] = angle_beside(est["phi"], self.truth.plate_rot - self.truth.phi)
+        else:
+            rep["diameter"] = scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm)
         if path:
             rep["path_mm"] = closeup_path(path, est["centre"])
         self.state.estimates.setdefault("holes", {})[h] = est
@@ -309,7 +323,9 @@ class Cell:
                         "miss_um": [round(float(v * 1e3), 4) for v in out["miss"][0]] if out["attempted"][0]
                         else None,
                         "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
-                        "clearance_um": self.scenario.hole.clearance_um},
+                        "clearance_um": self.scenario.hole.clearance_um,
+                        **({"angle_error_mrad": round(float(out["angle_error"][0] * 1e3), 4),
+                            "overlap_um": round(float(out["overlap"][0] * 1e3), 4)} if "angle_error" in out else {})},
             "target": {**beside(res["target"][0], ideal), **self._sigma("insertion", res.get("plan", {}))},
             "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
         }

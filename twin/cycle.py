@@ -24,6 +24,7 @@ from .executor import Executor
 from .faults import slip_peg
 from .model import GRIPPER, SNIFFER
 from .plus import remeasure, repass, repick, resniff
+from .prism_strategy import sniff_polygon_hole, square_to_hole
 from .state import TOOL_HELD
 from .strategy import home, insert, pass_beams, pass_z, pick, rise, run, sniff_hole
 
@@ -75,12 +76,15 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     ex.spent["transport"] -= overhead
     ex.spent["localization"] += overhead
     sg = sc.strategy
+    if m.polygon:  # a prism: square it to the hole, whose angle the sniffer must have measured first
+        yield WAIT
+        peg = yield from square_to_hole(ex, peg, shared["hole"], stage)
     if sg.opt("repick_limit"):
         peg = yield from repick(ex, peg, stage)
     slip_peg(ex)  # an injected fault, if any: the peg moves in the fingers after it was measured
     if sg.opt("peg_repass") and "q" in peg:
         peg = yield from repass(ex, peg, stage)
-    if not m.fig3:
+    if not m.fig3 and not m.polygon:
         yield WAIT  # the sniffer must have sniffed and parked
     h, c_s = shared["hole"], st.estimates["sniffer"]
     # a trial whose sensing failed is not trusted: nothing is inserted blind
@@ -121,6 +125,10 @@ def sensing_failures(c_s: dict, hole: dict, peg: dict, checks: bool = False) -> 
 
 def _sniffer_side(ex: Executor, hole: np.ndarray, shared: dict):
     checks = ex.sc.strategy.opt("fault_checks")
+    if ex.model.polygon:
+        shared["hole"] = yield from sniff_polygon_hole(ex, hole)
+        yield from home(ex, SNIFFER, "sniffer_travel")
+        return
     h = yield from sniff_hole(ex, hole, strict=not checks)
     if checks:
         h = yield from resniff(ex, hole, h)

@@ -50,6 +50,14 @@ def combine(passes: list[dict], weights: list | None = None) -> dict:
     return out
 
 
+def latency_shift(ex: Executor, speed: float) -> float:
+    """How far past the switch a reading is latched on average, mm, when the
+    strategy compensates latency (beyond the paper); 0 when it does not."""
+    if not ex.sc.strategy.latency_compensation:
+        return 0.0
+    return speed * 0.5 * (ex.lat[0] + ex.lat[1])
+
+
 def sniff_sigma(ex: Executor) -> float:
     """An edge point's noise along the radius, mm (the sniffer's stated level noise and
     jitter, and its latency spread at sniffing speed)."""

@@ -90,7 +90,7 @@ def rotate(v: np.ndarray, phi) -> np.ndarray:
     """Vertices (V, 2) or (..., V, 2) turned by phi (...,) rad about the origin: (..., V, 2)."""
     phi = np.asarray(phi, dtype=float)
     c, s = np.cos(phi)[..., None], np.sin(phi)[..., None]
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=-1)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 def support(v: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .executor import Executor
+from .fits import latency_shift
 from .localize import BeamCalibration
 from .polygon import edge_normals, edge_offsets, rotate
 
@@ -91,7 +93,8 @@ def prism_lsq(r_latch: np.ndarray, cal: BeamCalibration, vertices: np.ndarray, s
         return np.einsum("bik,bjk,b...j,j->b...i", ntn_inv, n6, rhs, wk)
 
     # phi on a grid: for each candidate, c by least squares, and the residual
-    grid = np.arange(-window_rad, window_rad + 1e-12, GRID_STEP_RAD)
+    step = min(GRID_STEP_RAD, window_rad / 8)  # a narrow window (a known angle): a finer grid
+    grid = np.arange(-window_rad, window_rad + 1e-12 * step, step)
     phis = phi0[:, None] + grid[None]  # (B, G)
     rhs, _ = _model(vertices, n, b, toward, phis)
     rhs = rhs.reshape(bsz, len(grid), 6)
@@ -105,20 +108,21 @@ def prism_lsq(r_latch: np.ndarray, cal: BeamCalibration, vertices: np.ndarray, s
     padded = np.pad(cost, ((0, 0), (1, 1)), constant_values=np.inf)
     local = (cost <= padded[:, :-2]) & (cost <= padded[:, 2:])
     order = np.argsort(np.where(local, cost, np.inf), axis=1)[:, :STARTS]  # (B, S)
+    starts = order.shape[1]
     rows = np.arange(bsz)[:, None]
-    fine = np.linspace(-GRID_STEP_RAD, GRID_STEP_RAD, 21)
+    fine = np.linspace(-step, step, 21)
     phis = (phis[rows, order][..., None] + fine).reshape(bsz, -1)  # (B, S * F)
     rhs, _ = _model(vertices, n, b, toward, phis)
     rhs = rhs.reshape(bsz, phis.shape[1], 6)
     c = solve_c(rhs)
     cost = np.sum((np.einsum("bji,bgi->bgj", n6, c) - rhs) ** 2 * wk, axis=-1) + w_prior * (phis - phi0[:, None]) ** 2
-    cost = cost.reshape(bsz, STARTS, -1)
+    cost = cost.reshape(bsz, starts, -1)
     pick = np.argmin(cost, axis=2)  # (B, S)
-    flat = np.arange(STARTS)[None] * len(fine) + pick
+    flat = np.arange(starts)[None] * len(fine) + pick
     phi, c = phis[rows, flat], c[rows, flat]  # (B, S), (B, S, 2)
     for _ in range(GN_STEPS):
         rhs, d_rhs = _model(vertices, n, b, toward, phi)
-        rhs, d_rhs = rhs.reshape(bsz, STARTS, 6), d_rhs.reshape(bsz, STARTS, 6)
+        rhs, d_rhs = rhs.reshape(bsz, starts, 6), d_rhs.reshape(bsz, starts, 6)
         res = np.einsum("bji,bsi->bsj", n6, c) - rhs
         jac = np.concatenate([np.broadcast_to(n6[:, None], res.shape + (2,)), -d_rhs[..., None]], axis=-1)
         jtj = np.einsum("bsji,bsjk,j->bsik", jac, jac, wk)
@@ -128,7 +132,7 @@ def prism_lsq(r_latch: np.ndarray, cal: BeamCalibration, vertices: np.ndarray, s
         step = np.linalg.solve(jtj, grad[..., None])[..., 0]
         c, phi = c - step[..., :2], phi - step[..., 2]
     rhs, _ = _model(vertices, n, b, toward, phi)
-    res = np.einsum("bji,bsi->bsj", n6, c) - rhs.reshape(bsz, STARTS, 6)
+    res = np.einsum("bji,bsi->bsj", n6, c) - rhs.reshape(bsz, starts, 6)
     chi2 = np.sum(res**2 * wk, axis=-1) + w_prior * (phi - phi0[:, None]) ** 2  # (B, S)
     best = np.argmin(chi2, axis=1)
     phi_s, chi2_best = phi, chi2[np.arange(bsz), best]
@@ -172,3 +176,21 @@ def polygon_hole_lsq(points: np.ndarray, edge: np.ndarray, vertices: np.ndarray,
     cov = np.linalg.inv(jtj) * sigma_mm**2
     return {"centre": x[:, :2], "phi": x[:, 2], "delta": x[:, 3], "cov": cov[:, :2, :2], "cov3": cov[:, :3, :3],
             "phi_sd": np.sqrt(cov[:, 2, 2]), "residual_rms": np.sqrt(np.mean(res**2, axis=1))}
+
+
+def prism_estimate(ex: Executor, lat, cal: BeamCalibration, vp: float, direction: float,
+                   prior: tuple[np.ndarray, float] | None) -> dict:
+    """A held prism's pose from one pass's readings; `prior` (phi0 (B,), sd): an angle
+    the controller expects to that, else it searches the grasp's whole turn about
+    the theta axis's reading."""
+    sc = ex.sc
+    lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * np.abs(np.cos(ex.model.beam_angle_nom_rad))
+    sigma = np.sqrt(ex.sig_beam**2 + lat_sd**2)  # one reading along its beam's normal
+    r = lat.r_latch.copy()
+    r[..., 1] -= direction * latency_shift(ex, vp)
+    if prior is None:
+        phi0, window, sd = ex.st.theta[:, 0], np.radians(sc.peg.grasp_rotation_deg + 2.0), None
+    else:
+        phi0, sd = prior
+        window = 6.0 * sd
+    return prism_lsq(r, cal, ex.model.peg_poly_mm, sigma, phi0, window, direction, prior_sd=sd)

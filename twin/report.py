@@ -36,6 +36,13 @@ def scalar_beside(estimate, truth) -> dict[str, float]:
     return {"estimate_mm": round(e, 6), "truth_mm": round(t, 6), "error_um": round((e - t) * 1e3, 4)}
 
 
+def angle_beside(estimate, truth) -> dict[str, float]:
+    """An angle estimate (rad) beside its truth, in deg, with the error in mrad."""
+    e, t = float(np.ravel(estimate)[0]), float(np.ravel(truth)[0])
+    return {"estimate_deg": round(float(np.degrees(e)), 6), "truth_deg": round(float(np.degrees(t)), 6),
+            "error_mrad": round((e - t) * 1e3, 4)}
+
+
 def closeup_path(path: list, centre) -> list[list[float]]:
     """The vertices of a sniff's path (reported xy, mm) within CLOSEUP_MM of the hole's
     estimated centre, thinned evenly to at most CLOSEUP_POINTS."""

@@ -314,6 +314,13 @@ class StrategyCfg(Strict):
                            "their stated noise; its threshold is that quantile of the check's chi-square (a "
                            "fit's residual on its degrees of freedom; a re-pass against the first pass on 2)")
 
+    turn: Literal["before_pass", "after_pass", "none"] = Field(
+        "before_pass", description="prismatic parts: 'before_pass' turns the peg to the hole's angle (from a "
+                                   "first pass's angle) and passes again, measuring the pose it inserts with; "
+                                   "'after_pass' turns it after its one pass (the grasp offset carried round "
+                                   "the axis goes unmeasured); 'none' inserts at the angle the grasp gave (the "
+                                   "nominal angle)")
+
     def opt(self, name: str) -> Any:
         """A beyond-the-paper option: as set, or as the kind's preset has it."""
         v = getattr(self, name)
@@ -418,6 +425,13 @@ class Scenario(Strict):
         if self.calibration.span_mm > ap:
             raise ValueError(f"calibration.span_mm = {self.calibration.span_mm} exceeds the aperture "
                              f"(2 x crossbeam.aperture_half_width_mm = {ap} mm)")
+        if poly is not None:
+            if self.strategy.kind == "informed_plus":
+                raise ValueError("peg.shape = 'polygon' runs with strategy.kind 'informed' or 'baseline' "
+                                 "(informed_plus's fits are for cylinders)")
+            if self.sniffer.mount != "module":
+                raise ValueError("peg.shape = 'polygon' needs sniffer.mount = 'module' (the Fig. 3 mount "
+                                 "is for cylinders)")
         labels = [r.label for r in self.rows]
         if len(set(labels)) != len(labels):
             raise ValueError("rows: labels must be unique")

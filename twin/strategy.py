@@ -13,11 +13,12 @@ import numpy as np
 from .errors import InterlockError, StrategyError
 from .events import Insertion, Pick
 from .executor import LEAVE, Executor
-from .fits import combine, hole_estimate, module_tooth, tooth_var
+from .fits import combine, hole_estimate, latency_shift, module_tooth, tooth_var
 from .gripper import close_on_peg, emit_grasp, open_fingers, release_where
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, hole_from_edges
 from .model import GRIPPER
 from .outcome import insertion_outcome
+from .prism_fit import prism_estimate
 from .search import search_hole
 from .state import HELD_NONE, HELD_PEG, TOOL_HELD, TOOL_SNIFFER, tool_module, tools_on
 
@@ -74,14 +75,6 @@ def grip(ex: Executor, close: bool, cat: str, what: str) -> Op:
     yield
 
 
-def latency_shift(ex: Executor, speed: float) -> float:
-    """How far past the switch a reading is latched on average, mm, when the
-    strategy compensates latency (beyond the paper); 0 when it does not."""
-    if not ex.sc.strategy.latency_compensation:
-        return 0.0
-    return speed * 0.5 * (ex.lat[0] + ex.lat[1])
-
-
 def _calibration(ex: Executor) -> BeamCalibration:
     cal = ex.st.estimates.get("calibration")
     if cal is None:
@@ -91,7 +84,7 @@ def _calibration(ex: Executor) -> BeamCalibration:
 
 # ---- Algorithm 1: localize a cylinder ----------------------------------------
 def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0.0, strict: bool = True,
-               direction: float = 1.0) -> Op:
+               direction: float = 1.0, prior=None) -> Op:
     """Pass `tool` through the beams along +y (direction -1: along -y) at pass
     height and speed without stopping; returns the Algorithm 1 estimate, with
     `ok` (all six switches) and `seen` (any switch: a part was there). A gripper
@@ -99,7 +92,9 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     enters the zone at speed from wherever it is and leaves towards `then_xy`
     (default: just past). `strict`: a batch of one raises StrategyError when the
     pass is incomplete. With tooth correction the readings are corrected first,
-    and the estimate is in the module's corrected coordinates (`q`) too."""
+    and the estimate is in the module's corrected coordinates (`q`) too. A held
+    prism's estimate has its angle too (`twin.prism_strategy`); `prior` (phi0 (B,),
+    sd): the angle the controller expects it at."""
     sc = ex.sc
     cal = _calibration(ex)
     module = tool_module(ex.model, tool)
@@ -133,7 +128,9 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
         raise StrategyError("the pass saw fewer than six beam switches: is a part held, "
                             "and does the aperture see it?")
     tooth = module_tooth(ex, module)
-    if sc.strategy.opt("cylinder_fit") == "lsq":
+    if tool == TOOL_HELD and ex.model.polygon:  # a prism: its pose (section 8), `prior` an expected angle
+        est = prism_estimate(ex, lat, cal, vp, direction, prior)
+    elif sc.strategy.opt("cylinder_fit") == "lsq":
         n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom_rad))  # the pass is along y
         lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * n_dot_u
         sigma = np.sqrt(0.5 * ex.sig_beam**2 + 0.5 * lat_sd**2)  # a midpoint of two readings
@@ -184,14 +181,11 @@ def two_way_pass(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float =
 
 
 # ---- Algorithm 2: localize a hole ------------------------------------------------
-def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None, strict: bool = True) -> Op:
-    """Go to the assumed hole location at standoff; spiral if the spot does not
-    read HOLE; then Fig. 6: P0 (leave along -x), P1 (leave along +x), the chord's
-    midpoint, P2 (leave along +y), P3 (leave along -y); equations 5-6.
-
-    The assumed location is the controller's guess of the hole, relative to the
-    cross-beam frame C (`state.guess_holes_c`), or `guess` (B, 2): a position on
-    the drawing, taken relative to the drawing's C."""
+def approach_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None) -> Op:
+    """Go to the assumed location of `hole` (B,) at standoff and spiral if the spot
+    does not read HOLE there. Returns (found, searched), (B,) each. The assumed
+    location is the controller's guess relative to the cross-beam frame C
+    (`state.guess_holes_c`), or `guess` (B, 2), a position on the drawing."""
     sc, st = ex.sc, ex.st
     module = ex.model.sniffer_module
     rows = np.arange(st.batch)
@@ -211,6 +205,13 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None, 
     searched = st.sniff < 0  # the guess did not land in a hole: the spiral runs
     found = search_hole(ex, module, centre, "sniffing")
     yield
+    return found, searched
+
+
+def fig6_edges(ex: Executor, module: int) -> Op:
+    """Fig. 6 from inside a hole: P0 (leave along -x), P1 (leave along +x), the chord's
+    midpoint, P2 (leave along +y), P3 (leave along -y). Returns ((P0..P3), found)."""
+    sc, st = ex.sc, ex.st
     v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
     f0, p0 = ex.move_until(module, [-1.0, 0.0], span, v, LEAVE, "sniffing")
     yield
@@ -224,7 +225,23 @@ def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None, 
     yield
     f3, p3 = ex.move_until(module, [0.0, -1.0], span, v, LEAVE, "sniffing")
     yield
-    ok = found & f0 & f1 & f2 & f3
+    return (p0, p1, p2, p3), f0 & f1 & f2 & f3
+
+
+def sniff_hole(ex: Executor, hole: np.ndarray, guess: np.ndarray | None = None, strict: bool = True) -> Op:
+    """Go to the assumed hole location at standoff; spiral if the spot does not
+    read HOLE; then Fig. 6: P0 (leave along -x), P1 (leave along +x), the chord's
+    midpoint, P2 (leave along +y), P3 (leave along -y); equations 5-6.
+
+    The assumed location is the controller's guess of the hole, relative to the
+    cross-beam frame C (`state.guess_holes_c`), or `guess` (B, 2): a position on
+    the drawing, taken relative to the drawing's C."""
+    sc, st = ex.sc, ex.st
+    module = ex.model.sniffer_module
+    found, searched = yield from approach_hole(ex, hole, guess)
+    (p0, p1, p2, p3), ok = yield from fig6_edges(ex, module)
+    v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
+    ok &= found
     est = hole_from_edges(p0, p1, p2, p3)
     edges = [p0, p1, p2, p3]
     pattern = sc.strategy.opt("hole_pattern")
@@ -363,7 +380,7 @@ def insert(ex: Executor, hole: np.ndarray, target: np.ndarray, attempt: np.ndarr
         release_where(ex, ok)
     yield from rise(ex, GRIPPER, "transport")
     return {"inserted": ok, "radial_error": out["radial_error"], "miss": out["miss"], "attempted": attempt,
-            "holding": out["holding"]}
+            "holding": out["holding"], **{k: out[k] for k in ("angle_error", "overlap") if k in out}}
 
 
 def home(ex: Executor, module: int, cat: str) -> Op:

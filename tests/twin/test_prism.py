@@ -166,3 +166,37 @@ def test_the_spot_flips_on_a_polygonal_hole_s_walls(vertices, phi_deg, dy):
     hits = run_sniff_shape(model, truth, SNIFFER, off, verts,
                            lambda t1, h: wall_distance(t1, model, h), r_eff=0.0)
     assert hits.valid[:, 0, 1].all() and (hits.hole_end[:, 0] == -1).all()
+
+
+# ---- the outcome --------------------------------------------------------------------------------
+def test_a_square_goes_in_only_square_to_its_hole():
+    """25 um clearance: centred and square it goes in; 12 um off along a wall's normal
+    it still does (12.5 um room), 13 um it does not; turned 4 mrad about the centre its
+    corners reach 3.175 * 4e-3 * sqrt 2 ... beyond 12.5 um: it does not; turned a
+    quarter turn (the square's symmetry) it does."""
+    from twin.executor import Executor
+    from twin.outcome import insertion_outcome
+    model, truth, st = held_prism()
+    ex = Executor(model, truth, st, np.random.default_rng(0))
+    hole = np.ones(B, dtype=int)
+    rot = truth.plate_rot
+    wall = np.stack([np.cos(rot), np.sin(rot)], axis=-1)  # the hole's +x wall normal
+
+    def place(offset_mm, turn_rad):
+        st.grasp_rot[:] = 0.0
+        st.theta[:, 1] = rot - truth.phi + turn_rad
+        st.eps[:] = 0.0
+        axis = truth.holes[np.arange(B), hole] + offset_mm
+        from twin.truth import reported_for_true
+        st.r[:, GRIPPER, :2] = reported_for_true(truth, GRIPPER, axis, st.grasp)
+        return insertion_outcome(ex, hole)
+
+    assert place(0.0, 0.0)["inserted"].all()
+    assert place(0.012 * wall, 0.0)["inserted"].all()
+    assert not place(0.013 * wall, 0.0)["inserted"].any()
+    out = place(0.0, 4e-3)
+    assert not out["inserted"].any()
+    np.testing.assert_allclose(out["angle_error"], 4e-3, atol=1e-12)
+    np.testing.assert_allclose(out["overlap"], 3.175 * (np.cos(4e-3) + np.sin(4e-3)) - 3.1875, atol=1e-9)
+    out = place(0.0, np.pi / 2)
+    assert out["inserted"].all() and np.abs(out["angle_error"]).max() < 1e-12
