@@ -28,6 +28,11 @@ TERMS: dict[str, dict[str, object]] = {
     "module scale": {"modules.scale_ppm": 0.0},
     "beam install error": {"crossbeam.install_angle_deg": 0.0, "crossbeam.install_offset_mm": 0.0},
 }
+#: a prism's own terms (twin-physics section 8)
+PRISM_TERMS: dict[str, dict[str, object]] = {
+    "theta axis": {"modules.theta_scale_ppm": 0.0, "modules.theta_repeatability_mrad": 0.0},
+    "plate rotation": {"fixture.rotation_deg": 0.0},
+}
 
 
 def _with(sc: Scenario, overrides: dict[str, object]) -> Scenario:
@@ -57,16 +62,17 @@ def error_budget(sc: Scenario, trials: int, seed: int) -> dict:
     def run(s: Scenario) -> dict[str, float]:
         return _summary(trial_batch(s, np.random.default_rng(seed), trials))
 
+    terms = TERMS | (PRISM_TERMS if sc.peg.shape == "polygon" else {})
     full = run(sc)
     # with most noise removed the fault checks would test residuals against sensors quieter than
     # their models' remaining terms: the floor and each term alone run without them
     quiet = {"strategy.fault_checks": False} if sc.strategy.opt("fault_checks") else {}
-    everything_off = {k: v for ov in TERMS.values() for k, v in ov.items()} | quiet
+    everything_off = {k: v for ov in terms.values() for k, v in ov.items()} | quiet
     floor = run(_with(sc, everything_off))
     rows = []
-    for name, ov in TERMS.items():
+    for name, ov in terms.items():
         without = run(_with(sc, ov))
-        alone_ov = {k: v for other, o in TERMS.items() if other != name for k, v in o.items()} | quiet
+        alone_ov = {k: v for other, o in terms.items() if other != name for k, v in o.items()} | quiet
         alone = run(_with(sc, alone_ov))
         share = 1.0 - without["rms_um"] ** 2 / full["rms_um"] ** 2 if full["rms_um"] > 0 else 0.0
         rows.append({"term": name, "without": without, "alone": alone, "share": round(share, 4)})

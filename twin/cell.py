@@ -433,6 +433,7 @@ class Cell:
             "parts": {"pegs_left": int(st.pegs_left[0]), "holding": HELD_NAMES[int(st.gripped[0])],
                       "holding_true": HELD_NAMES[int(st.held[0])],
                       "grasp_true_mm": xy_mm(st.grasp[0]),
+                      **({"part_true_deg": round(float(np.degrees(part_angle(tr, st)[0])), 6)} if m.polygon else {}),
                       "bin_pick_true_mm": xy_mm(tr.bin_pick[0]),
                       "bin_pick_guess_mm": xy_mm(m.crossing_nom_mm + st.guess_pick_c[0])},
             "holes": [{"hole": i, "nominal_mm": xy_mm(m.holes_nom_mm[i]), "true_mm": xy_mm(tr.holes[0, i]),

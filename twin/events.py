@@ -167,6 +167,7 @@ class Grasp(CellEvent):
     believed: Holding
     grasp_mm: list[float]
     pegs_left: int
+    part_deg: float | None = None  # a prism's true orientation on the work surface, deg (None: round)
 
 
 @dataclass(frozen=True)

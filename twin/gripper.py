@@ -17,7 +17,7 @@ import numpy as np
 
 from .events import Grasp
 from .model import GRIPPER
-from .state import HELD_NAMES, HELD_NONE, HELD_PEG, HELD_PIN
+from .state import HELD_NAMES, HELD_NONE, HELD_PEG, HELD_PIN, part_angle
 
 if TYPE_CHECKING:  # the executor imports nothing from here
     from .executor import Executor
@@ -93,8 +93,9 @@ def emit_grasp(ex: Executor) -> None:
     if ex.sink is None:
         return
     st = ex.st
+    part = round(float(np.degrees(part_angle(ex.truth, st)[0])), 6) if ex.model.polygon else None
     ex.emit(Grasp(float(st.clock[0, GRIPPER]), HELD_NAMES[int(st.held[0])], HELD_NAMES[int(st.gripped[0])],
-                  [round(float(v), 9) for v in st.grasp[0]], int(st.pegs_left[0])))
+                  [round(float(v), 9) for v in st.grasp[0]], int(st.pegs_left[0]), part))
 
 
 def note_calibration_tool(ex: Executor, module: int) -> None:

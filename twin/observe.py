@@ -37,6 +37,7 @@ class Look:
     holding: str = "none"
     believed: str = "none"
     grasp_mm: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    part_deg: float = 0.0  # a held prism's true orientation, deg
     pegs_left: int = 0
     filled: set[int] = field(default_factory=set)
     estimates: dict[str, dict] = field(default_factory=dict)
@@ -52,6 +53,7 @@ class Look:
         look = cls(reading="hole" if snap.get("sniffer_reading") == "hole" else "surface",
                    holding=parts.get("holding_true", parts["holding"]), believed=parts["holding"],
                    grasp_mm=[float(parts.get("grasp_true_mm", {}).get(k, 0.0)) for k in ("x_mm", "y_mm")],
+                   part_deg=float(parts.get("part_true_deg", 0.0)),
                    pegs_left=int(parts["pegs_left"]),
                    filled={int(h["hole"]) for h in snap.get("holes", []) if h.get("filled")})
         for b in BEAMS:
@@ -74,6 +76,8 @@ class Look:
         elif k == "grasp":
             self.holding, self.believed = ev["holding"], ev["believed"]
             self.grasp_mm = [float(v) for v in ev["grasp_mm"]]
+            if ev.get("part_deg") is not None:
+                self.part_deg = float(ev["part_deg"])
             self.pegs_left = int(ev["pegs_left"])
         elif k == "insertion":
             self.last_insertion = ev

@@ -64,6 +64,19 @@ def fault_lines(result: dict) -> list[str]:
     return (["faults (trials; [checks: trials each flagged or acted on]):"] + out) if out else []
 
 
+def angle_lines(result: dict) -> list[str]:
+    """Per prism row: its angle errors (|error| mean/p95 mrad) beside the position errors
+    of the table, and how many of its passes fitted an ambiguous angle."""
+    out = []
+    for r in result["rows"]:
+        a = r.get("angle_error_mrad")
+        if not a:
+            continue
+        cells = ", ".join(f"{k} {_err_cell(a[k])}" for k in ("hole", "peg", "insertion"))
+        out.append(f"  {r['label']}: {cells}; ambiguous fits {r['ambiguous_fits']}")
+    return (["angle errors (prisms, mean/p95 mrad, modulo the shape's symmetry):"] + out) if out else []
+
+
 def format_table(result: dict) -> str:
     body = table_rows(result)
     widths = [max(len(c) for c in col) for col in zip(COLUMNS, *body)]
@@ -81,4 +94,5 @@ def format_table(result: dict) -> str:
         "insertion (paper: 13 s = 2 s sniffing + 0 s localization + 11 s pick, place and transport)",
         line(COLUMNS),
     ]
-    return "\n".join(head + [line(r) for r in body] + failure_lines(result) + fault_lines(result)) + "\n"
+    return "\n".join(head + [line(r) for r in body] + angle_lines(result) + failure_lines(result)
+                     + fault_lines(result)) + "\n"

@@ -201,7 +201,10 @@
     const um = (p) => [(p[0] - t.x_mm) * 1e3, (p[1] - t.y_mm) * 1e3];
     const path = (rep.path_mm || []).map(um);
     const edges = (rep.edges_mm || []).map((p) => um([p.x_mm, p.y_mm]));
-    const rTrue = (rep.diameter.truth_mm / 2) * 1e3, rFit = (rep.diameter.estimate_mm / 2) * 1e3;
+    // a round hole: its true and fitted circles; a prism's: none drawn (its walls are the edge points')
+    const round = !!rep.diameter;
+    const far = Math.max(1, ...edges.map(([x, y]) => Math.hypot(x, y)));
+    const rTrue = round ? (rep.diameter.truth_mm / 2) * 1e3 : far, rFit = round ? (rep.diameter.estimate_mm / 2) * 1e3 : far;
     const err = um([e.x_mm, e.y_mm]);
     const el_ = rep.ellipse_um && rep.sigma_um ? rep.ellipse_um : null; // the centre's 1-sigma ellipse, µm
     const shown = [err[0] * magnify, err[1] * magnify]; // the fitted centre's offset, magnified
@@ -218,8 +221,10 @@
       series: [{ label: "x", value: (u, v) => (v == null ? "–" : `${f2(v)} ${UM}`) }, dots(`edge points P0-P${Math.max(0, pts.length - 1)}`, C.amber, 9)],
       hooks: { draw: [(u) => {
         polyline(u, path, "rgba(24,160,80,0.8)", 1);
-        circle(u, 0, 0, rTrue, C.ink);
-        circle(u, shown[0], shown[1], rFit, C.blue, [5, 3]);
+        if (round) {
+          circle(u, 0, 0, rTrue, C.ink);
+          circle(u, shown[0], shown[1], rFit, C.blue, [5, 3]);
+        }
         polyline(u, [[0, 0], shown], C.red, 2);
         if (el_) ellipse(u, shown[0], shown[1], el_.major * magnify, el_.minor * magnify, el_.angle_deg, C.purple);
         pts.forEach((p) => text(u, `P${p.i}`, u.valToPos(p.x, "x", true) + 5 * devicePixelRatio,

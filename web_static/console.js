@@ -298,7 +298,7 @@
         `<td>${f3(rep.estimate.x_mm)}, ${f3(rep.estimate.y_mm)}</td><td>${f3(rep.truth.x_mm)}, ${f3(rep.truth.y_mm)}</td>` +
         `<td>${f2(rep.error_um.x)}, ${f2(rep.error_um.y)}</td><td>${f2(rep.error_um.radial)}</td>` +
         `<td data-testid="sigma">${sigmaCell(rep)}</td>` +
-        `<td>${rep.diameter ? f2(rep.diameter.error_um) : "–"}</td></tr>`);
+        `<td>${rep.diameter ? f2(rep.diameter.error_um) : rep.angle ? `${f2(rep.angle.error_mrad)} mrad` : "–"}</td></tr>`);
     }
     T("localizations").tBodies[0].innerHTML = rows.join("") || `<tr class="empty"><td colspan="7">nothing localized since the last reset</td></tr>`;
   }

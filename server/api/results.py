@@ -44,6 +44,12 @@ class DiameterBeside(Open):
     error_um: float
 
 
+class AngleBeside(Open):
+    estimate_deg: float
+    truth_deg: float
+    error_mrad: float
+
+
 class Estimate(Beside):
     """A localization: the sniffer tip or the peg from its pass through the beams,
     or a hole from the sniffer's edge points."""
@@ -51,7 +57,8 @@ class Estimate(Beside):
     what: Literal["sniffer", "peg", "hole"]
     module: str
     hole: int | None = Field(None, description="the hole's index (a hole's estimate)")
-    diameter: DiameterBeside | None = None
+    diameter: DiameterBeside | None = Field(None, description="a round part's or hole's diameter")
+    angle: AngleBeside | None = Field(None, description="a prism's or its hole's angle in its module's frame")
     edges_mm: list[XYmm] | None = Field(None, description="the hole's edge points P0-P3 (a hole's estimate)")
 
 
@@ -63,6 +70,10 @@ class Outcome(Open):
     miss_um: list[float | None] | None = Field(None, description="the peg's axis minus the hole's, truly: [x, y]")
     margin_um: float = Field(description="the radial offset that still inserts")
     clearance_um: float
+    angle_error_mrad: float | None = Field(None, description="a prism: its true angle off the hole's (modulo its "
+                                                             "symmetry)")
+    overlap_um: float | None = Field(None, description="a prism: how far its worst corner stood past its wall's "
+                                                       "margin (negative: the room it had)")
 
 
 class CycleSplit(Open):

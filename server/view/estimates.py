@@ -12,8 +12,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from server.view.scene import M, Nodes, beam_ends, circle, ellipse, mm3
+from server.view.scene import M, Nodes, beam_ends, circle, ellipse, mm3, polygon_loop, z_quat
 from twin.model import BEAMS, MODULES, CellModel
+from twin.polygon import rotate
 from twin.truth import CellTruth
 
 #: the hole's 1-sigma ellipse is drawn this many times its size (a few um in a 6 mm hole)
@@ -30,19 +31,26 @@ def draw_hole_estimate(nodes: Nodes, model: CellModel, truth: CellTruth, world: 
     off = truth.sniffer_offset[0]
     origin = truth.holes[0, h]  # the hole frame's origin: its children are local
     est = np.array([[rep["estimate"]["x_mm"], rep["estimate"]["y_mm"]]])
-    c = world(sm, est)[0] + off - origin
+    # a prism's hole frame is turned with its plate: world offsets into it
+    turn = float(truth.plate_rot[0]) if model.polygon else 0.0
+    local = lambda d: d @ np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])  # noqa: E731
+    c = local(world(sm, est)[0] + off - origin)
     hole = nodes.holes[h]
-    hole.fit.points = circle(c[0], c[1], rep["diameter"]["estimate_mm"] / 2, 0.4).astype(np.float32)
+    if "angle" in rep:  # the fitted walls (the level set the spot flips on), at the fitted angle
+        a = np.radians(rep["angle"]["estimate_deg"] - rep["angle"]["truth_deg"])  # in the hole's frame
+        hole.fit.points = polygon_loop(rotate(model.sniff_poly_mm, a) + c, 0.4).astype(np.float32)
+    else:
+        hole.fit.points = circle(c[0], c[1], rep["diameter"]["estimate_mm"] / 2, 0.4).astype(np.float32)
     hole.fit.visible = True
     el = rep.get("ellipse_um")
     if el:  # the fit's own uncertainty of the centre, magnified, about the fitted centre
         k = SIGMA_MAGNIFY * 1e-3
-        hole.sigma.points = ellipse(c[0], c[1], el["major"] * k, el["minor"] * k, np.radians(el["angle_deg"]),
-                                    0.45).astype(np.float32)
+        hole.sigma.points = ellipse(c[0], c[1], el["major"] * k, el["minor"] * k,
+                                    np.radians(el["angle_deg"]) - turn, 0.45).astype(np.float32)
     hole.sigma.visible = bool(el)
     edges = np.array([[e["x_mm"], e["y_mm"]] for e in rep.get("edges_mm", [])])
     if len(edges):
-        for node, p in zip(hole.edges, world(sm, edges) + off - origin):
+        for node, p in zip(hole.edges, local(world(sm, edges) + off - origin)):
             node.position = mm3(p[0], p[1], 0.4)
             node.visible = True
     for node in hole.edges[len(edges):]:  # (a pattern of fewer points than the most a hole shows)
@@ -79,12 +87,19 @@ def draw_calibration(nodes: Nodes, model: CellModel, truth: CellTruth, rep: dict
         nodes.belief_beams[b].visible = True
 
 
-def fill_hole(nodes: Nodes, model: CellModel, ins: dict) -> None:
-    """A peg left in its hole (an `insertion` event that inserted), at the miss."""
+def fill_hole(nodes: Nodes, model: CellModel, ins: dict, truth: CellTruth | None = None,
+              part_deg: float = 0.0) -> None:
+    """A peg left in its hole (an `insertion` event that inserted), at the miss; a prism
+    at its true angle (`part_deg`), in the hole's frame, which is turned with its plate."""
     if not ins.get("inserted"):
         return
     sc = model.scenario
-    dx, dy = np.asarray(ins["miss_um"]) * 1e-3  # local to the hole's frame
+    d = np.asarray(ins["miss_um"]) * 1e-3
     node = nodes.holes[int(ins["hole"])].peg
-    node.position = mm3(dx, dy, sc.peg.length_mm / 2 - sc.insertion.depth_mm)
+    if model.polygon and truth is not None:
+        turn = float(truth.plate_rot[0])
+        c, s = np.cos(turn), np.sin(turn)
+        d = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+        node.wxyz = z_quat(np.radians(part_deg) - turn)
+    node.position = mm3(d[0], d[1], sc.peg.length_mm / 2 - sc.insertion.depth_mm)
     node.visible = True

@@ -40,7 +40,7 @@ import viser
 
 from server.view.estimates import draw_c_estimate, draw_calibration, draw_hole_estimate, fill_hole
 from server.view.gui import build_gui, camera_presets, errors_markdown, on_camera, status_markdown, target_svg
-from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3, show_labels
+from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3, show_labels, z_quat
 from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from server.view.trail import Trail
 from twin.model import BEAMS, MODULES
@@ -287,7 +287,7 @@ class CellView:
             self._estimate(ev if kind == "estimate" else {**ev, "what": "insertion"})
 
     def _fill(self, ins: dict) -> None:
-        fill_hole(self.nodes, self.model, ins)
+        fill_hole(self.nodes, self.model, ins, self.truth, self.look.part_deg)
 
     def _world(self, module: str, r_xy: np.ndarray) -> np.ndarray:
         """True xy (mm) of a module's axis at reported xy (N, 2)."""
@@ -334,6 +334,8 @@ class CellView:
         g = n.modules["gripper"]
         local = mm3(self.grasp[0], self.grasp[1], self.model.scenario.peg.length_mm / 2)
         g.peg.position = g.pin.position = local
+        if self.model.polygon:  # the prism turns with the fingers (its true orientation)
+            g.peg.wxyz = z_quat(np.radians(self.look.part_deg))
         g.peg.visible = self.holding == "peg"
         g.pin.visible = self.holding == "pin"
         n.tray_peg.visible = self.look.pegs_left > 0

@@ -80,6 +80,32 @@ def z_quat(angle_rad: float) -> tuple[float, float, float, float]:
     return (float(np.cos(angle_rad / 2)), 0.0, 0.0, float(np.sin(angle_rad / 2)))
 
 
+def prism_mesh(vertices: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A convex prism (section `vertices` (V, 2) mm, counter-clockwise) from z = -h/2 to
+    h/2, centred like viser's cylinder: (vertices (2V, 3) m, faces (F, 3))."""
+    v = len(vertices)
+    pts = np.concatenate([np.column_stack([vertices, np.full(v, -height / 2)]),
+                          np.column_stack([vertices, np.full(v, height / 2)])]) * M
+    sides = [[i, (i + 1) % v, v + (i + 1) % v] for i in range(v)] + [[i, v + (i + 1) % v, v + i] for i in range(v)]
+    caps = [[0, k + 1, k] for k in range(1, v - 1)] + [[v, v + k, v + k + 1] for k in range(1, v - 1)]
+    return pts.astype(np.float32), np.array(sides + caps, dtype=np.uint32)
+
+
+def polygon_loop(vertices: np.ndarray, z: float) -> np.ndarray:
+    """A closed polygon (V, 2) mm at height z mm as (V, 2, 3) line segments, metres."""
+    p = np.column_stack([vertices, np.full(len(vertices), z)]) * M
+    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
+
+
+def add_part(scene, name: str, model: CellModel, radius_mm: float, length_mm: float, color, **kw):
+    """A part true to its shape: the peg's prism where the cell's peg is one (`radius_mm`
+    then unused), else a cylinder of that radius."""
+    if model.polygon and radius_mm == model.peg_radius_mm:
+        verts, faces = prism_mesh(model.peg_poly_mm, length_mm)
+        return scene.add_mesh_simple(name, verts, faces, color=color, flat_shading=True, **kw)
+    return scene.add_cylinder(name, radius=radius_mm * M, height=length_mm * M, color=color, **kw)
+
+
 def hidden_segment() -> np.ndarray:
     return np.zeros((1, 2, 3), dtype=np.float32)
 
@@ -91,7 +117,7 @@ class ModuleNodes:
     ghost: viser.FrameHandle
     ghost_tool: viser.FrameHandle
     label: viser.LabelHandle | None = None
-    peg: viser.CylinderHandle | None = None
+    peg: viser.CylinderHandle | viser.MeshHandle | None = None  # a prism: a mesh
     pin: viser.CylinderHandle | None = None
 
 
@@ -100,7 +126,7 @@ class HoleNodes:
     frame: viser.FrameHandle  # at the true hole axis, plate top: children in local coordinates
     fit: viser.LineSegmentsHandle
     edges: list[viser.IcosphereHandle]
-    peg: viser.CylinderHandle
+    peg: viser.CylinderHandle | viser.MeshHandle
     sigma: viser.LineSegmentsHandle  # the fitted centre's 1-sigma ellipse, magnified (SIGMA_MAGNIFY)
 
 
@@ -115,7 +141,7 @@ class Nodes:
     belief: viser.FrameHandle
     trail: viser.FrameHandle
     c_marks: dict[str, viser.IcosphereHandle]
-    tray_peg: viser.CylinderHandle
+    tray_peg: viser.CylinderHandle | viser.MeshHandle
     labels: dict[str, list]  # camera preset -> the labels shown with it (`show_labels`)
     extra: list = field(default_factory=list)
 
@@ -223,21 +249,29 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
         # a frame at the hole's axis on the plate: its children sit in local mm, so
         # micrometre offsets survive (viser skips pose updates within ~1e-5 relative)
         base = f"/cell/fixture/hole{i}"
-        frame = scene.add_frame(base, show_axes=False, position=mm3(hx_, hy_, top))
-        scene.add_cylinder(f"{base}/bore", radius=model.hole_radius_mm * M, height=0.3 * M, color=COLOR["hole"],
-                           position=mm3(0, 0, 0.05), cast_shadow=False)
-        scene.add_line_segments(f"{base}/rim", circle(0, 0, model.hole_r_eff_mm, 0.25), COLOR["rim"], thickness=1.0,
-                                thickness_units="screen")
+        frame = scene.add_frame(base, show_axes=False, position=mm3(hx_, hy_, top),
+                                wxyz=z_quat(float(truth.plate_rot[0])) if model.polygon else (1.0, 0.0, 0.0, 0.0))
+        if model.polygon:  # a prism's hole, turned with its plate (the frame carries the turn)
+            verts, faces = prism_mesh(model.hole_poly_mm, 0.3)
+            scene.add_mesh_simple(f"{base}/bore", verts, faces, color=COLOR["hole"], position=mm3(0, 0, 0.05),
+                                  cast_shadow=False)
+            rim = polygon_loop(model.sniff_poly_mm, 0.25)
+        else:
+            scene.add_cylinder(f"{base}/bore", radius=model.hole_radius_mm * M, height=0.3 * M, color=COLOR["hole"],
+                               position=mm3(0, 0, 0.05), cast_shadow=False)
+            rim = circle(0, 0, model.hole_r_eff_mm, 0.25)
+        scene.add_line_segments(f"{base}/rim", rim, COLOR["rim"], thickness=1.0, thickness_units="screen")
         labels["Fixture"].append(scene.add_label(f"{base}/label", f"hole {i}", position=mm3(0, -9, 1), visible=False))
         fit = scene.add_line_segments(f"{base}/fit", circle(0, 0, 1.0, 0.4), COLOR["fit"], thickness=2.0,
                                       thickness_units="screen", visible=False)
         edges = [scene.add_icosphere(f"{base}/edge{k}", radius=0.25 * M, color=COLOR["edge"], position=mm3(0, 0, 0.4),
-                                     visible=False) for k in range(max(4, sc.strategy.hole_edge_points))]
+                                     visible=False) for k in range(max(4, sc.strategy.hole_edge_points,
+                                                                       4 + 2 * len(model.peg_poly_mm)
+                                                                       if model.polygon else 0))]
         sigma = scene.add_line_segments(f"{base}/sigma", circle(0, 0, 1.0, 0.45), COLOR["sigma"], thickness=2.0,
                                         thickness_units="screen", visible=False)
-        peg = scene.add_cylinder(f"{base}/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
-                                 color=COLOR["peg"], position=mm3(0, 0, sc.peg.length_mm / 2 - sc.insertion.depth_mm),
-                                 visible=bool(filled.get(i)))
+        peg = add_part(scene, f"{base}/peg", model, model.peg_radius_mm, sc.peg.length_mm, COLOR["peg"],
+                       position=mm3(0, 0, sc.peg.length_mm / 2 - sc.insertion.depth_mm), visible=bool(filled.get(i)))
         hole_nodes.append(HoleNodes(frame, fit, edges, peg, sigma))
     # the drawing's holes: where the controller believes them before sniffing
     for i, (nx, ny) in enumerate(model.holes_nom_mm):
@@ -247,10 +281,9 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
     bp = truth.bin_pick[0]
     scene.add_box("/cell/bin/tray", color=COLOR["tray"], dimensions=mm3(60, 40, sc.bin.tray_top_mm),
                   position=mm3(bp[0], bp[1], sc.bin.tray_top_mm / 2))
-    tray_peg = scene.add_cylinder("/cell/bin/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
-                                  color=COLOR["peg"], position=mm3(bp[0], bp[1], sc.bin.pick_tip_z_mm
-                                                                   + sc.peg.length_mm / 2),
-                                  visible=snap["parts"]["pegs_left"] > 0)
+    tray_peg = add_part(scene, "/cell/bin/peg", model, model.peg_radius_mm, sc.peg.length_mm, COLOR["peg"],
+                        position=mm3(bp[0], bp[1], sc.bin.pick_tip_z_mm + sc.peg.length_mm / 2),
+                        visible=snap["parts"]["pegs_left"] > 0)
     # modules, at their true axes; their ghosts at the reported positions
     mods = {}
     for name in MODULES:
@@ -266,9 +299,8 @@ def build(scene: viser.SceneApi, model: CellModel, truth: CellTruth, snap: dict)
         scene.add_box(f"/cell/gripper/tool/finger{k}", color=(50, 55, 70), dimensions=mm3(3, 3, 12),
                       position=mm3(5.5 * np.cos(a), 5.5 * np.sin(a), 19))
     holding = snap["parts"]["holding"]
-    g.peg = scene.add_cylinder("/cell/gripper/tool/peg", radius=model.peg_radius_mm * M, height=sc.peg.length_mm * M,
-                               color=COLOR["peg"], position=mm3(0, 0, sc.peg.length_mm / 2),
-                               visible=holding == "peg")
+    g.peg = add_part(scene, "/cell/gripper/tool/peg", model, model.peg_radius_mm, sc.peg.length_mm, COLOR["peg"],
+                     position=mm3(0, 0, sc.peg.length_mm / 2), visible=holding == "peg")
     g.pin = scene.add_cylinder("/cell/gripper/tool/pin", radius=model.pin_radius_mm * M, height=sc.peg.length_mm * M,
                                color=COLOR["pin"], position=mm3(0, 0, sc.peg.length_mm / 2),
                                visible=holding == "pin")

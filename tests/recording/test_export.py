@@ -70,3 +70,24 @@ def test_viser_recording_and_a_self_contained_page(golden):
     text = page.decode()
     assert text.startswith("<!") and "window.__VISER_EMBED_DATA__=" in text
     assert "http://" not in text.split("window.__VISER_EMBED_DATA__")[1][:200]  # the scene is inside the page
+
+
+def test_a_square_peg_session_records_verifies_and_exports(session):
+    """A prism cell (scenarios/square-peg.toml): calibration, a whole insertion (the
+    theta axis turns the peg: a `turn` event), recorded; re-executed, it gives every
+    event again; it exports to MCAP and to viser's scene recording."""
+    from server.sessions.verify import verify
+    path = session(("calibrate", {"module": "gripper", "points_per_beam": None}), ("insert", {"hole": 1}),
+                   scenario="square-peg", seed=5)
+    rec = read(path)
+    kinds = {e["type"] for e in rec.events}
+    assert {"turn", "insertion", "insertion_result"} <= kinds
+    result = next(e for e in rec.events if e["type"] == "insertion_result")
+    assert "angle_error_mrad" in result["outcome"]
+    assert any(e.get("part_deg") is not None for e in rec.events if e["type"] == "grasp")
+    verdict = verify(path)
+    assert verdict.ok and verdict.compared >= len(rec.events) // 2, (verdict.diffs, verdict.note)
+    data, info = to_mcap(rec, fps=10)
+    assert info["topics"]["/workcell/events"] == len(rec.events)
+    raw, vinfo = to_viser(rec, fps=5, html=False)
+    assert vinfo["frames"] >= 5 * rec.duration_s

@@ -299,3 +299,50 @@ def test_labels_follow_the_camera_preset():
         assert all(h.visible for h in groups["Fixture"]) and not any(h.visible for h in groups["Overview"])
     finally:
         view.close()
+
+
+def test_a_square_peg_cell_is_drawn_true_to_shape():
+    """A prism cell: the held peg, the tray's and the holes are prisms (meshes), each
+    hole's frame turned with its plate; the held peg turns with the fingers; a hole's
+    fitted walls and edge points lie on its true walls in its own frame; an inserted
+    peg is drawn in its hole at its miss."""
+    import viser
+
+    from twin.polygon import edge_normals, edge_offsets, rotate
+    from twin.scenario import apply_overrides, validate
+    sc = validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), {"peg.shape": "polygon"}))
+    cell = Cell(sc, seed=4)
+    view = CellView(cell, port=0, animate=False, clock=FakeClock())
+    try:
+        cell.subscribe(view.handle)
+        n = view.nodes
+        assert isinstance(n.modules["gripper"].peg, viser.MeshHandle) and isinstance(n.tray_peg, viser.MeshHandle)
+        turn = float(cell.truth.plate_rot[0])
+        for hole in n.holes:
+            assert hole.frame.wxyz == pytest.approx([np.cos(turn / 2), 0, 0, np.sin(turn / 2)])
+        cell.calibrate()
+        cell.localize_sniffer()
+        rep = cell.localize_hole(1)
+        view.settle()
+        hole = n.holes[1]
+        walls, offs = edge_normals(cell.model.sniff_poly_mm), edge_offsets(cell.model.sniff_poly_mm)
+        for node in (e for e in hole.edges if e.visible):  # each edge point on a true wall (its level set)
+            p = node.position[:2] / M
+            assert np.min(np.abs(walls @ p - offs)) < 0.01
+        fitted = hole.fit.points[:, 0, :2] / M  # the fitted walls' corners, local: near the true ones
+        true_corners = rotate(cell.model.sniff_poly_mm, rep["angle"]["error_mrad"] * 1e-3)
+        assert np.abs(fitted - true_corners).max() < 0.05
+        cell.localize_peg()  # picked and passed: the held prism drawn at its true angle
+        view.settle()
+        from twin.state import part_angle
+        a = float(part_angle(cell.truth, cell.state)[0])
+        # (the event carries the angle to 1e-6 deg)
+        assert n.modules["gripper"].peg.wxyz == pytest.approx([np.cos(a / 2), 0, 0, np.sin(a / 2)], abs=1e-7)
+        cell.put_back()
+        out = cell.insert(2)
+        view.settle()
+        assert out["outcome"]["inserted"] and n.holes[2].peg.visible
+        assert np.hypot(*(n.holes[2].peg.position[:2] / M)) * 1e3 == pytest.approx(
+            out["outcome"]["radial_error_um"], abs=0.01)
+    finally:
+        view.close()

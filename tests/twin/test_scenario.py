@@ -297,11 +297,13 @@ def test_scenario_files_state_only_the_physics_defaults(path):
     """The shipped files write some parameters out for the reader; each must be
     the schema's default (the twin-physics value), never a value tuned to a result.
     Only the experiment's own choices (name, campaign, the strategy's kind and
-    fits, sniffer mount, what the controller is told of the parts, rows) may differ."""
+    fits, sniffer mount, what the controller is told of the parts, the part's
+    shape, rows) may differ."""
     raw = tomllib.loads(path.read_text(encoding="utf-8"))
     defaults = scn.Scenario().model_dump()
     own = {"scenario", "campaign", "rows", "strategy.kind", "strategy.cylinder_fit", "strategy.hole_pattern",
            "sniffer.mount", "fixture.guess", "bin.guess",  # (the guesses: what the controller is told)
+           "peg.shape", "peg.vertices_mm", "strategy.turn",  # (the part, and how a prism is squared to its hole)
            "sweep"}
     for key, value in _leaves({k: v for k, v in raw.items() if k not in own}):
         if key in own:
