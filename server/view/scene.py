@@ -102,7 +102,7 @@ def add_part(scene, name: str, model: CellModel, radius_mm: float, length_mm: fl
     then unused), else a cylinder of that radius."""
     if model.polygon and radius_mm == model.peg_radius_mm:
         verts, faces = prism_mesh(model.peg_poly_mm, length_mm)
-        return scene.add_mesh_simple(name, verts, faces, color=color, flat_shading=True, **kw)
+        return scene.add_mesh_simple(name, verts, faces, color=color, flat_shading=True, side="double", **kw)
     return scene.add_cylinder(name, radius=radius_mm * M, height=length_mm * M, color=color, **kw)
 
 

@@ -199,3 +199,34 @@ def test_the_console_reconnects_when_the_server_restarts(page: Page, tmp_path):
         expect(page.locator(tid("event-log"))).to_contain_text("command_result")
     finally:
         second.stop()
+
+
+def test_a_square_peg_cell_operates_in_the_console(page: Page, instant_server: LiveServer):
+    """The cell reset to scenarios/square-peg.toml: calibrate and insert from the
+    console; the result row, the hole's and the peg's angle errors (mrad) in the
+    localizations table, the 3D view drawing the prisms (a screenshot, looked at)."""
+    r = instant_server.api.post("/api/cell/reset", json={"scenario": "square-peg", "seed": 5})
+    assert r.status_code == 200, r.text
+    try:
+        open_console(page, instant_server)
+        page.click(tid("calibrate"))
+        expect(page.locator(tid("calibrated"))).to_have_text("yes (gripper)")
+        page.select_option(tid("hole-select"), "1")
+        page.click(tid("insert"))
+        row = page.locator(tid("insertion-row")).first
+        expect(row).to_be_visible(timeout=30_000)
+        job = instant_server.api.get("/api/jobs").json()["jobs"][-1]
+        assert job["status"] == "succeeded" and "angle_error_mrad" in job["result"]["outcome"]
+        for what in ("loc-hole-1", "loc-peg"):
+            expect(page.locator(tid(what)).locator("td").last).to_contain_text("mrad")
+        angle = job["result"]["hole_estimate"]["angle"]["error_mrad"]
+        expect(page.locator(tid("loc-hole-1")).locator("td").last).to_have_text(f"{angle:.2f} mrad")
+        view = page.frame_locator(tid("viewer"))
+        view.get_by_text("Control panel").click()
+        view.get_by_text("inserted" if job["result"]["outcome"]["inserted"] else "missed").first.wait_for(
+            timeout=15_000)
+        view.get_by_role("button", name="Fixture").click()  # the camera on the holes: the square peg in hole 1
+        time.sleep(4.0)
+        page.locator(tid("viewer")).screenshot(path=str(ARTIFACTS / "viewer_square_peg.png"))
+    finally:
+        instant_server.api.post("/api/cell/reset", json={"scenario": "paper-1993", "seed": 5})
