@@ -205,3 +205,28 @@ def test_playback_api_never_touches_the_live_cell(app_with, golden, tmp_path):
         cell1 = (c.get("/api/cell")).json()
         assert cell1["t_s"] == cell0["t_s"] and cell1["modules"] == cell0["modules"]
         assert c.app.state.bus.last_seq == seq0  # nothing reached the live cell's stream
+
+
+def test_a_square_peg_recording_plays_back_true_to_shape(session):
+    """A prism cell's recording in the playback viewer: the held peg a prism at the
+    angle its last grasp event gives (the turn before the second pass), the peg left
+    in its hole at the end."""
+    import viser
+    path = session(("calibrate", {"module": "gripper", "points_per_beam": None}), ("insert", {"hole": 1}),
+                   scenario="square-peg", seed=5)
+    tl = Timeline(read(path))
+    scene = PlaybackScene(tl, port=0)
+    try:
+        scene.rebuild()
+        turn = next(e for e in tl.events if e["type"] == "turn")
+        t = turn["t_s"] + turn["duration_s"] + 0.2
+        scene.show(t, jump=True)
+        peg = scene.view.nodes.modules["gripper"].peg
+        assert isinstance(peg, viser.MeshHandle) and peg.visible
+        deg = [e["part_deg"] for e in tl.events if e["type"] == "grasp" and e["t_s"] <= t][-1]
+        a = np.radians(deg)
+        assert peg.wxyz == pytest.approx([np.cos(a / 2), 0, 0, np.sin(a / 2)], abs=1e-7)
+        scene.show(tl.duration_s, jump=True)
+        assert scene.view.nodes.holes[1].peg.visible == tl.state_at(tl.duration_s)["insertions"][0]["inserted"]
+    finally:
+        scene.close()
