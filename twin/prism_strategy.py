@@ -57,7 +57,7 @@ def sniff_polygon_hole(ex: Executor, hole: np.ndarray, strict: bool = True) -> O
     targets, walls = probe_targets(m.peg_poly_mm)
     edges = []
     for t in targets:
-        ex.move(module, xy=rough, speed=v, cat="sniffing")
+        ex.move(module, xy=rough, cat="sniffing")  # back to the centre at full speed: nothing to read
         yield
         f, p = ex.move_until(module, t / np.linalg.norm(t), span, v, LEAVE, "sniffing")
         yield
