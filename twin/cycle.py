@@ -76,11 +76,11 @@ def _gripper_side(ex: Executor, hole: np.ndarray, shared: dict):
     ex.spent["transport"] -= overhead
     ex.spent["localization"] += overhead
     sg = sc.strategy
+    if sg.opt("repick_limit"):
+        peg = yield from repick(ex, peg, stage)
     if m.polygon:  # a prism: square it to the hole, whose angle the sniffer must have measured first
         yield WAIT
         peg = yield from square_to_hole(ex, peg, shared["hole"], stage)
-    if sg.opt("repick_limit"):
-        peg = yield from repick(ex, peg, stage)
     slip_peg(ex)  # an injected fault, if any: the peg moves in the fingers after it was measured
     if sg.opt("peg_repass") and "q" in peg:
         peg = yield from repass(ex, peg, stage)

@@ -81,6 +81,13 @@ def moved(v: np.ndarray, t) -> np.ndarray:
     return v + np.asarray(t, dtype=float)[..., None, None] * miters(v)
 
 
+def centroid(v: np.ndarray) -> np.ndarray:
+    """(2,) the polygon's area centroid, mm."""
+    nxt = np.roll(v, -1, axis=0)
+    cross = v[:, 0] * nxt[:, 1] - nxt[:, 0] * v[:, 1]
+    return np.sum((v + nxt) * cross[:, None], axis=0) / (3.0 * np.sum(cross))
+
+
 def inradius(v: np.ndarray) -> float:
     """The smallest edge distance from the origin: the deepest inward move that leaves a polygon."""
     return float(np.min(edge_offsets(v)))

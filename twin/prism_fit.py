@@ -161,17 +161,30 @@ def polygon_hole_lsq(points: np.ndarray, edge: np.ndarray, vertices: np.ndarray,
     its edge `edge` (P,). Unknowns: the centre, the angle and a common offset of
     every edge (the clearance, the hysteresis and the spot, unknown to the
     controller): n_e(phi) . (p - c) = d_e + delta. Gauss-Newton from centre0
-    (B, 2) at angle 0. Returns centre, phi, delta, cov3 of (centre, phi), residual_rms."""
-    n0, d0 = edge_normals(vertices)[edge], edge_offsets(vertices)[edge]  # (P, 2), (P,)
+    (B, 2) at angle 0. `edge` None: each point is on the wall it lies nearest at the
+    current pose, decided again at every step (a probe may meet another wall than
+    the one it aimed at). Returns centre, phi, delta, cov3 of (centre, phi),
+    residual_rms."""
+    normals, offsets = edge_normals(vertices), edge_offsets(vertices)
     bsz = points.shape[0]
     x = np.concatenate([centre0, np.zeros((bsz, 2))], axis=1)  # cx, cy, phi, delta
     for _ in range(GN_STEPS + 1):
-        ne = rotate(n0, x[:, 2])  # (B, P, 2)
+        if edge is None:
+            walls = rotate(normals, x[:, 2])  # (B, E, 2)
+            dist = np.einsum("bpi,bei->bpe", points - x[:, None, :2], walls) - offsets - x[:, 3, None, None]
+            e = np.argmin(np.abs(dist), axis=-1)  # (B, P)
+            n0, d0 = normals[e], offsets[e]  # (B, P, 2), (B, P)
+            ne = rotate(n0, x[:, 2])
+        else:
+            n0, d0 = normals[edge], offsets[edge]  # (P, 2), (P,)
+            ne = rotate(n0, x[:, 2])  # (B, P, 2)
         dp = points - x[:, None, :2]
         res = np.sum(ne * dp, axis=-1) - d0 - x[:, 3, None]
         dn = np.stack([-ne[..., 1], ne[..., 0]], axis=-1)
         jac = np.concatenate([-ne, np.sum(dn * dp, axis=-1)[..., None], -np.ones(res.shape + (1,))], axis=-1)
-        jtj = np.einsum("bpi,bpk->bik", jac, jac)
+        # (a trial that stood still, refused, has all its points at one place: kept solvable, flagged by
+        # its caller's `ok`)
+        jtj = np.einsum("bpi,bpk->bik", jac, jac) + 1e-12 * np.eye(4)
         x = x - np.linalg.solve(jtj, np.einsum("bpi,bp->bi", jac, res)[..., None])[..., 0]
     cov = np.linalg.inv(jtj) * sigma_mm**2
     return {"centre": x[:, :2], "phi": x[:, 2], "delta": x[:, 3], "cov": cov[:, :2, :2], "cov3": cov[:, :3, :3],

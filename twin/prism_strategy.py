@@ -26,13 +26,15 @@ import numpy as np
 from .executor import LEAVE, Executor
 from .fits import sniff_sigma
 from .model import GRIPPER
-from .polygon import wrap_symmetric
+from .polygon import centroid, rotate, wrap_symmetric
 from .prism_fit import polygon_hole_lsq
 from .strategy import Op, approach_hole, fig6_edges, pass_beams, rise
 from .turn import turn
 
 #: where on each wall the spot aims, as a fraction of the wall's length from its middle
 PROBE_AT = 0.25
+#: a wall fit whose residual is above this many sigmas of an edge point probes again, and is then not used
+RESIDUAL_SIGMAS = 5.0
 
 
 def probe_targets(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,31 +48,57 @@ def probe_targets(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def sniff_polygon_hole(ex: Executor, hole: np.ndarray, strict: bool = True) -> Op:
     """Localize a polygonal hole: centre and angle in the sniffer's reported frame."""
-    sc, st, m = ex.sc, ex.st, ex.model
+    st, m = ex.st, ex.model
     module = m.sniffer_module
     found, searched = yield from approach_hole(ex, hole)
     (p0, p1, p2, p3), ok = yield from fig6_edges(ex, module)
     ok &= found
     rough = np.stack([0.5 * (p0[:, 0] + p1[:, 0]), 0.5 * (p2[:, 1] + p3[:, 1])], axis=-1)
     rough = np.where(ok[:, None], rough, st.r[:, module, :2])
-    v, span = sc.motion.sniff_speed_mm_s, sc.strategy.edge_search_mm
+    sigma = sniff_sigma(ex)
     targets, walls = probe_targets(m.peg_poly_mm)
-    edges = []
-    for t in targets:
-        ex.move(module, xy=rough, cat="sniffing")  # back to the centre at full speed: nothing to read
-        yield
-        f, p = ex.move_until(module, t / np.linalg.norm(t), span, v, LEAVE, "sniffing")
-        yield
-        ok &= f
-        edges.append(p)
+    # the chords' midpoints are near the shape's centroid, not its axis: the probes aim as from there
+    mid = centroid(m.peg_poly_mm)
+    pts, found = yield from _probe_walls(ex, module, rough, np.zeros(st.batch), targets - mid, ex.moving(module))
+    ok &= found
+    # a probe may still meet another wall than the one it aims at (a shape far from centred): the fit
+    # says so, and those trials probe again, from the fitted centre and angle
+    est = polygon_hole_lsq(pts, walls, m.peg_poly_mm, rough - mid, sigma)
+    again = ok & ~(est["residual_rms"] < RESIDUAL_SIGMAS * sigma)
+    if again.any():
+        with ex.only(module, again):
+            pts2, found2 = yield from _probe_walls(ex, module, est["centre"], est["phi"], targets, again)
+        est2 = polygon_hole_lsq(pts2, walls, m.peg_poly_mm, est["centre"], sigma)
+        pts = np.where(again[:, None, None], pts2, pts)
+        est = {k: np.where(again.reshape((-1,) + (1,) * (np.ndim(v) - 1)), est2[k], v) for k, v in est.items()}
+        ok &= ~again | found2
+    ok &= np.isfinite(est["phi"]) & (est["residual_rms"] < RESIDUAL_SIGMAS * sigma)
     yield from rise(ex, module, "sniffer_travel")
     if strict and st.batch == 1 and not ok[0]:
         from .errors import StrategyError
-        raise StrategyError("hole sniffing lost the edge: a wall point was not found")
-    pts = np.stack(edges, axis=1)
-    est = polygon_hole_lsq(pts, walls, m.peg_poly_mm, rough, sniff_sigma(ex))
-    est.update(ok=ok & np.isfinite(est["phi"]), hole=hole, edges=pts, searched=searched)
+        raise StrategyError("hole sniffing lost the edge: a wall point was not found, or the walls found do "
+                            "not fit the part's shape")
+    est.update(ok=ok, hole=hole, edges=pts, searched=searched)
     return est
+
+
+def _probe_walls(ex: Executor, module: int, centre: np.ndarray, angle: np.ndarray, targets: np.ndarray,
+                 live: np.ndarray) -> Op:
+    """From `centre` (B, 2), the spot leaves the hole towards each target (the shape's
+    frame, turned by `angle` (B,)): the wall points (B, P, 2) and whether all were found."""
+    v, span = ex.sc.motion.sniff_speed_mm_s, ex.sc.strategy.edge_search_mm
+    found = live.copy()
+    edges = []
+    for t in targets:
+        aim = rotate(t[None], angle)[:, 0]  # (B, 2)
+        ex.move(module, xy=centre, cat="sniffing")  # back to the centre at full speed: nothing to read
+        yield
+        f, p = ex.move_until(module, aim / np.linalg.norm(aim, axis=-1, keepdims=True), span, v, LEAVE,
+                             "sniffing")
+        yield
+        found &= f
+        edges.append(p)
+    return np.stack(edges, axis=1), found
 
 
 def square_to_hole(ex: Executor, peg: dict, hole_est: dict, stage: np.ndarray) -> Op:
@@ -79,20 +107,23 @@ def square_to_hole(ex: Executor, peg: dict, hole_est: dict, stage: np.ndarray) -
     the cross-beam, at pass height, after the first pass."""
     sc, st, m = ex.sc, ex.st, ex.model
     how = sc.strategy.turn
-    if how == "none":
+    act = peg["ok"] & hole_est["ok"] & ex.moving(GRIPPER)  # a peg measured, a hole found
+    if how == "none" or not act.any():
         return peg
-    need = wrap_symmetric(hole_est["phi"] - peg["phi"], m.peg_symmetry)  # the least turn the shape allows
-    need = np.where(peg["ok"] & hole_est["ok"], need, 0.0)
-    target = st.theta[:, 0] + need
-    turn(ex, target, "localization")
+    need = np.where(act, wrap_symmetric(hole_est["phi"] - peg["phi"], m.peg_symmetry), 0.0)  # the least turn
+    with ex.only(GRIPPER, act):
+        turn(ex, st.theta[:, 0] + need, "localization")
     yield
-    if how == "after_pass":
-        return peg
+    if how == "after_pass":  # the controller takes its commanded turn as done
+        return {**peg, "phi": peg["phi"] + need}
     # the angle the turn should have given, to the first pass's sigma and the axis's own errors
     mo = sc.modules
-    sd = np.sqrt(peg["phi_sd"] ** 2 + (mo.theta_repeatability_mrad * 1e-3) ** 2 + (mo.theta_scale_ppm * 1e-6
-                                                                                    * np.abs(need)) ** 2)
-    prior = (peg["phi"] + need, float(np.max(np.where(peg["ok"], sd, 0.0))))
-    yield from rise(ex, GRIPPER, "localization")
-    again = yield from pass_beams(ex, 0, "localization", then_xy=stage, strict=False, prior=prior)
-    return again
+    sd = np.sqrt(peg["phi_sd"] ** 2 + (mo.theta_repeatability_mrad * 1e-3) ** 2
+                 + (mo.theta_scale_ppm * 1e-6 * np.abs(need)) ** 2)
+    prior = (peg["phi"] + need, max(float(np.max(sd[act])), 1e-5))
+    with ex.only(GRIPPER, act):
+        yield from rise(ex, GRIPPER, "localization")
+        again = yield from pass_beams(ex, 0, "localization", then_xy=stage, strict=False, prior=prior)
+    return {k: np.where(act.reshape((-1,) + (1,) * (np.ndim(v) - 1)), v, peg[k])
+            if isinstance(v, np.ndarray) and k in peg and np.shape(peg[k]) == v.shape else v
+            for k, v in again.items()}

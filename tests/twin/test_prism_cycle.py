@@ -5,6 +5,7 @@ measurements against each other, not numbers written here."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from twin.campaign import run_row, wilson
@@ -57,3 +58,53 @@ def test_what_prisms_do_not_support_is_said(over):
     from twin.errors import ScenarioError
     with pytest.raises(ScenarioError, match="polygon"):
         square(**over)
+
+
+def test_a_missed_pick_is_reported_not_turned():
+    """The pick misses (the bin is not where the guess says): the pass sees no peg and
+    the cell says so, as for a round peg; it does not turn or pass again for nothing."""
+    cell = Cell(square(), seed=4)
+    cell.calibrate()
+    cell.truth.bin_pick[:] += 8.0
+    rep = cell.insert(1)
+    assert rep["outcome"]["declined"] == "no peg in the pass (pick missed)"
+
+
+def test_a_refused_trial_leaves_the_rest_of_its_batch_running():
+    """A trial refused before its hole is sniffed stands still (its wall points all one
+    point): the others are sniffed, turned and inserted as if it were not there."""
+    from twin.calibration import calibrate
+    from twin.cycle import insertion_cycle, setup
+    from twin.executor import Executor
+    from twin.model import compile_model
+    from twin.state import initial_state
+    from twin.strategy import run
+    from twin.truth import draw
+    model = compile_model(square())
+    rng = np.random.default_rng(3)
+    truth = draw(model, rng, 8)
+    st = initial_state(model, truth, rng)
+    ex = Executor(model, truth, st, rng, per_trial=True)
+    run(calibrate(ex))
+    setup(ex)
+    ex.refuse(np.arange(8) == 0, "test: refused")
+    res = insertion_cycle(ex, np.ones(8, dtype=int))
+    assert not res["outcome"]["inserted"][0] and res["outcome"]["inserted"][1:].mean() > 0.5
+
+
+def test_a_shape_whose_axis_is_off_its_chords_midpoint_is_sniffed_again():
+    """A right triangle around its axis: Fig. 6's chords' midpoint is far from the axis,
+    so some first probes meet another wall than the one aimed at; the fit's residual
+    shows it, those trials probe again from the fitted pose, and the hole comes out as
+    well as a square's."""
+    tri = row(**{"peg.vertices_mm": [[-2.0, -2.0], [6.0, -2.0], [-2.0, 6.0]], "peg.grasp_rotation_deg": 3.0})
+    sq = row()
+    assert tri["error_um"]["hole"]["p95"] < 2.0 * sq["error_um"]["hole"]["p95"], (tri["error_um"], sq["error_um"])
+    assert tri["sensing_failed"] < 0.02 * TRIALS
+
+
+def test_after_the_pass_the_peg_s_angle_is_the_turned_one():
+    """With the turn after the pass, the angle the controller holds is the first pass's
+    plus its commanded turn: its error stays that pass's, not the turn's."""
+    after = row(**{"strategy.turn": "after_pass"})
+    assert after["angle_error_mrad"]["peg"]["mean"] < 2.0
