@@ -37,6 +37,7 @@ from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state, pa
 from .strategy import home as home_op
 from .strategy import pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
+from .turn import check_turn, turn
 from .uncertainty import sigma_report, world_cov
 
 DEG_PER_RAD = 180.0 / np.pi
@@ -113,10 +114,16 @@ class Cell:
         return int(hole)
 
     # ---- commands ----------------------------------------------------------
-    def jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
+    def jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None,
+            dtheta_deg: float | None = None, theta_deg: float | None = None) -> dict:
         """Move one module by `delta_mm` (dx, dy, dz) or to `target_mm` (x, y, z; None
-        keeps an axis). A move in both xy and z rises first, or descends last."""
+        keeps an axis). A move in both xy and z rises first, or descends last. Or turn
+        the gripper's theta axis by `dtheta_deg` or to `theta_deg` (reported, deg)."""
         self.ex.sync()
+        if dtheta_deg is not None or theta_deg is not None:
+            m, target = self._plan_turn(module, delta_mm, target_mm, dtheta_deg, theta_deg)
+            turn(self.ex, target, "jog")
+            return self.module_pose(m)
         m, goal, steps, speeds = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
         for (kind, target), v in zip(steps, speeds):
             if kind == "xy":
@@ -134,9 +141,31 @@ class Cell:
         self.ex.check_moves(m, steps)
         return m, goal, steps, speeds
 
-    def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None) -> dict:
+    def _plan_turn(self, module: str, delta_mm, target_mm, dtheta_deg, theta_deg) -> tuple[int, float]:
+        """(module, target theta rad) of a theta jog, checked against the interlocks."""
+        m = self.module_index(module)
+        if m != GRIPPER:
+            raise ValueError("only the gripper has a theta axis")
+        if delta_mm is not None or target_mm is not None or (dtheta_deg is None) == (theta_deg is None):
+            raise ValueError("a theta jog is dtheta_deg or theta_deg alone (no xy or z move with it)")
+        target = np.radians(theta_deg) if theta_deg is not None else self.state.theta[0, 0] + np.radians(dtheta_deg)
+        if not np.isfinite(target) or abs(target) > 2 * np.pi:
+            raise ValueError("theta must stay within +-360 deg")
+        check_turn(self.ex, self.ex.moving(GRIPPER) & (target != self.state.theta[:, 0]))
+        return m, float(target)
+
+    def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None,
+                  dtheta_deg: float | None = None, theta_deg: float | None = None) -> dict:
         """Would this jog be allowed? Nothing moves: its target, and the interlock's reason
         if it would be refused (the console previews a jog before it is sent)."""
+        if dtheta_deg is not None or theta_deg is not None:
+            here = xyz_mm(self.state.r[0, self.module_index(module)])  # a turn moves no axis
+            try:
+                _, target = self._plan_turn(module, delta_mm, target_mm, dtheta_deg, theta_deg)
+            except InterlockError as err:
+                return {"module": module, "allowed": False, "reason": str(err), "target_mm": here}
+            return {"module": module, "allowed": True, "reason": None, "target_mm": here,
+                    "target_theta_deg": round(float(np.degrees(target)), 6)}
         try:
             _, goal, _, _ = self._plan_jog(module, delta_mm, target_mm, speed_mm_s)
         except InterlockError as err:
@@ -406,8 +435,12 @@ class Cell:
         st = self.state
         r = st.r[0, m]
         p = st.p_true[0, m] + st.eps[0, m]
-        return {"module": MODULES[m], "reported_mm": {"x": float(r[0]), "y": float(r[1]), "z": float(r[2])},
+        pose = {"module": MODULES[m], "reported_mm": {"x": float(r[0]), "y": float(r[1]), "z": float(r[2])},
                 "true_mm": {"x": float(p[0]), "y": float(p[1]), "z": float(r[2])}, "t_s": self.t_s}
+        if m == GRIPPER and self.model.polygon:  # its theta axis: reported, and truly
+            pose["theta_deg"] = {"reported": round(float(np.degrees(st.theta[0, 0])), 6),
+                                 "true": round(float(np.degrees(st.theta[0, 1])), 6)}
+        return pose
 
     def snapshot(self) -> dict:
         """The whole state, for the API and the console."""

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 Step = Annotated[float, Field(ge=-2000, le=2000, allow_inf_nan=False)]
 Coord = Annotated[float, Field(ge=-5000, le=5000, allow_inf_nan=False)]
+Angle = Annotated[float, Field(ge=-360, le=360, allow_inf_nan=False)]
 Speed = Annotated[float, Field(ge=0.01, le=10_000, allow_inf_nan=False)]  # (twin.jog.MIN_JOG_SPEED_MM_S)
 Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
 Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based")]
@@ -46,10 +47,11 @@ class RecoverRequest(Request):
 class JogRequest(Request):
     """A relative step (dx_mm, dy_mm, dz_mm) or an absolute target (x_mm, y_mm, z_mm;
     an axis left out stays where it is), never both. A move in both xy and z rises
-    first, or descends last."""
+    first, or descends last. Or, for the gripper, a turn of its theta axis (a
+    prismatic part turns with it): dtheta_deg, or theta_deg, alone."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [
-        {"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0}]})
+        {"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0}, {"dtheta_deg": 5.0}]})
     dx_mm: Step | None = None
     dy_mm: Step | None = None
     dz_mm: Step | None = None
@@ -57,17 +59,27 @@ class JogRequest(Request):
     y_mm: Coord | None = None
     z_mm: Coord | None = None
     speed_mm_s: Speed | None = Field(None, description="at most the scenario's axis speed limit")
+    dtheta_deg: Angle | None = Field(None, description="the gripper only: turn its theta axis by this (reported)")
+    theta_deg: Angle | None = Field(None, description="the gripper only: turn its theta axis to this (reported)")
 
     @model_validator(mode="after")
     def _one_kind(self) -> JogRequest:
         rel = any(v is not None for v in (self.dx_mm, self.dy_mm, self.dz_mm))
         ab = any(v is not None for v in (self.x_mm, self.y_mm, self.z_mm))
+        turning = self.dtheta_deg is not None or self.theta_deg is not None
+        if turning:
+            if rel or ab or (self.dtheta_deg is not None and self.theta_deg is not None):
+                raise ValueError("a turn is dtheta_deg or theta_deg alone: no xy or z move with it")
+            return self
         if rel == ab:
             raise ValueError("give a relative step (dx_mm, dy_mm, dz_mm) or an absolute target "
                              "(x_mm, y_mm, z_mm), not both and not neither")
         return self
 
     def params(self, module: str) -> dict[str, Any]:
+        if self.dtheta_deg is not None or self.theta_deg is not None:
+            return {"module": module, "delta_mm": None, "target_mm": None, "speed_mm_s": None,
+                    "dtheta_deg": self.dtheta_deg, "theta_deg": self.theta_deg}
         if any(v is not None for v in (self.dx_mm, self.dy_mm, self.dz_mm)):
             delta = [v or 0.0 for v in (self.dx_mm, self.dy_mm, self.dz_mm)]
             return {"module": module, "delta_mm": delta, "target_mm": None, "speed_mm_s": self.speed_mm_s}
@@ -192,6 +204,7 @@ class JogCheck(Open):
     allowed: bool
     reason: str | None = Field(description="why an interlock would refuse it")
     target_mm: XYZ
+    target_theta_deg: float | None = Field(None, description="a turn: the theta it ends at (reported)")
 
 
 class JogResponse(Pose):

@@ -39,8 +39,10 @@ def _reset(host: CellHost, scenario: str, seed: int) -> dict:
 
 
 def _jog(host: CellHost, module: str, delta_mm: list[float] | None = None,
-         target_mm: list[float | None] | None = None, speed_mm_s: float | None = None) -> dict:
-    pose = host.cell.jog(module, delta_mm=delta_mm, target_mm=target_mm, speed_mm_s=speed_mm_s)
+         target_mm: list[float | None] | None = None, speed_mm_s: float | None = None,
+         dtheta_deg: float | None = None, theta_deg: float | None = None) -> dict:
+    pose = host.cell.jog(module, delta_mm=delta_mm, target_mm=target_mm, speed_mm_s=speed_mm_s,
+                         dtheta_deg=dtheta_deg, theta_deg=theta_deg)
     pose["sensor_events"] = [e for e in host.captured if e.get("type") == "switch"]
     return pose
 

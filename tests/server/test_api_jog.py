@@ -153,3 +153,29 @@ async def test_a_jog_check_says_the_estop_refuses_it(client):
         assert body["allowed"] is False and "e-stop is engaged" in body["reason"]
     finally:
         await client.post("/api/estop/release")
+
+
+async def test_the_gripper_s_theta_axis_jogs_a_prism(client, problem):
+    """A square-peg cell: the gripper turns by dtheta_deg or to theta_deg (the pose says
+    its reported and true theta); a turn inside the cross-beam at beam height is
+    refused (409) and previewed as refused; the sniffer has no theta axis (422); a
+    turn with a move, or both turn keys, is a validation error."""
+    assert (await client.post("/api/cell/reset", json={"scenario": "square-peg", "seed": 3})).status_code == 200
+    try:
+        r = await jog(client, "gripper", dtheta_deg=10)
+        assert r.status_code == 200, r.text
+        th = r.json()["theta_deg"]
+        assert th["reported"] == pytest.approx(10.0) and th["true"] == pytest.approx(10.0, abs=0.02)
+        r = await jog(client, "gripper", theta_deg=-5)
+        assert r.json()["theta_deg"]["reported"] == pytest.approx(-5.0)
+        for body in ({"x_mm": 400, "y_mm": 640}, {"z_mm": 28}):  # into the cross-beam at pass height
+            assert (await jog(client, "gripper", **body)).status_code == 200
+        check = (await client.get("/api/modules/gripper/jog/check", params={"dtheta_deg": 5})).json()
+        assert check["allowed"] is False and "cross-beam" in check["reason"]
+        body = problem(await jog(client, "gripper", dtheta_deg=5), 409)
+        assert "cross-beam" in body["detail"]
+        problem(await jog(client, "sniffer", dtheta_deg=5), 422)
+        for bad in ({"dtheta_deg": 5, "dx_mm": 1}, {"dtheta_deg": 5, "theta_deg": 1}, {"theta_deg": 400}):
+            problem(await client.post("/api/modules/gripper/jog", json=bad), 422, "validation-error")
+    finally:
+        await client.post("/api/cell/reset", json={"scenario": "paper-1993", "seed": 1})

@@ -43,13 +43,16 @@ async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Q
                     dy_mm: Annotated[float | None, Query()] = None, dz_mm: Annotated[float | None, Query()] = None,
                     x_mm: Annotated[float | None, Query()] = None, y_mm: Annotated[float | None, Query()] = None,
                     z_mm: Annotated[float | None, Query()] = None,
-                    speed_mm_s: Annotated[float | None, Query()] = None):
+                    speed_mm_s: Annotated[float | None, Query()] = None,
+                    dtheta_deg: Annotated[float | None, Query()] = None,
+                    theta_deg: Annotated[float | None, Query()] = None):
     """The same step or target as POST .../jog takes, checked by the same interlocks
     against the cell as it stands: `allowed`, and the `reason` it would be refused
     (what the console shows before a jog is sent); an engaged e-stop refuses it too.
     409 while a command runs."""
     given = {k: v for k, v in {"dx_mm": dx_mm, "dy_mm": dy_mm, "dz_mm": dz_mm, "x_mm": x_mm, "y_mm": y_mm,
-                               "z_mm": z_mm, "speed_mm_s": speed_mm_s}.items() if v is not None}
+                               "z_mm": z_mm, "speed_mm_s": speed_mm_s, "dtheta_deg": dtheta_deg,
+                               "theta_deg": theta_deg}.items() if v is not None}
     try:  # the body's model, for the query: its limits and its one-kind rule, answered as POST .../jog answers
         params = JogRequest(**given).params(module)
     except ValidationError as err:
