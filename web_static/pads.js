@@ -1,7 +1,7 @@
 /* Workcell Twin console: the jog pads, one per module.
  *
  * WorkcellPads.build(ctx, pad) fills a <div class="pad" data-module="..."> with its keys
- * (a step along +-x, +-y, +-z), the step sizes, a speed, a go-to target and a preview
+ * (a step along +-x, +-y, +-z; the gripper's theta axis by +-1 deg), the step sizes, a speed, a go-to target and a preview
  * line: as a target is typed, or a key hovered, GET /api/modules/{m}/jog/check says
  * where the jog would go and whether an interlock would refuse it (nothing moves).
  * `ctx` is the console's: its state S, T(testid), command(), api(), f2(), renderPose(). */
@@ -19,7 +19,10 @@
         `<button data-motion data-testid="jog-${m}-${axis}${sign}" data-axis="${axis}" data-sign="${sign}" style="grid-column:${col};grid-row:${row}" title="${axis} ${sign} one step">${label}</button>`;
       pad.innerHTML = `<h4>${m} <span data-testid="jog-${m}-pos">–</span></h4>` +
         `<div class="keys">${key("y", "+", "+Y", 2, 1)}${key("x", "-", "−X", 1, 2)}${key("x", "+", "+X", 3, 2)}${key("y", "-", "−Y", 2, 3)}` +
-        `${key("z", "+", "+Z", 5, 1)}${key("z", "-", "−Z", 5, 3)}</div>` +
+        `${key("z", "+", "+Z", 5, 1)}${key("z", "-", "−Z", 5, 3)}` +
+        (m === "gripper" ? ["+", "-"].map((sg, i) => `<button data-motion data-testid="jog-${m}-theta${sg}" data-theta="${sg}" ` +
+          `style="grid-column:7;grid-row:${1 + 2 * i}" title="turn the theta axis ${sg}1 deg (a prismatic part turns with it)">${sg === "+" ? "+θ" : "−θ"}</button>`).join("") : "") +
+        `</div>` +
         `<div class="opts"><span class="steps" role="group" aria-label="step">${STEPS.map((s) =>
           `<button data-testid="jog-${m}-step-${s}" data-step="${s}" aria-pressed="${s === S.step[m]}">${s}</button>`).join("")}</span>` +
         `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
@@ -37,6 +40,12 @@
       pad.querySelectorAll("[data-axis]").forEach((b) => {
         b.onclick = () => jog(m, stepOf(b), `Jog ${m} ${b.dataset.axis}${b.dataset.sign}${S.step[m]} mm`);
         b.onmouseenter = () => preview(m, stepOf(b));  // where this key would take the module
+        b.onmouseleave = () => preview(m, gotoBody(m));
+      });
+      pad.querySelectorAll("[data-theta]").forEach((b) => {
+        const body = () => ({ dtheta_deg: b.dataset.theta === "+" ? 1 : -1 });
+        b.onclick = () => jog(m, body(), `Turn ${m} theta ${b.dataset.theta}1 deg`);
+        b.onmouseenter = () => preview(m, body());
         b.onmouseleave = () => preview(m, gotoBody(m));
       });
       for (const k of ["x", "y", "z"]) T(`jog-${m}-goto-${k}`).addEventListener("input", () => preview(m, gotoBody(m)));
@@ -70,7 +79,8 @@
           if (ask !== asked[m]) return;
           const t = data.target_mm;
           el.dataset.state = data.allowed ? "ok" : "refused";
-          el.textContent = `→ ${f2(t.x)}, ${f2(t.y)}, ${f2(t.z)} mm: ` +
+          const th = data.target_theta_deg == null ? "" : ` θ ${f2(data.target_theta_deg)}°`;
+          el.textContent = `→ ${f2(t.x)}, ${f2(t.y)}, ${f2(t.z)} mm${th}: ` +
             (data.allowed ? "clear" : `an interlock would refuse it: ${data.reason}`);
         } catch (err) {
           if (ask !== asked[m]) return;
@@ -82,7 +92,7 @@
 
     async function jog(m, body, label) {
       const speed = T(`jog-${m}-speed`).value;
-      if (speed !== "") body.speed_mm_s = Number(speed);
+      if (speed !== "" && body.dtheta_deg == null) body.speed_mm_s = Number(speed);
       const pose = await command(label, "POST", `/api/modules/${m}/jog`, body, T(`jog-${m}`));
       if (pose && pose.reported_mm) renderPose(m, pose);
       preview(m, gotoBody(m)); // from where it is now

@@ -209,6 +209,14 @@ def test_a_square_peg_cell_operates_in_the_console(page: Page, instant_server: L
     assert r.status_code == 200, r.text
     try:
         open_console(page, instant_server)
+        page.locator(tid("jog-gripper-theta+")).hover()  # previewed, then turned: +1 deg
+        expect(page.locator(tid("jog-gripper-preview"))).to_contain_text("θ 1.00°")
+        page.click(tid("jog-gripper-theta+"))
+        t0 = time.monotonic()
+        while instant_server.cell()["modules"]["gripper"].get("theta_deg", {}).get("reported") != 1.0:
+            assert time.monotonic() - t0 < 10, "the theta key did not turn the gripper"
+            time.sleep(0.1)
+        page.click(tid("jog-gripper-theta-"))
         page.click(tid("calibrate"))
         expect(page.locator(tid("calibrated"))).to_have_text("yes (gripper)")
         page.select_option(tid("hole-select"), "1")
