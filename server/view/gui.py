@@ -79,28 +79,38 @@ def on_camera(gui: Gui, presets: Callable[[], dict], picked: Callable[[str], Non
             event.client.camera.look_at = look
 
 
-def target_svg(shots: list[dict], clearance_um: float, margin_um: float, size: int = 240) -> str:
+def target_svg(shots: list[dict], clearance_um: float, margin_um: float, size: int = 240,
+               region: np.ndarray | None = None) -> str:
     """An SVG target: the clearance circle (radius clearance / 2) and the margin
     that still inserts (with a chamfer it is larger), each insertion's peg-axis
-    miss in um; the last one large (green inserted, red not)."""
+    miss in um; the last one large (green inserted, red not). `region` (V, 2): a
+    prism's, the misses that insert at no angle error, as a polygon per um of
+    margin (its corners' miters: scaled by clearance / 2 and by the margin)."""
     half = size / 2
     r_cl = clearance_um / 2
-    reach = max([r_cl * 1.4, margin_um * 1.15] + [1.15 * float(np.hypot(s["x_um"], s["y_um"])) for s in shots])
+    extent = 1.0 if region is None else float(np.max(np.linalg.norm(region, axis=1)))
+    reach = max([r_cl * 1.4 * extent, margin_um * 1.15 * extent]
+                + [1.15 * float(np.hypot(s["x_um"], s["y_um"])) for s in shots])
     k = (half - 14) / reach
 
     def xy(x: float, y: float) -> tuple[float, float]:
         return half + x * k, half - y * k
 
+    def outline(scale: float, attrs: str) -> str:
+        if region is None:
+            return f'<circle cx="{half}" cy="{half}" r="{scale * k:.2f}" {attrs}/>'
+        pts = " ".join(f"{x:.2f},{y:.2f}" for x, y in (xy(*(scale * p)) for p in region))
+        return f'<polygon points="{pts}" {attrs}/>'
+
     parts = [(f'<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size + 34}" '
              f'viewBox="0 0 {size} {size + 34}" style="font:11px sans-serif;background:#fff;border-radius:6px">'),
              f'<line x1="0" y1="{half}" x2="{size}" y2="{half}" stroke="#ddd"/>',
              f'<line x1="{half}" y1="0" x2="{half}" y2="{size}" stroke="#ddd"/>',
-             f'<circle cx="{half}" cy="{half}" r="{r_cl * k:.2f}" fill="#eef6ff" stroke="#1f6fd1" stroke-width="1.5"/>',
+             outline(r_cl, 'fill="#eef6ff" stroke="#1f6fd1" stroke-width="1.5"'),
              (f'<text x="{half + r_cl * k * 0.72 + 3:.1f}" y="{half - r_cl * k * 0.72 - 3:.1f}" fill="#1f6fd1">'
              f'clearance {clearance_um:g} um</text>')]
     if abs(margin_um - r_cl) > 1e-6:
-        parts.append(f'<circle cx="{half}" cy="{half}" r="{margin_um * k:.2f}" fill="none" stroke="#1f6fd1" '
-                     f'stroke-dasharray="4 3"/>')
+        parts.append(outline(margin_um, 'fill="none" stroke="#1f6fd1" stroke-dasharray="4 3"'))
     for s in shots[:-1]:
         x, y = xy(s["x_um"], s["y_um"])
         parts.append(f'<circle cx="{x:.2f}" cy="{y:.2f}" r="2.5" fill="{"#7a9" if s["inserted"] else "#d99"}"/>')

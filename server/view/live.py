@@ -45,6 +45,7 @@ from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from server.view.trail import Trail
 from twin.model import BEAMS, MODULES
 from twin.observe import Look
+from twin.polygon import miters, rotate
 from twin.truth import true_xy
 
 log = logging.getLogger("workcell.view")
@@ -221,7 +222,7 @@ class CellView:
         self._set_belief(self.gui.belief.value)
         self._set_trails(self.gui.trails.value)
         self.gui.target.content = target_svg([], self.model.scenario.hole.clearance_um,
-                                             self.model.insert_margin_mm * 1e3)
+                                             self.model.insert_margin_mm * 1e3, region=self._region())
 
     @property
     def grasp(self) -> np.ndarray:
@@ -282,9 +283,17 @@ class CellView:
             self.shots = (self.shots + [{"hole": ev["hole"], "x_um": ev["miss_um"][0], "y_um": ev["miss_um"][1],
                                          "inserted": bool(ev["inserted"])}])[-MAX_SHOTS:]
             self.gui.target.content = target_svg(self.shots, self.model.scenario.hole.clearance_um,
-                                                 float(ev.get("margin_um", self.model.insert_margin_mm * 1e3)))
+                                                 float(ev.get("margin_um", self.model.insert_margin_mm * 1e3)),
+                                                 region=self._region())
         elif kind in ("estimate", "insertion_result"):
             self._estimate(ev if kind == "estimate" else {**ev, "what": "insertion"})
+
+    def _region(self) -> np.ndarray | None:
+        """A prism's target: the misses that insert square to the hole, per um of margin (the
+        corners' miters, turned with the plate), for the inset; None for a round hole."""
+        if not self.model.polygon:
+            return None
+        return rotate(miters(self.model.peg_poly_mm), float(self.truth.plate_rot[0]))
 
     def _fill(self, ins: dict) -> None:
         fill_hole(self.nodes, self.model, ins, self.truth, self.look.part_deg)

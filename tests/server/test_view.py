@@ -342,6 +342,9 @@ def test_a_square_peg_cell_is_drawn_true_to_shape():
         out = cell.insert(2)
         view.settle()
         assert out["outcome"]["inserted"] and n.holes[2].peg.visible
+        # the inset's target is the square of misses that insert square to the hole (+- c/2), not a circle
+        svg = view.gui.target.content
+        assert "<polygon" in svg and "<circle cx=\"120\" cy=\"120\" r=" not in svg.split("<polygon")[0]
         assert np.hypot(*(n.holes[2].peg.position[:2] / M)) * 1e3 == pytest.approx(
             out["outcome"]["radial_error_um"], abs=0.01)
     finally:
