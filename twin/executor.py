@@ -365,7 +365,7 @@ class Executor:
         self.spent[cat] += dur + extra
         # repeatability: only a settled xy stop draws a new eps; a z-only move leaves the xy
         # forcer, and its eps, where they were; in motion the forcer has none (jitter instead)
-        moved_xy = np.any(seg.u[:, :2] != 0, axis=1) & (s_cut > 0)
+        moved_xy = ((seg.u[:, 0] != 0) | (seg.u[:, 1] != 0)) & (s_cut > 0)
         if stopped or interrupted:
             fresh = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
             st.eps[:, module] = np.where(moved_xy[:, None], fresh, st.eps[:, module])

@@ -39,6 +39,11 @@ def _raise(mask: np.ndarray, reason: str, message, refuse: Refuse | None) -> Non
     raise InterlockError(message(i) + extra)
 
 
+def _both(x: np.ndarray) -> np.ndarray:
+    """(B,) both of x's last axis (B, 2): what np.all(x, axis=1) says, without a reduction."""
+    return x[:, 0] & x[:, 1]
+
+
 def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int,
                r0: np.ndarray, r1: np.ndarray, p1: np.ndarray, skip: frozenset[str] = frozenset(),
                refuse: Refuse | None = None) -> None:
@@ -62,7 +67,7 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
                 lambda i: f"{name}: z {z1[i]:.3f} mm is outside its travel [{zlo}, {zhi}] mm")
     p0 = state.p_true[:, module]
     off = (p1 < half) | (p1 > np.array([sx, sy]) - half)
-    _raise_live(off.any(axis=1), "off the platen",
+    _raise_live(off[:, 0] | off[:, 1], "off the platen",
                 lambda i: f"{name}: target {_fmt(r1[i, :2])} would put its {sc.modules.footprint_mm} mm "
                      f"footprint off the {sx} x {sy} mm platen")
     # footprint collision: swept box of the mover against the other module, with margin
@@ -71,7 +76,7 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
     lo = np.minimum(p0, p1) - half
     hi = np.maximum(p0, p1) + half
     gap = sc.modules.margin_mm
-    hit = np.all((lo < po + half + gap) & (hi > po - half - gap), axis=1)
+    hit = _both((lo < po + half + gap) & (hi > po - half - gap))
     _raise_live(hit, "module footprints",
                 lambda i: f"{name}: move to {_fmt(r1[i, :2])} would bring its footprint within "
                           f"{gap} mm of the {MODULES[other]} module at {_fmt(state.r[i, other, :2])}")
@@ -112,20 +117,20 @@ def _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise)
                           f"{cb.head_clear_z_mm} mm it must stay within {ap} mm of x = {cx} mm "
                           f"(path x {xmin[i]:.2f}..{xmax[i]:.2f} mm)")
     # fixture plate and tray: a vertical move that rises hits nothing new
-    zmin = np.where((zb >= za) & np.all(a == b, axis=1), np.inf, zmin)
+    zmin = np.where((zb >= za) & _both(a == b), np.inf, zmin)
     # fixture plate: no tool below its top over the plate (insertion is its own step)
     fx = sc.fixture
-    centre = truth.holes.mean(axis=1)
+    centre = truth.plate_centre
     hs = np.asarray(fx.plate_half_size_mm)
     lo_box = np.minimum(a, b)
     hi_box = np.maximum(a, b)
-    over = np.all((hi_box > centre - hs) & (lo_box < centre + hs), axis=1)
+    over = _both((hi_box > centre - hs) & (lo_box < centre + hs))
     hit = over & (zmin < fx.plate_top_mm - 1e-9) & ("plate" not in skip)
     _raise(hit, "fixture plate", lambda i: f"{name} tip would go down to z {zmin[i]:.2f} mm over the fixture plate "
                           f"(top at {fx.plate_top_mm} mm); only an insertion goes below it")
     # parts tray: only a pick goes below its top
     tray_half = 30.0
-    over = np.all((hi_box > truth.bin_pick - tray_half) & (lo_box < truth.bin_pick + tray_half), axis=1)
+    over = _both((hi_box > truth.bin_pick - tray_half) & (lo_box < truth.bin_pick + tray_half))
     hit = over & (zmin < sc.bin.tray_top_mm - 1e-9) & ("tray" not in skip)
     _raise(hit, "parts tray", lambda i: f"{name} tip would go down to z {zmin[i]:.2f} mm into the parts tray "
                           f"(top at {sc.bin.tray_top_mm} mm); only a pick goes below it")

@@ -44,6 +44,15 @@ class CellTruth:
     def batch(self) -> int:
         return self.phi.shape[0]
 
+    @property
+    def plate_centre(self) -> np.ndarray:
+        """(B, 2) the centre of each plate's holes, mm (the plate's box is about it)."""
+        h = self.holes
+        total = h[:, 0]
+        for i in range(1, h.shape[1]):
+            total = total + h[:, i]
+        return total / h.shape[1]
+
     @cached_property
     def field_curvature(self) -> float:
         """A bound on the platen field's second derivative along any unit line,
