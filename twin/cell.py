@@ -146,13 +146,11 @@ class Cell:
         m = self.module_index(module)
         if m != GRIPPER:
             raise ValueError("only the gripper has a theta axis")
-        if delta_mm is not None or target_mm is not None or (dtheta_deg is None) == (theta_deg is None):
+        if delta_mm is not None or target_mm is not None:
             raise ValueError("a theta jog is dtheta_deg or theta_deg alone (no xy or z move with it)")
-        target = np.radians(theta_deg) if theta_deg is not None else self.state.theta[0, 0] + np.radians(dtheta_deg)
-        if not np.isfinite(target) or abs(target) > 2 * np.pi:
-            raise ValueError("theta must stay within +-360 deg")
+        target = jog.theta_goal(float(self.state.theta[0, 0]), dtheta_deg, theta_deg)
         check_turn(self.ex, self.ex.moving(GRIPPER) & (target != self.state.theta[:, 0]))
-        return m, float(target)
+        return m, target
 
     def check_jog(self, module: str, delta_mm=None, target_mm=None, speed_mm_s: float | None = None,
                   dtheta_deg: float | None = None, theta_deg: float | None = None) -> dict:

@@ -22,7 +22,7 @@ from .hits import Latched, beam_state_at, first, latch, sniff_state_at
 from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
-from .prism import beam_reach, is_prism, section_terms, switch_height
+from .prism import beam_reach, is_prism, vertical_switch
 from .sensors import BeamHits, beam_events, sniff_events
 from .state import (
     TOOL_NAMES,
@@ -305,11 +305,7 @@ class Executor:
         reach = level < rad[:, None, None]
         prism = is_prism(m, st, tool)
         if prism.any():  # its reach on the side its axis is, vertex by vertex
-            a, c = section_terms(m, self.truth, st)
-            side = np.where(g_signed > 0, 0, 1)[:, :, None, None]
-            a = np.take_along_axis(a, side, axis=2)[:, :, 0]
-            c = np.take_along_axis(c, side, axis=2)[:, :, 0]
-            h_p, reach_p = switch_height(a, c, cham, level)
+            h_p, reach_p = vertical_switch(m, self.truth, st, g_signed, cham, level)
             h_sw = np.where(prism[:, None, None], h_p, h_sw)
             reach = np.where(prism[:, None, None], reach_p, reach)
         h0 = (m.beam_z_mm - tip0)[:, None]

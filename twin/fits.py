@@ -58,6 +58,13 @@ def latency_shift(ex: Executor, speed: float) -> float:
     return speed * 0.5 * (ex.lat[0] + ex.lat[1])
 
 
+def pass_reading_var(ex: Executor, speed: float) -> np.ndarray:
+    """(3,) one pass reading's noise variance along each beam's normal, mm^2: the beams'
+    level noise and jitter, and the latency spread at pass speed along the y pass."""
+    lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * speed * np.abs(np.cos(ex.model.beam_angle_nom_rad))
+    return ex.sig_beam**2 + lat_sd**2
+
+
 def sniff_sigma(ex: Executor) -> float:
     """An edge point's noise along the radius, mm (the sniffer's stated level noise and
     jitter, and its latency spread at sniffing speed)."""

@@ -155,7 +155,7 @@ class PolygonHole:
         return self._enter(terms[0][:, j], terms[1][:, j], r_in)
 
     def enter_all(self, terms, r_in):
-        return self._enter(terms[0], terms[1], r_in[:, None] if np.ndim(r_in) == 2 else r_in)
+        return self._enter(terms[0], terms[1], r_in)
 
     def leave_at(self, terms, j, r_out):
         """(s, turned) as for a round hole: 0 if beyond the level and receding; where the

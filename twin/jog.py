@@ -25,6 +25,16 @@ def goal(here: np.ndarray, delta_mm, target_mm) -> np.ndarray:
     return np.array([here[i] if v is None else float(v) for i, v in enumerate(target_mm)])
 
 
+def theta_goal(here_rad: float, dtheta_deg: float | None, theta_deg: float | None) -> float:
+    """Where a theta jog ends (reported, rad): `here_rad` + `dtheta_deg`, or `theta_deg`."""
+    if (dtheta_deg is None) == (theta_deg is None):
+        raise ValueError("a theta jog is dtheta_deg or theta_deg alone (no xy or z move with it)")
+    target = np.radians(theta_deg) if theta_deg is not None else here_rad + np.radians(dtheta_deg)
+    if not np.isfinite(target) or abs(target) > 2 * np.pi:
+        raise ValueError("theta must stay within +-360 deg")
+    return float(target)
+
+
 def legs(here: np.ndarray, end: np.ndarray) -> list[Leg]:
     """Up first, across, then down: a move in both xy and z never sweeps low."""
     out: list[Leg] = []

@@ -59,6 +59,18 @@ def beam_reach(model: CellModel, truth: CellTruth, state: CellState, tool: int, 
     return out
 
 
+def vertical_switch(model: CellModel, truth: CellTruth, state: CellState, g_signed: np.ndarray, cham: np.ndarray,
+                    level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A vertical move of the held prism whose axis is at signed distance g_signed (B, 3)
+    from each beam's line: the height above its tip (B, 3, 2) at which its section's
+    reach on that side meets each level, and whether it ever does (`switch_height`)."""
+    a, c = section_terms(model, truth, state)
+    side = np.where(g_signed > 0, 0, 1)[:, :, None, None]
+    a = np.take_along_axis(a, side, axis=2)[:, :, 0]
+    c = np.take_along_axis(c, side, axis=2)[:, :, 0]
+    return switch_height(a, c, cham, level)
+
+
 def switch_height(a: np.ndarray, c: np.ndarray, cham: np.ndarray, level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For a vertical move: the height above the tip (B, 3, 2) at which the section's
     reach (vertex terms a, c (B, 3, V) on the side the axis is) first meets each

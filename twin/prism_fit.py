@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from .executor import Executor
-from .fits import latency_shift
+from .fits import latency_shift, pass_reading_var
 from .localize import BeamCalibration
 from .polygon import edge_normals, edge_offsets, rotate
 
@@ -161,23 +161,13 @@ def polygon_hole_lsq(points: np.ndarray, edge: np.ndarray, vertices: np.ndarray,
     its edge `edge` (P,). Unknowns: the centre, the angle and a common offset of
     every edge (the clearance, the hysteresis and the spot, unknown to the
     controller): n_e(phi) . (p - c) = d_e + delta. Gauss-Newton from centre0
-    (B, 2) at angle 0. `edge` None: each point is on the wall it lies nearest at the
-    current pose, decided again at every step (a probe may meet another wall than
-    the one it aimed at). Returns centre, phi, delta, cov3 of (centre, phi),
+    (B, 2) at angle 0. Returns centre, phi, delta, cov3 of (centre, phi),
     residual_rms."""
-    normals, offsets = edge_normals(vertices), edge_offsets(vertices)
+    n0, d0 = edge_normals(vertices)[edge], edge_offsets(vertices)[edge]  # (P, 2), (P,)
     bsz = points.shape[0]
     x = np.concatenate([centre0, np.zeros((bsz, 2))], axis=1)  # cx, cy, phi, delta
     for _ in range(GN_STEPS + 1):
-        if edge is None:
-            walls = rotate(normals, x[:, 2])  # (B, E, 2)
-            dist = np.einsum("bpi,bei->bpe", points - x[:, None, :2], walls) - offsets - x[:, 3, None, None]
-            e = np.argmin(np.abs(dist), axis=-1)  # (B, P)
-            n0, d0 = normals[e], offsets[e]  # (B, P, 2), (B, P)
-            ne = rotate(n0, x[:, 2])
-        else:
-            n0, d0 = normals[edge], offsets[edge]  # (P, 2), (P,)
-            ne = rotate(n0, x[:, 2])  # (B, P, 2)
+        ne = rotate(n0, x[:, 2])  # (B, P, 2)
         dp = points - x[:, None, :2]
         res = np.sum(ne * dp, axis=-1) - d0 - x[:, 3, None]
         dn = np.stack([-ne[..., 1], ne[..., 0]], axis=-1)
@@ -197,8 +187,7 @@ def prism_estimate(ex: Executor, lat, cal: BeamCalibration, vp: float, direction
     the controller expects to that, else it searches the grasp's whole turn about
     the theta axis's reading."""
     sc = ex.sc
-    lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * np.abs(np.cos(ex.model.beam_angle_nom_rad))
-    sigma = np.sqrt(ex.sig_beam**2 + lat_sd**2)  # one reading along its beam's normal
+    sigma = np.sqrt(pass_reading_var(ex, vp))  # one reading along its beam's normal
     r = lat.r_latch.copy()
     r[..., 1] -= direction * latency_shift(ex, vp)
     if prior is None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import StrategyError
 from .executor import LEAVE, Executor
 from .fits import sniff_sigma
 from .model import GRIPPER
@@ -70,12 +71,11 @@ def sniff_polygon_hole(ex: Executor, hole: np.ndarray, strict: bool = True) -> O
             pts2, found2 = yield from _probe_walls(ex, module, est["centre"], est["phi"], targets, again)
         est2 = polygon_hole_lsq(pts2, walls, m.peg_poly_mm, est["centre"], sigma)
         pts = np.where(again[:, None, None], pts2, pts)
-        est = {k: np.where(again.reshape((-1,) + (1,) * (np.ndim(v) - 1)), est2[k], v) for k, v in est.items()}
+        est = _where_rows(again, est2, est)
         ok &= ~again | found2
     ok &= np.isfinite(est["phi"]) & (est["residual_rms"] < RESIDUAL_SIGMAS * sigma)
     yield from rise(ex, module, "sniffer_travel")
     if strict and st.batch == 1 and not ok[0]:
-        from .errors import StrategyError
         raise StrategyError("hole sniffing lost the edge: a wall point was not found, or the walls found do "
                             "not fit the part's shape")
     est.update(ok=ok, hole=hole, edges=pts, searched=searched)
@@ -124,6 +124,12 @@ def square_to_hole(ex: Executor, peg: dict, hole_est: dict, stage: np.ndarray) -
     with ex.only(GRIPPER, act):
         yield from rise(ex, GRIPPER, "localization")
         again = yield from pass_beams(ex, 0, "localization", then_xy=stage, strict=False, prior=prior)
-    return {k: np.where(act.reshape((-1,) + (1,) * (np.ndim(v) - 1)), v, peg[k])
-            if isinstance(v, np.ndarray) and k in peg and np.shape(peg[k]) == v.shape else v
-            for k, v in again.items()}
+    return _where_rows(act, again, peg)
+
+
+def _where_rows(mask: np.ndarray, new: dict, old: dict) -> dict:
+    """An estimate whose trials in `mask` (B,) are `new`'s and the others `old`'s (a key
+    `old` lacks, or shaped otherwise, is `new`'s)."""
+    return {k: np.where(mask.reshape((-1,) + (1,) * (np.ndim(v) - 1)), v, old[k])
+            if isinstance(v, np.ndarray) and k in old and np.shape(old[k]) == v.shape else v
+            for k, v in new.items()}

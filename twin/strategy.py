@@ -13,7 +13,7 @@ import numpy as np
 from .errors import InterlockError, StrategyError
 from .events import Insertion, Pick
 from .executor import LEAVE, Executor
-from .fits import combine, hole_estimate, latency_shift, module_tooth, tooth_var
+from .fits import combine, hole_estimate, latency_shift, module_tooth, pass_reading_var, tooth_var
 from .gripper import close_on_peg, emit_grasp, open_fingers, release_where
 from .localize import BeamCalibration, cylinder_from_pass, cylinder_lsq, hole_from_edges
 from .model import GRIPPER
@@ -131,9 +131,7 @@ def pass_beams(ex: Executor, tool: int, cat: str, then_xy=None, v_out: float = 0
     if tool == TOOL_HELD and ex.model.polygon:  # a prism: its pose (section 8), `prior` an expected angle
         est = prism_estimate(ex, lat, cal, vp, direction, prior)
     elif sc.strategy.opt("cylinder_fit") == "lsq":
-        n_dot_u = np.abs(np.cos(ex.model.beam_angle_nom_rad))  # the pass is along y
-        lat_sd = (ex.lat[1] - ex.lat[0]) / np.sqrt(12.0) * vp * n_dot_u
-        sigma = np.sqrt(0.5 * ex.sig_beam**2 + 0.5 * lat_sd**2)  # a midpoint of two readings
+        sigma = np.sqrt(0.5 * pass_reading_var(ex, vp))  # a midpoint of two readings
         r = lat.r_latch.copy()
         r[..., 1] -= direction * latency_shift(ex, vp)
         est = cylinder_lsq(r if tooth is None else tooth.apply(r), cal, sigma)

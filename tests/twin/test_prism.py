@@ -23,14 +23,19 @@ KEYED = [[-3.175, -3.175], [3.175, -3.175], [3.175, 1.6], [1.9, 3.175], [-1.9, 3
 R0 = 5.0  # the reference distance's zero: any constant (levels are R0 -+ half the hysteresis)
 
 
-def held_prism(vertices=None, seed=5, chamfer=0.0):
-    over = {"peg.shape": "polygon", "peg.chamfer_mm": chamfer}
+def prism_cell(n, seed, vertices=None, **over):
+    """(model, truth, state, rng) of n drawn cells whose peg is a prism (default a square)."""
+    over = {"peg.shape": "polygon", **over}
     if vertices is not None:
         over["peg.vertices_mm"] = vertices
     model = compile_model(validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), over)))
     rng = np.random.default_rng(seed)
-    truth = draw(model, rng, B)
-    st = initial_state(model, truth, rng)
+    truth = draw(model, rng, n)
+    return model, truth, initial_state(model, truth, rng), rng
+
+
+def held_prism(vertices=None, seed=5, chamfer=0.0):
+    model, truth, st, rng = prism_cell(B, seed, vertices, **{"peg.chamfer_mm": chamfer})
     st.held[:] = HELD_PEG
     st.grasp = rng.uniform(-0.2, 0.2, (B, 2))
     st.grasp_rot = rng.uniform(-0.09, 0.09, B)

@@ -7,16 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.twin.test_prism import KEYED
+from tests.twin.test_prism import KEYED, prism_cell
 from twin import oracle
 from twin.calibration import calibrate, switch_sigma
 from twin.executor import Executor
-from twin.model import GRIPPER, compile_model
+from twin.model import GRIPPER
 from twin.prism_fit import prism_lsq
-from twin.scenario import Scenario, apply_overrides, validate
-from twin.state import HELD_PEG, TOOL_HELD, initial_state, part_angle
+from twin.state import HELD_PEG, TOOL_HELD, part_angle
 from twin.strategy import _full, pass_z, pass_zone, run
-from twin.truth import draw
 
 EXACT = {"crossbeam.edge_noise_um": 0.0, "modules.pass_jitter_um": 0.0, "modules.repeatability_um": 0.0,
          "crossbeam.latency_min_us": 0.0, "crossbeam.latency_max_us": 0.0, "crossbeam.hysteresis_um": 0.0,
@@ -29,13 +27,7 @@ def one_pass(n, seed, vertices=None, passes=1, prior_sd=None, **over):
     after `passes` +y passes: (estimate of the last, true module position at C, true
     angle in the frame); with passes = 2, a list of both estimates first. `prior_sd`:
     the fit knows the true angle to that (rad), as after a commanded turn."""
-    over = {"peg.shape": "polygon", **over}
-    if vertices is not None:
-        over["peg.vertices_mm"] = vertices
-    model = compile_model(validate(apply_overrides(Scenario().model_dump(exclude={"rows"}), over)))
-    rng = np.random.default_rng(seed)
-    truth = draw(model, rng, n)
-    st = initial_state(model, truth, rng)
+    model, truth, st, rng = prism_cell(n, seed, vertices, **over)
     ex = Executor(model, truth, st, rng, per_trial=True)
     cal = run(calibrate(ex))
     st.held[:], st.gripped[:] = HELD_PEG, HELD_PEG
