@@ -9,11 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .truepath import TruePath
-
-#: Newton steps with the path's own slope (quadratic): the tooth's curvature is ~0.08 /mm, so even
-#: a pass 4 deg off a beam, its chord estimate ~60 um off, goes 60 um -> 2 um -> 2e-3 um -> 2e-9 um
-NEWTON_STEPS = 3
+from .truepath import NEWTON_STEPS, path_args, refine_lines
 
 
 @dataclass(frozen=True)
@@ -47,15 +43,7 @@ def refine_line(truth, module: int, offset: np.ndarray, ch: Chord, ib: np.ndarra
                 nn: np.ndarray, qq: np.ndarray, target: np.ndarray, slope: np.ndarray, sv: np.ndarray) -> np.ndarray:
     """Newton on the exact path for N switches against lines: the tool's signed
     distance nn . (p_true(s) - qq) (N,) equals `target`, on chord (ib, ik) (N,) each,
-    from the chord's solution sv (N,), with the path's own derivative (see truepath);
+    from the chord's solution sv (N,), with the path's own derivative (twin.truepath's kernel);
     `slope` (the chord's) is the step where the path's vanishes (grazing)."""
-    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
-    slope = np.where(np.abs(slope) > 1e-12, slope, 1.0)
-    off = offset[ib]
-    path = TruePath(truth, module, ib, r0, u, sv)
-    for _ in range(NEWTON_STEPS):
-        p, dp = path.at(sv)
-        d = dot2(nn, dp)
-        d = np.where(np.abs(d) > 1e-12, d, slope)
-        sv = np.clip(sv - (dot2(nn, p + off - qq) - target) / d, 0.0, L)
-    return sv
+    return refine_lines(*path_args(truth, module), ib, ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], offset[ib],
+                        nn, qq, target, slope, sv, NEWTON_STEPS)

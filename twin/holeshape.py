@@ -21,7 +21,7 @@ import numpy as np
 from .chords import NEWTON_STEPS, Chord, dot2, refine_line
 from .model import CellModel
 from .polygon import edge_normals, edge_offsets, rotate
-from .truepath import TruePath
+from .truepath import path_args, refine_circles
 from .truth import CellTruth
 
 
@@ -60,19 +60,8 @@ def _round_terms(ch: Chord, holes: np.ndarray):
 def _round_refine(truth, module, offset, ch, holes, s, rho, mask):
     """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
     ib, ik, ih, ie = np.nonzero(mask)
-    r0, u, L = ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik]
-    c = holes[ib, 0, ih]
-    rr = rho[ib, ik, ih, ie]
-    off = offset[ib]
-    sv = s[ib, ik, ih, ie]
-    path = TruePath(truth, module, ib, r0, u, sv)
-    for _ in range(NEWTON_STEPS):
-        p, dp = path.at(sv)
-        dv = p + off - c
-        dist = np.linalg.norm(dv, axis=-1)
-        fp = dot2(dp, dv) / np.maximum(dist, 1e-12)
-        ok = np.abs(fp) > 1e-6
-        sv = np.clip(sv - np.where(ok, (dist - rr) / np.where(ok, fp, 1.0), 0.0), 0.0, L)
+    sv = refine_circles(*path_args(truth, module), ib, ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], offset[ib],
+                        holes[ib, 0, ih], rho[ib, ik, ih, ie], s[ib, ik, ih, ie], NEWTON_STEPS)
     out = s.copy()
     out[ib, ik, ih, ie] = sv
     return out

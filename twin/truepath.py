@@ -1,5 +1,5 @@
-"""The true path of a module's axis near points on reported straight lines, for
-the sensors' Newton refinements (twin-physics section 3).
+"""The true path of a module's axis near points on reported straight lines, and
+the sensors' Newton refinements on it (twin-physics section 3), compiled.
 
 A module reporting r = r0 + u s is truly at P(s) = G((1 + m) r + b) + tooth(r)
 (`truth.true_xy`, the same map term by term). A refinement starts on the chord
@@ -11,73 +11,141 @@ farther than that bound allows is evaluated afresh. The tooth (pitch 1 mm) is
 evaluated exactly at every step, with its slope, so Newton converges
 quadratically even on a pass that grazes a beam: a step costs two sines and two
 cosines, not eight sines.
+
+Each switch is one short loop of scalar steps (anchor, then NEWTON_STEPS
+Newton steps), so the kernels run per switch, compiled by numba: numpy would
+make a dozen temporaries of every batch per step. They do the arithmetic numpy
+did, in its order, with the same libm sines: the switch points are the same to
+the last bit. A campaign and the interactive cell (a batch of one) call the
+same kernels; numba caches them on disk (`cache=True`), so only the first run
+on a machine compiles them (about 2 s).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from .truth import TWO_PI, CellTruth
 
 #: the field's linearization error allowed before a point is evaluated afresh, mm
 FIELD_TOL_MM = 1e-9
 
+#: Newton steps with the path's own slope (quadratic): the tooth's curvature is ~0.08 /mm, so even
+#: a pass 4 deg off a beam, its chord estimate ~60 um off, goes 60 um -> 2 um -> 2e-3 um -> 2e-9 um
+NEWTON_STEPS = 3
 
-def _sum_terms(x: np.ndarray) -> np.ndarray:
-    """Sum over the last (few-term) axis, as a chain of adds (a reduction over an
-    axis of length 3 is slower than the adds)."""
-    out = x[..., 0].copy()
-    for t in range(1, x.shape[-1]):
-        out += x[..., t]
+
+def path_args(truth: CellTruth, module: int) -> tuple:
+    """The truth's arrays for module `module`, as the kernels take them (per trial,
+    the batch axis first), and the field's linear reach, mm."""
+    g = 1.0 + truth.scale
+    reach = np.sqrt(2.0 * FIELD_TOL_MM / max(truth.field_curvature, 1e-300))
+    return (np.ascontiguousarray(truth.mod_scale[:, module]), np.ascontiguousarray(truth.b[:, module]),
+            g * np.cos(truth.phi), g * np.sin(truth.phi), np.ascontiguousarray(truth.tooth_phase[:, module]),
+            float(truth.tooth_amp), TWO_PI / truth.tooth_pitch, truth.field_amp, truth.field_k, truth.field_phase,
+            float(reach))
+
+
+@njit(cache=True)
+def _anchor(state, b, qx, qy, dqx, dqy, amp, k, ph):
+    """The field at q for trial b, per axis a: its value state[1 + 2a] and its slope
+    along the line (dq/ds = dq) state[2 + 2a], the terms summed first to last."""
+    for a in range(2):
+        v, w = 0.0, 0.0
+        for t in range(amp.shape[2]):
+            arg = k[b, a, t, 0] * qx + k[b, a, t, 1] * qy + ph[b, a, t]
+            x = amp[b, a, t] * math.sin(arg)
+            y = amp[b, a, t] * math.cos(arg) * (k[b, a, t, 0] * dqx + k[b, a, t, 1] * dqy)
+            if t == 0:
+                v, w = x, y
+            else:
+                v += x
+                w += y
+        state[1 + 2 * a], state[2 + 2 * a] = v, w
+
+
+@njit(cache=True)
+def _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b, r0x, r0y, ux, uy, s, state):
+    """The path of trial b along r0 + u s at s: (px, py, dpx, dpy). `state` holds
+    the anchor's s0 (state[0], NaN for a fresh point) and its field (state[1:5]);
+    a point farther than `reach` from its anchor is anchored afresh."""
+    ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
+    dqx, dqy = ms1x * ux, ms1y * uy
+    if not (abs(s - state[0]) <= reach):  # a fresh point (s0 NaN), or travelled beyond the field's reach
+        state[0] = s
+        _anchor(state, b, ms1x * (r0x + ux * s) + bm[b, 0], ms1y * (r0y + uy * s) + bm[b, 1], dqx, dqy, amp, k, ph)
+    rx, ry = r0x + ux * s, r0y + uy * s
+    ax, ay = tw * rx + tph[b, 0], tw * ry + tph[b, 1]
+    qx, qy = ms1x * rx + bm[b, 0], ms1y * ry + bm[b, 1]
+    ds = s - state[0]
+    px = gc[b] * qx - gs[b] * qy + state[1] + state[2] * ds + ta * math.sin(ax)
+    py = gs[b] * qx + gc[b] * qy + state[3] + state[4] * ds + ta * math.sin(ay)
+    dpx = (gc[b] * dqx - gs[b] * dqy) + state[2] + ta * tw * math.cos(ax) * ux
+    dpy = (gs[b] * dqx + gc[b] * dqy) + state[4] + ta * tw * math.cos(ay) * uy
+    return px, py, dpx, dpy
+
+
+@njit(cache=True)
+def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
+    """(N, 2) true positions and (N, 2) slopes at s (N,) of the N points on lines
+    r0 + u s (N, 2) of trial rows (N,), anchored at s0 (N,) first."""
+    n = rows.shape[0]
+    p, dp = np.empty((n, 2)), np.empty((n, 2))
+    state = np.empty(5)
+    for i in range(n):
+        state[0] = np.nan
+        _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1],
+              s0[i], state)
+        p[i, 0], p[i, 1], dp[i, 0], dp[i, 1] = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i],
+                                                     r0[i, 0], r0[i, 1], u[i, 0], u[i, 1], s[i], state)
+    return p, dp
+
+
+@njit(cache=True)
+def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target,
+                 slope, sv, steps):
+    """Newton on the exact path for N switches against lines: the tool's signed
+    distance nn . (p_true(s) + off - qq) equals `target`, from the chord's
+    solution sv; `slope` (the chord's) is the step where the path's vanishes."""
+    n = rows.shape[0]
+    out = np.empty(n)
+    state = np.empty(5)
+    for i in range(n):
+        sl = slope[i] if abs(slope[i]) > 1e-12 else 1.0
+        s = sv[i]
+        state[0] = np.nan
+        for _ in range(steps):
+            px, py, dpx, dpy = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
+                                     u[i, 0], u[i, 1], s, state)
+            d = nn[i, 0] * dpx + nn[i, 1] * dpy
+            if not abs(d) > 1e-12:
+                d = sl
+            g = nn[i, 0] * (px + off[i, 0] - qq[i, 0]) + nn[i, 1] * (py + off[i, 1] - qq[i, 1])
+            s = min(max(s - (g - target[i]) / d, 0.0), length[i])
+        out[i] = s
     return out
 
 
-class TruePath:
-    """The true axis positions of N points, each on its own reported line
-    r0 + u s (N, 2) of trial `rows` (N,), near path coordinate `s0` (N,), mm."""
-
-    def __init__(self, truth: CellTruth, module: int, rows: np.ndarray, r0: np.ndarray, u: np.ndarray,
-                 s0: np.ndarray):
-        self.r0, self.u = r0, u
-        self.ms1 = 1.0 + truth.mod_scale[rows, module]  # (N, 2)
-        self.b = truth.b[rows, module]
-        g = 1.0 + truth.scale[rows]
-        self.gc, self.gs = g * np.cos(truth.phi[rows]), g * np.sin(truth.phi[rows])
-        self.tp = truth.tooth_phase[rows, module]  # (N, 2)
-        self.ta, self.tw = truth.tooth_amp, TWO_PI / truth.tooth_pitch
-        self.amp, self.k, self.ph = truth.field_amp[rows], truth.field_k[rows], truth.field_phase[rows]
-        dq = self.ms1 * u  # dq/ds
-        self.rate = self.k[..., 0] * dq[:, None, None, 0] + self.k[..., 1] * dq[:, None, None, 1]  # (N, 2, T)
-        # how far a point may travel from its anchor: |F''| <= sum A |k|^2 (along a unit line)
-        self.reach = np.sqrt(2.0 * FIELD_TOL_MM / max(truth.field_curvature, 1e-300))
-        self.s0 = np.array(s0, dtype=float)
-        self.f0 = np.zeros(r0.shape)
-        self.f1 = np.zeros(r0.shape)
-        self._anchor(slice(None))
-        self.dp_lin = self._linear(dq)
-
-    def _r(self, s: np.ndarray) -> np.ndarray:
-        return self.r0 + self.u * s[:, None]
-
-    def _linear(self, q: np.ndarray) -> np.ndarray:
-        return np.stack([self.gc * q[:, 0] - self.gs * q[:, 1], self.gs * q[:, 0] + self.gc * q[:, 1]], axis=-1)
-
-    def _anchor(self, idx) -> None:
-        """The field's value and slope along the line at s0, for the points `idx`."""
-        q = self.ms1[idx] * self._r(self.s0)[idx] + self.b[idx]
-        k = self.k[idx]
-        arg = k[..., 0] * q[:, None, None, 0] + k[..., 1] * q[:, None, None, 1] + self.ph[idx]
-        amp = self.amp[idx]
-        self.f0[idx] = _sum_terms(amp * np.sin(arg))
-        self.f1[idx] = _sum_terms(amp * np.cos(arg) * self.rate[idx])
-
-    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 2) true axis position at s (N,), mm, and its derivative along s."""
-        far = np.abs(s - self.s0) > self.reach
-        if far.any():  # travelled beyond the linear field's reach: anchor there
-            self.s0 = np.where(far, s, self.s0)
-            self._anchor(far)
-        r = self._r(s)
-        arg = self.tw * r + self.tp
-        p = self._linear(self.ms1 * r + self.b) + self.f0 + self.f1 * (s - self.s0)[:, None]
-        return p + self.ta * np.sin(arg), self.dp_lin + self.f1 + self.ta * self.tw * np.cos(arg) * self.u
+@njit(cache=True)
+def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, rho, sv, steps):
+    """Newton on the exact path for N switches against circles: |p_true(s) + off - c| = rho."""
+    n = rows.shape[0]
+    out = np.empty(n)
+    state = np.empty(5)
+    for i in range(n):
+        s = sv[i]
+        state[0] = np.nan
+        for _ in range(steps):
+            px, py, dpx, dpy = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
+                                     u[i, 0], u[i, 1], s, state)
+            dx, dy = px + off[i, 0] - c[i, 0], py + off[i, 1] - c[i, 1]
+            dist = math.sqrt(dx * dx + dy * dy)
+            fp = (dpx * dx + dpy * dy) / max(dist, 1e-12)
+            if abs(fp) > 1e-6:
+                s = s - (dist - rho[i]) / fp
+            s = min(max(s, 0.0), length[i])
+        out[i] = s
+    return out

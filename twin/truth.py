@@ -10,10 +10,12 @@ All arrays have the batch axis first; positions are mm.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from .model import UM, CellModel
 
@@ -118,37 +120,42 @@ def draw(model: CellModel, rng: np.random.Generator, n: int) -> CellTruth:
     return replace(truth, holes=holes, plate_rot=rot, theta_scale=theta_scale)
 
 
-def _expand(x: np.ndarray, extra: int) -> np.ndarray:
-    """Insert `extra` singleton axes after the batch axis."""
-    return x.reshape(x.shape[:1] + (1,) * extra + x.shape[1:])
-
-
 def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
     """True work-surface position of module `module`'s axis when it reports r.
 
     r is (B, ..., 2) (extra axes between batch and xy are allowed); settled
     repeatability `eps` is not included (the caller adds it at a stop)."""
-    extra = r.ndim - 2
-    e = lambda x: _expand(x, extra)  # noqa: E731
-    ms = e(truth.mod_scale[:, module])  # (B, .., 2)
-    b = e(truth.b[:, module])
-    qx = (1.0 + ms[..., 0]) * r[..., 0] + b[..., 0]
-    qy = (1.0 + ms[..., 1]) * r[..., 1] + b[..., 1]
+    r = np.asarray(r, dtype=float)
+    if r.shape[0] != truth.batch or r.shape[-1] != 2:
+        raise ValueError(f"true_xy: r is {r.shape}, wanted ({truth.batch}, ..., 2)")
     g = 1.0 + truth.scale
-    gc, gs = e(g * np.cos(truth.phi)), e(g * np.sin(truth.phi))
-    px = gc * qx - gs * qy
-    py = gs * qx + gc * qy
-    # smooth platen field, per axis: sum_t A sin(k . q + phase)
-    amp, k, ph = truth.field_amp, truth.field_k, truth.field_phase
-    for t in range(amp.shape[2]):
-        px = px + e(amp[:, 0, t]) * np.sin(e(k[:, 0, t, 0]) * qx + e(k[:, 0, t, 1]) * qy + e(ph[:, 0, t]))
-        py = py + e(amp[:, 1, t]) * np.sin(e(k[:, 1, t, 0]) * qx + e(k[:, 1, t, 1]) * qy + e(ph[:, 1, t]))
-    # the module's own microstepping error on its own reported coordinate
-    tp = e(truth.tooth_phase[:, module])
-    w = TWO_PI / truth.tooth_pitch
-    px = px + truth.tooth_amp * np.sin(w * r[..., 0] + tp[..., 0])
-    py = py + truth.tooth_amp * np.sin(w * r[..., 1] + tp[..., 1])
-    return np.stack([px, py], axis=-1)
+    flat = np.ascontiguousarray(r).reshape(r.shape[0], math.prod(r.shape[1:-1]), 2)
+    out = _true_xy(flat, truth.mod_scale[:, module], truth.b[:, module], g * np.cos(truth.phi), g * np.sin(truth.phi),
+                   truth.field_amp, truth.field_k, truth.field_phase, truth.tooth_phase[:, module],
+                   float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
+    return out.reshape(r.shape)
+
+
+@njit(cache=True)
+def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
+    """The map point by point (r is (B, M, 2)), numpy's arithmetic in numpy's order
+    (so the same bits), without its temporaries: a campaign calls it at every move's end."""
+    out = np.empty(r.shape)
+    for i in range(r.shape[0]):
+        for j in range(r.shape[1]):
+            rx, ry = r[i, j, 0], r[i, j, 1]
+            qx = (1.0 + ms[i, 0]) * rx + b[i, 0]
+            qy = (1.0 + ms[i, 1]) * ry + b[i, 1]
+            px = gc[i] * qx - gs[i] * qy
+            py = gs[i] * qx + gc[i] * qy
+            # smooth platen field, per axis: sum_t A sin(k . q + phase)
+            for t in range(amp.shape[2]):
+                px = px + amp[i, 0, t] * math.sin(k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t])
+                py = py + amp[i, 1, t] * math.sin(k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t])
+            # the module's own microstepping error on its own reported coordinate
+            out[i, j, 0] = px + ta * math.sin(w * rx + tph[i, 0])
+            out[i, j, 1] = py + ta * math.sin(w * ry + tph[i, 1])
+    return out
 
 
 def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 from twin.guesses import draw_guesses, true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
-from twin.truepath import FIELD_TOL_MM, TruePath
+from twin.truepath import FIELD_TOL_MM, path_args, path_at
 from twin.truth import draw, reported_for_true, true_xy
 
 B = 64
@@ -124,7 +124,7 @@ def test_tooth_error_is_periodic_with_the_pitch_on_each_own_axis():
 
 @pytest.mark.parametrize("module", [GRIPPER, SNIFFER])
 def test_true_path_is_true_xy_along_its_lines(module):
-    """The refinements' path (twin.truepath): along each point's own reported line,
+    """The refinements' path (twin.truepath's kernels): along each point's own reported line,
     near its anchor and far beyond the field's linear reach (evaluated afresh there),
     it is true_xy to its stated tolerance (1e-9 mm, a millionth of the 0.001 um the
     sensors promise), at the anchor to rounding; its slope is true_xy's."""
@@ -141,11 +141,11 @@ def test_true_path_is_true_xy_along_its_lines(module):
         full = np.broadcast_to((r0 + u * s[:, None])[None], (16, n, 2))
         return true_xy(truth, module, np.ascontiguousarray(full))[rows, np.arange(n)]
 
-    path = TruePath(truth, module, rows, r0, u, s0)
-    assert path.reach < 0.02  # a strong field: 20 um of travel already calls for a fresh anchor
+    args = path_args(truth, module)
+    assert args[-1] < 0.02  # the field's linear reach: a strong field, 20 um of travel already calls for a fresh anchor
     for ds in (0.0, 3e-3, -8e-3, 0.05, 2.0):
         s = s0 + ds * rng.uniform(0.5, 1.0, n)
-        p, dp = path.at(s)
+        p, dp = path_at(*args, rows, r0, u, s0, s)
         np.testing.assert_allclose(p, exact(s), rtol=0, atol=1e-12 if ds == 0 else FIELD_TOL_MM)
         h = 1e-4
         np.testing.assert_allclose(dp, (exact(s + h) - exact(s - h)) / (2 * h), rtol=0, atol=1e-6)
