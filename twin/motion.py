@@ -11,6 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from .compiled import nclip, nmax, nmin
 
 
 @dataclass(frozen=True)
@@ -41,37 +44,52 @@ def plan(r0: np.ndarray, r1: np.ndarray, vmax, a, v0=0.0, v1=0.0) -> Segment:
     r0 = np.asarray(r0, dtype=float)
     r1 = np.asarray(r1, dtype=float)
     b = r0.shape[0]
-    d = r1 - r0
-    length = np.linalg.norm(d, axis=-1)
-    safe_len = np.where(length > 0, length, 1.0)
-    u = d / safe_len[:, None] * (length > 0)[:, None]
-    vmax = np.broadcast_to(np.asarray(vmax, dtype=float), (b,))
-    a = np.broadcast_to(np.asarray(a, dtype=float), (b,))
-    v0 = np.broadcast_to(np.asarray(v0, dtype=float), (b,))
-    v1 = np.broadcast_to(np.asarray(v1, dtype=float), (b,))
-    # peak speed: cruise at vmax if the ramps fit, else a triangle
-    vtri = np.sqrt(a * length + 0.5 * (v0**2 + v1**2))
-    vp = np.minimum(vmax, vtri)
-    vp = np.maximum(vp, np.maximum(v0, v1))  # a too-short segment keeps its entry/exit speed
-    ramp_up = np.clip((vp**2 - v0**2) / (2 * a), 0, None)
-    ramp_dn = np.clip((vp**2 - v1**2) / (2 * a), 0, None)
-    scale = np.where(ramp_up + ramp_dn > length, length / np.maximum(ramp_up + ramp_dn, 1e-300), 1.0)
-    ramp_up, ramp_dn = ramp_up * scale, ramp_dn * scale
-    # an infeasible speed change over a too-short segment ramps harder than `a`
-    a_up = np.where(ramp_up > 0, (vp**2 - v0**2) / np.maximum(2 * ramp_up, 1e-300), a)
-    a_dn = np.where(ramp_dn > 0, (vp**2 - v1**2) / np.maximum(2 * ramp_dn, 1e-300), a)
-    s1 = ramp_up
-    s2 = length - ramp_dn
-    t1 = np.where(ramp_up > 0, 2 * ramp_up / np.maximum(v0 + vp, 1e-300), 0.0)
-    t_cruise = np.where(vp > 0, (s2 - s1) / np.maximum(vp, 1e-300), 0.0)
-    t2 = t1 + t_cruise
-    t3 = np.where(ramp_dn > 0, 2 * ramp_dn / np.maximum(v1 + vp, 1e-300), 0.0)
-    return Segment(r0, r1, length, u, v0.copy(), v1.copy(), vp, a.copy(), a_up, a_dn,
-                   s1, s2, t1, t2, t2 + t3)
+    vmax, a, v0, v1 = (np.array(np.broadcast_to(np.asarray(x, dtype=float), (b,))) for x in (vmax, a, v0, v1))  # copies
+    return Segment(r0, r1, *_plan(np.ascontiguousarray(r0), np.ascontiguousarray(r1), vmax, a, v0, v1))
+
+
+@njit(cache=True)
+def _plan(r0, r1, vmax, a, v0, v1):
+    """The profile of each row (numpy's arithmetic in its order: the same bits)."""
+    b, n = r0.shape
+    length, u = np.empty(b), np.empty((b, n))
+    vp, a_up, a_dn, s1, s2, t1, t2, dur = (np.empty(b), np.empty(b), np.empty(b), np.empty(b), np.empty(b),
+                                           np.empty(b), np.empty(b), np.empty(b))
+    for i in range(b):
+        sq = 0.0
+        for j in range(n):
+            sq += (r1[i, j] - r0[i, j]) * (r1[i, j] - r0[i, j])
+        L = np.sqrt(sq)
+        safe, on = (L, 1.0) if L > 0 else (1.0, 0.0)
+        for j in range(n):
+            u[i, j] = (r1[i, j] - r0[i, j]) / safe * on
+        # peak speed: cruise at vmax if the ramps fit, else a triangle
+        vtri = np.sqrt(a[i] * L + 0.5 * (v0[i] * v0[i] + v1[i] * v1[i]))
+        p = nmax(nmin(vmax[i], vtri), nmax(v0[i], v1[i]))  # a too-short segment keeps its entry/exit speed
+        up = nmax((p * p - v0[i] * v0[i]) / (2 * a[i]), 0.0)
+        dn = nmax((p * p - v1[i] * v1[i]) / (2 * a[i]), 0.0)
+        scale = L / nmax(up + dn, 1e-300) if up + dn > L else 1.0
+        up, dn = up * scale, dn * scale
+        # an infeasible speed change over a too-short segment ramps harder than `a`
+        a_up[i] = (p * p - v0[i] * v0[i]) / nmax(2 * up, 1e-300) if up > 0 else a[i]
+        a_dn[i] = (p * p - v1[i] * v1[i]) / nmax(2 * dn, 1e-300) if dn > 0 else a[i]
+        length[i], vp[i], s1[i], s2[i] = L, p, up, L - dn
+        t1[i] = 2 * up / nmax(v0[i] + p, 1e-300) if up > 0 else 0.0
+        t2[i] = t1[i] + ((s2[i] - s1[i]) / nmax(p, 1e-300) if p > 0 else 0.0)
+        dur[i] = t2[i] + (2 * dn / nmax(v1[i] + p, 1e-300) if dn > 0 else 0.0)
+    return length, u, v0, v1, vp, a, a_up, a_dn, s1, s2, t1, t2, dur
 
 
 def _accel(seg: Segment) -> tuple[np.ndarray, np.ndarray]:
     return seg.a_up, seg.a_dn
+
+
+def _rows(seg: Segment, x: np.ndarray):
+    """x (B,) or (B, E) as (B, E) floats, and how to give the result x's shape."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        return np.ascontiguousarray(x[:, None]), lambda y: y[:, 0]
+    return np.ascontiguousarray(x), lambda y: y
 
 
 def s_at(seg: Segment, t: np.ndarray) -> np.ndarray:
@@ -79,39 +97,55 @@ def s_at(seg: Segment, t: np.ndarray) -> np.ndarray:
 
     Past the end the module keeps its exit speed (a pass continues into the next
     segment); before the start it is at s = 0."""
-    t = np.asarray(t, dtype=float)
-    ex = (lambda x: x) if t.ndim == 1 else (lambda x: x[:, None])
-    up, dn = _accel(seg)
-    v0, vp, v1 = ex(seg.v0), ex(seg.vp), ex(seg.v1)
-    t1, t2, T = ex(seg.t1), ex(seg.t2), ex(seg.duration)
-    s1, s2, L = ex(seg.s1), ex(seg.s2), ex(seg.length)
-    tt = np.maximum(t, 0.0)
-    ramp = v0 * tt + 0.5 * ex(up) * tt**2
-    cruise = s1 + vp * (tt - t1)
-    tau = tt - t2
-    dec = s2 + vp * tau - 0.5 * ex(dn) * tau**2
-    after = L + v1 * (tt - T)
-    return np.where(tt < t1, ramp, np.where(tt < t2, cruise, np.where(tt < T, dec, after)))
+    tt, shape = _rows(seg, t)
+    return shape(_s_at(tt, seg.v0, seg.vp, seg.v1, seg.a_up, seg.a_dn, seg.t1, seg.t2, seg.duration,
+                       seg.s1, seg.s2, seg.length))
+
+
+@njit(cache=True)
+def _s_at(t, v0, vp, v1, up, dn, t1, t2, T, s1, s2, L):
+    out = np.empty(t.shape)
+    for i in range(t.shape[0]):
+        for e in range(t.shape[1]):
+            tt = nmax(t[i, e], 0.0)
+            if tt < t1[i]:
+                out[i, e] = v0[i] * tt + 0.5 * up[i] * (tt * tt)
+            elif tt < t2[i]:
+                out[i, e] = s1[i] + vp[i] * (tt - t1[i])
+            elif tt < T[i]:
+                tau = tt - t2[i]
+                out[i, e] = s2[i] + vp[i] * tau - 0.5 * dn[i] * (tau * tau)
+            else:
+                out[i, e] = L[i] + v1[i] * (tt - T[i])
+    return out
 
 
 def t_at(seg: Segment, s: np.ndarray) -> np.ndarray:
     """Time (s) at which the segment reaches path coordinate s (mm); s is (B,) or (B, E)."""
-    s = np.asarray(s, dtype=float)
-    ex = (lambda x: x) if s.ndim == 1 else (lambda x: x[:, None])
-    up, dn = _accel(seg)
-    up, dn = ex(up), ex(dn)
-    v0, vp = ex(seg.v0), ex(seg.vp)
-    t1, t2 = ex(seg.t1), ex(seg.t2)
-    s1, s2 = ex(seg.s1), ex(seg.s2)
-    ss = np.clip(s, 0.0, ex(seg.length))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ramp = np.where(up > 0, (np.sqrt(np.maximum(v0**2 + 2 * up * ss, 0)) - v0) / up,
-                        ss / np.maximum(v0, 1e-300))
-        cruise = t1 + (ss - s1) / np.maximum(vp, 1e-300)
-        sig = ss - s2
-        dec = t2 + np.where(dn > 0, (vp - np.sqrt(np.maximum(vp**2 - 2 * dn * sig, 0))) / dn,
-                            sig / np.maximum(vp, 1e-300))
-    return np.where(ss < s1, ramp, np.where(ss < s2, cruise, dec))
+    ss, shape = _rows(seg, s)
+    return shape(_t_at(ss, seg.v0, seg.vp, seg.a_up, seg.a_dn, seg.t1, seg.t2, seg.s1, seg.s2, seg.length))
+
+
+@njit(cache=True)
+def _t_at(s, v0, vp, up, dn, t1, t2, s1, s2, L):
+    out = np.empty(s.shape)
+    for i in range(s.shape[0]):
+        for e in range(s.shape[1]):
+            ss = nclip(s[i, e], 0.0, L[i])
+            if ss < s1[i]:
+                if up[i] > 0:
+                    out[i, e] = (np.sqrt(nmax(v0[i] * v0[i] + 2 * up[i] * ss, 0.0)) - v0[i]) / up[i]
+                else:
+                    out[i, e] = ss / nmax(v0[i], 1e-300)
+            elif ss < s2[i]:
+                out[i, e] = t1[i] + (ss - s1[i]) / nmax(vp[i], 1e-300)
+            else:
+                sig = ss - s2[i]
+                if dn[i] > 0:
+                    out[i, e] = t2[i] + (vp[i] - np.sqrt(nmax(vp[i] * vp[i] - 2 * dn[i] * sig, 0.0))) / dn[i]
+                else:
+                    out[i, e] = t2[i] + sig / nmax(vp[i], 1e-300)
+    return out
 
 
 def speed_at_s(seg: Segment, s: np.ndarray) -> np.ndarray:

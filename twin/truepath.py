@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .compiled import nclip, nmax
 from .truth import TWO_PI, CellTruth
 
 #: the field's linearization error allowed before a point is evaluated afresh, mm
@@ -124,7 +125,7 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
             if not abs(d) > 1e-12:
                 d = sl
             g = nn[i, 0] * (px + off[i, 0] - qq[i, 0]) + nn[i, 1] * (py + off[i, 1] - qq[i, 1])
-            s = min(max(s - (g - target[i]) / d, 0.0), length[i])
+            s = nclip(s - (g - target[i]) / d, 0.0, length[i])
         out[i] = s
     return out
 
@@ -143,9 +144,9 @@ def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, 
                                      u[i, 0], u[i, 1], s, state)
             dx, dy = px + off[i, 0] - c[i, 0], py + off[i, 1] - c[i, 1]
             dist = math.sqrt(dx * dx + dy * dy)
-            fp = (dpx * dx + dpy * dy) / max(dist, 1e-12)
+            fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
             if abs(fp) > 1e-6:
                 s = s - (dist - rho[i]) / fp
-            s = min(max(s, 0.0), length[i])
+            s = nclip(s, 0.0, length[i])
         out[i] = s
     return out
