@@ -50,42 +50,47 @@ def path_args(truth: CellTruth, module: int) -> tuple:
             float(reach))
 
 
-@njit(cache=True)
-def _anchor(state, b, qx, qy, dqx, dqy, amp, k, ph):
-    """The field at q for trial b, per axis a: its value state[1 + 2a] and its slope
-    along the line (dq/ds = dq) state[2 + 2a], the terms summed first to last."""
-    for a in range(2):
-        v, w = 0.0, 0.0
-        for t in range(amp.shape[2]):
-            arg = k[b, a, t, 0] * qx + k[b, a, t, 1] * qy + ph[b, a, t]
-            x = amp[b, a, t] * math.sin(arg)
-            y = amp[b, a, t] * math.cos(arg) * (k[b, a, t, 0] * dqx + k[b, a, t, 1] * dqy)
-            if t == 0:
-                v, w = x, y
-            else:
-                v += x
-                w += y
-        state[1 + 2 * a], state[2 + 2 * a] = v, w
+@njit(cache=True, inline="always")
+def _field(b, a, qx, qy, dqx, dqy, amp, k, ph):
+    """The field of trial b, axis a at q: its value and its slope along the line
+    (dq/ds = dq), the terms summed first to last."""
+    v, w = 0.0, 0.0
+    for t in range(amp.shape[2]):
+        arg = k[b, a, t, 0] * qx + k[b, a, t, 1] * qy + ph[b, a, t]
+        x = amp[b, a, t] * math.sin(arg)
+        y = amp[b, a, t] * math.cos(arg) * (k[b, a, t, 0] * dqx + k[b, a, t, 1] * dqy)
+        if t == 0:
+            v, w = x, y
+        else:
+            v += x
+            w += y
+    return v, w
 
 
-@njit(cache=True)
-def _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b, r0x, r0y, ux, uy, s, state):
-    """The path of trial b along r0 + u s at s: (px, py, dpx, dpy). `state` holds
-    the anchor's s0 (state[0], NaN for a fresh point) and its field (state[1:5]);
-    a point farther than `reach` from its anchor is anchored afresh."""
+@njit(cache=True, inline="always")
+def _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s):
+    """The field of trial b at s on the line r0 + u s: (s, field x, its slope, field y, its slope)."""
+    ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
+    qx, qy = ms1x * (r0x + ux * s) + bm[b, 0], ms1y * (r0y + uy * s) + bm[b, 1]
+    fx, fxs = _field(b, 0, qx, qy, ms1x * ux, ms1y * uy, amp, k, ph)
+    fy, fys = _field(b, 1, qx, qy, ms1x * ux, ms1y * uy, amp, k, ph)
+    return s, fx, fxs, fy, fys
+
+
+@njit(cache=True, inline="always")
+def _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, s0, fx, fxs, fy, fys):
+    """The path of trial b along r0 + u s at s, (px, py, dpx, dpy), with the field
+    linear about its anchor at s0 (value fx, fy; slope fxs, fys)."""
     ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
     dqx, dqy = ms1x * ux, ms1y * uy
-    if not (abs(s - state[0]) <= reach):  # a fresh point (s0 NaN), or travelled beyond the field's reach
-        state[0] = s
-        _anchor(state, b, ms1x * (r0x + ux * s) + bm[b, 0], ms1y * (r0y + uy * s) + bm[b, 1], dqx, dqy, amp, k, ph)
     rx, ry = r0x + ux * s, r0y + uy * s
     ax, ay = tw * rx + tph[b, 0], tw * ry + tph[b, 1]
     qx, qy = ms1x * rx + bm[b, 0], ms1y * ry + bm[b, 1]
-    ds = s - state[0]
-    px = gc[b] * qx - gs[b] * qy + state[1] + state[2] * ds + ta * math.sin(ax)
-    py = gs[b] * qx + gc[b] * qy + state[3] + state[4] * ds + ta * math.sin(ay)
-    dpx = (gc[b] * dqx - gs[b] * dqy) + state[2] + ta * tw * math.cos(ax) * ux
-    dpy = (gs[b] * dqx + gc[b] * dqy) + state[4] + ta * tw * math.cos(ay) * uy
+    ds = s - s0
+    px = gc[b] * qx - gs[b] * qy + fx + fxs * ds + ta * math.sin(ax)
+    py = gs[b] * qx + gc[b] * qy + fy + fys * ds + ta * math.sin(ay)
+    dpx = (gc[b] * dqx - gs[b] * dqy) + fxs + ta * tw * math.cos(ax) * ux
+    dpy = (gs[b] * dqx + gc[b] * dqy) + fys + ta * tw * math.cos(ay) * uy
     return px, py, dpx, dpy
 
 
@@ -95,13 +100,13 @@ def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
     r0 + u s (N, 2) of trial rows (N,), anchored at s0 (N,) first."""
     n = rows.shape[0]
     p, dp = np.empty((n, 2)), np.empty((n, 2))
-    state = np.empty(5)
     for i in range(n):
-        state[0] = np.nan
-        _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1],
-              s0[i], state)
-        p[i, 0], p[i, 1], dp[i, 0], dp[i, 1] = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i],
-                                                     r0[i, 0], r0[i, 1], u[i, 0], u[i, 1], s[i], state)
+        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
+        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s0[i])
+        if not (abs(s[i] - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
+            a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s[i])
+        p[i, 0], p[i, 1], dp[i, 0], dp[i, 1] = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s[i],
+                                                   a0, fx, fxs, fy, fys)
     return p, dp
 
 
@@ -113,14 +118,15 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
     solution sv; `slope` (the chord's) is the step where the path's vanishes."""
     n = rows.shape[0]
     out = np.empty(n)
-    state = np.empty(5)
     for i in range(n):
         sl = slope[i] if abs(slope[i]) > 1e-12 else 1.0
+        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
         s = sv[i]
-        state[0] = np.nan
+        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
         for _ in range(steps):
-            px, py, dpx, dpy = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
-                                     u[i, 0], u[i, 1], s, state)
+            if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
+                a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
+            px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
             d = nn[i, 0] * dpx + nn[i, 1] * dpy
             if not abs(d) > 1e-12:
                 d = sl
@@ -135,13 +141,14 @@ def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, 
     """Newton on the exact path for N switches against circles: |p_true(s) + off - c| = rho."""
     n = rows.shape[0]
     out = np.empty(n)
-    state = np.empty(5)
     for i in range(n):
+        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
         s = sv[i]
-        state[0] = np.nan
+        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
         for _ in range(steps):
-            px, py, dpx, dpy = _walk(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
-                                     u[i, 0], u[i, 1], s, state)
+            if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
+                a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
+            px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
             dx, dy = px + off[i, 0] - c[i, 0], py + off[i, 1] - c[i, 1]
             dist = math.sqrt(dx * dx + dy * dy)
             fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
