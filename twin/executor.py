@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from functools import cache
 
 import numpy as np
@@ -81,7 +81,8 @@ def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
     """The truth of a subset of the batch."""
-    return replace(truth, **{k: v[idx] for k, v in truth.__dict__.items() if isinstance(v, np.ndarray)})
+    names = (f.name for f in fields(truth))  # not its cached values (they are the whole batch's)
+    return replace(truth, **{k: v[idx] for k in names if isinstance(v := getattr(truth, k), np.ndarray)})
 
 
 class Executor:

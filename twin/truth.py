@@ -46,9 +46,10 @@ class CellTruth:
     def batch(self) -> int:
         return self.phi.shape[0]
 
-    @property
+    @cached_property
     def plate_centre(self) -> np.ndarray:
-        """(B, 2) the centre of each plate's holes, mm (the plate's box is about it)."""
+        """(B, 2) the centre of each plate's holes, mm (the plate's box is about it);
+        computed once (the interlocks ask at every move; the holes never move)."""
         h = self.holes
         total = h[:, 0]
         for i in range(1, h.shape[1]):
