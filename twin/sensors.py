@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from .chords import Chord, dot2, refine_line
 from .holeshape import RoundHole
@@ -91,67 +92,94 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     segments are consecutive. A straight pass has at most a break then a make."""
     b, k = ch.length.shape
     theta = truth.beam_angle  # (B, 3)
-    n = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)[:, None]  # (B, 1, 3, 2)
-    q = truth.beam_point[:, None]  # (B, 1, 3, 2)
-    g0 = dot2(n, ch.p0[:, :, None, :] - q)  # (B, K, 3)
-    gs = dot2(n, ch.w[:, :, None, :])
-    if rad.ndim == 1:
-        reach = (rad > 0)[:, None]
-        near_side = far_side = lambda g: rad[:, None]  # noqa: E731
+    n = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)  # (B, 3, 2)
+    if rad.ndim == 1:  # a cylinder: the same radius towards every beam, from either side
+        reach = np.broadcast_to((rad > 0)[:, None], (b, 3))
+        rad = np.broadcast_to(rad[:, None, None], (b, 3, 2))
     else:
         reach = rad[..., 0] > 0
-        near_side = lambda g: np.where(g > 0, rad[..., 0], rad[..., 1])  # noqa: E731
-        far_side = near_side  # the axis leaves on the side it moves to: sign(v)
     fresh = _level_noise(rng, (b, k, 3, 2), sigma)
-    out_s = np.zeros((b, k, 3, 2))
-    out_v = np.zeros((b, k, 3, 2), dtype=bool)
-    target = np.zeros((b, k, 3, 2))
-    after = np.zeros((b, k, 3, 2))
-    ends = np.empty((b, k, 3), dtype=bool)
-    noise_end = np.empty((b, k, 3))
-    state, pend = blocked0.copy(), noise0.copy()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for j in range(k):  # consecutive segments carry state and pending noise along
-            g, v, L = g0[:, j], gs[:, j], ch.length[:, j, None]
-
-            def brk(pend, g=g, v=v):  # |g| falling through its level (moving towards the line)
-                lb = near_side(g) - half_hyst + pend
-                toward = g * v < 0
-                return np.where(toward, np.where(np.abs(g) > lb, (np.sign(g) * lb - g) / v, 0.0), np.inf), \
-                    np.sign(g) * lb
-
-            def make(noise, g=g, v=v, state=state):  # |g| rising through its level, on the far side
-                lm = far_side(v) + half_hyst + noise
-                s_m = np.where(v != 0, (np.sign(v) * lm - g) / v, np.inf)
-                return np.where(state & (g * v > 0) & (np.abs(g) >= lm), 0.0, s_m), np.sign(v) * lm
-
-            s_b, s_m, vb, vm, t_b, t_m, pend, now = _comparator_step(
-                state, pend, fresh[:, j, :, 0], fresh[:, j, :, 1], brk, make, L, reach)
-            lifted = ~reach & state  # tool lifted out of the beam plane: made at once
-            vm, s_m = vm | lifted, np.where(lifted, 0.0, s_m)
-            pend = np.where(lifted, fresh[:, j, :, 1], pend)
-            state = now & ~lifted
-            out_s[:, j, :, 0], out_s[:, j, :, 1] = s_b, s_m
-            out_v[:, j, :, 0], out_v[:, j, :, 1] = vb, vm
-            target[:, j, :, 0], target[:, j, :, 1] = t_b, t_m
-            after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
-            ends[:, j], noise_end[:, j] = state, pend
+    out_s, out_v, target, ends, noise_end = _beam_switches(
+        n, truth.beam_point, ch.p0, ch.w, ch.length, np.ascontiguousarray(rad, dtype=float),
+        np.ascontiguousarray(reach), blocked0, noise0, fresh, half_hyst)
+    after = fresh  # the pending noise each switch leaves: the level drawn for the next one
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
     solve = None
     if refine.any():  # taken to the exact path only when a reading is read (see hits.Latched)
         def solve(s0):
-            return _refine_beam(truth, module, offset, ch, n, q, gs, s0, target, refine)
+            return _refine_beam(truth, module, offset, ch, n, s0, target, refine)
     return BeamHits(s, out_v, ends, noise_end, after, solve)
 
 
-def _refine_beam(truth, module, offset, ch, n, q, gs, s, target, mask):
+@njit(cache=True)
+def _beam_switches(n, q, p0, w, length, rad, reach, blocked0, noise0, fresh, half_hyst):
+    """The comparator of each beam along K consecutive chords (B, K), per trial:
+    the tool's signed distance from beam i (normal n, through q) is g0 + gs s,
+    g0 = n . (p0 - q), gs = n . w (see chords.Chord). A break when |g|
+    falls through its level while moving towards the line (the reach on the side
+    the axis is: rad[..., 0] for g > 0), a make when it rises through its level
+    on the far side (the reach on the side it moves to); a tool out of the beam
+    plane (not `reach`) that held a beam makes it at once. numpy's arithmetic in
+    numpy's order (np.where's selected branch): the same bits. Returns (s,
+    valid, level, blocking at each chord's end, pending noise there)."""
+    nb, nk = length.shape
+    out_s, out_v = np.zeros((nb, nk, 3, 2)), np.zeros((nb, nk, 3, 2), dtype=np.bool_)
+    target = np.zeros((nb, nk, 3, 2))
+    ends, noise_end = np.empty((nb, nk, 3), dtype=np.bool_), np.empty((nb, nk, 3))
+    for b in range(nb):
+        for i in range(3):
+            state, pend = blocked0[b, i], noise0[b, i]
+            for j in range(nk):
+                g = n[b, i, 0] * (p0[b, j, 0] - q[b, i, 0]) + n[b, i, 1] * (p0[b, j, 1] - q[b, i, 1])
+                v = n[b, i, 0] * w[b, j, 0] + n[b, i, 1] * w[b, j, 1]
+                L = length[b, j]
+                f_in, f_out = fresh[b, j, i, 0], fresh[b, j, i, 1]
+                ok = reach[b, i]
+                # the break: |g| falling through its level (moving towards the line)
+                lb = (rad[b, i, 0] if g > 0 else rad[b, i, 1]) - half_hyst + pend
+                if g * v < 0:
+                    s_b = (_sign(g) * lb - g) / v if abs(g) > lb else 0.0
+                else:
+                    s_b = np.inf
+                vb = ok and not state and s_b >= 0 and s_b <= L
+                # the make: |g| rising through its level, on the far side
+                lm = (rad[b, i, 0] if v > 0 else rad[b, i, 1]) + half_hyst + (f_in if vb else pend)
+                if state and g * v > 0 and abs(g) >= lm:
+                    s_m = 0.0
+                else:
+                    s_m = (_sign(v) * lm - g) / v if v != 0 else np.inf
+                vm = ok and (state or vb) and s_m >= (s_b if vb else 0.0) and s_m <= L
+                pend = f_out if vm else (f_in if vb else pend)
+                now = (state or vb) and not vm
+                if not ok and state:  # tool lifted out of the beam plane: made at once
+                    vm, s_m, pend = True, 0.0, f_out
+                state = now and ok
+                out_s[b, j, i, 0], out_s[b, j, i, 1] = s_b, s_m
+                out_v[b, j, i, 0], out_v[b, j, i, 1] = vb, vm
+                target[b, j, i, 0], target[b, j, i, 1] = _sign(g) * lb, _sign(v) * lm
+                ends[b, j, i], noise_end[b, j, i] = state, pend
+    return out_s, out_v, target, ends, noise_end
+
+
+@njit(cache=True, inline="always")
+def _sign(x):
+    """np.sign on a float (0.0 for either zero, NaN for NaN)."""
+    if x > 0:
+        return 1.0
+    if x < 0:
+        return -1.0
+    return x if x != x else 0.0
+
+
+def _refine_beam(truth, module, offset, ch, n, s, target, mask):
     """Newton on the exact path, only at the switches that happened: g_true(s)
-    equals the level crossed (see chords.refine_line)."""
+    equals the level crossed (see chords.refine_line); n (B, 3, 2) the beams' normals."""
     ib, ik, ig, ie = np.nonzero(mask)
     out = s.copy()
-    out[ib, ik, ig, ie] = refine_line(truth, module, offset, ch, ib, ik, n[ib, 0, ig], q[ib, 0, ig],
-                                      target[ib, ik, ig, ie], gs[ib, ik, ig], s[ib, ik, ig, ie])
+    nn = n[ib, ig]
+    out[ib, ik, ig, ie] = refine_line(truth, module, offset, ch, ib, ik, nn, truth.beam_point[ib, ig],
+                                      target[ib, ik, ig, ie], dot2(nn, ch.w[ib, ik]), s[ib, ik, ig, ie])
     return out
 
 
