@@ -161,10 +161,18 @@ def speed_at_s(seg: Segment, s: np.ndarray) -> np.ndarray:
 
 def point_at_s(seg: Segment, s: np.ndarray) -> np.ndarray:
     """Reported position (mm) at path coordinate s: (B,) -> (B, 3), (B, E) -> (B, E, 3)."""
-    s = np.asarray(s, dtype=float)
-    if s.ndim == 1:
-        return seg.r0 + seg.u * s[:, None]
-    return seg.r0[:, None, :] + seg.u[:, None, :] * s[..., None]
+    ss, shape = _rows(seg, s)
+    return shape(_point_at_s(np.ascontiguousarray(seg.r0), seg.u, ss))
+
+
+@njit(cache=True)
+def _point_at_s(r0, u, s):
+    out = np.empty(s.shape + (r0.shape[1],))
+    for i in range(s.shape[0]):
+        for e in range(s.shape[1]):
+            for c in range(r0.shape[1]):
+                out[i, e, c] = r0[i, c] + u[i, c] * s[i, e]
+    return out
 
 
 def point_at_t(seg: Segment, t: np.ndarray) -> np.ndarray:
