@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import logging
 import sys
 from pathlib import Path
@@ -81,6 +82,10 @@ def serve(settings: Settings, log_level: str = "info") -> int:
     class Server(uvicorn.Server):
         async def startup(self, sockets=None) -> None:
             await super().startup(sockets)
+            # what is alive once started (the imports' objects, numba's compiler among them: ~150,000)
+            # is exempt from the cyclic collector, whose full passes otherwise stop every thread for
+            # ~60 ms (measured), a jog's round trip and the e-stop's among them
+            gc.freeze()
             if self.started:
                 port = self.servers[0].sockets[0].getsockname()[1] if self.servers else settings.port
                 host = f"[{settings.host}]" if ":" in settings.host else settings.host
