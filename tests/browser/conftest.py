@@ -5,6 +5,7 @@ that cannot run fails. Screenshots go to test-artifacts/browser/."""
 
 from __future__ import annotations
 
+import gc
 import os
 import re
 import socket
@@ -71,6 +72,7 @@ class LiveServer:
                 raise RuntimeError(f"the server did not start on {self.url}")
             time.sleep(0.02)
         self.api = httpx.Client(base_url=self.url, timeout=30.0)
+        gc.freeze()  # as `workcell serve` does once started (server/main.py): no full collection stalls its threads
         return self
 
     def stop(self) -> None:

@@ -242,7 +242,9 @@ def test_a_recording_made_after_a_reset_starts_at_its_own_first_event(page: Page
     old_clock = instant_server.cell()["t_s"]
     assert old_clock > 35
     open_console(page, instant_server)
-    sessions_before = page.locator(tid("pb-session")).locator("option").count()
+    sessions_before = len(instant_server.api.get("/api/sessions").json()["sessions"])
+    # the list has loaded (before, it holds its one placeholder option)
+    expect(page.locator(tid("pb-session")).locator("option")).to_have_count(sessions_before, timeout=10_000)
     instant_server.api.post("/api/cell/reset", json={"seed": 8}).raise_for_status()
     instant_server.api.post("/api/modules/gripper/jog", json={"dx_mm": 10}).raise_for_status()
     new_clock = instant_server.cell()["t_s"]
