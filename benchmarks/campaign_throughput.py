@@ -31,6 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from twin.campaign import CHUNK, trial_batch  # noqa: E402
 from twin.scenario import load, row_scenario  # noqa: E402
 
+#: the scale issue's targets, one core (the last size measured is compared)
+TARGET_CALIBRATED, TARGET_FRESH = 50_000, 20_000
+
 
 def measure(sc, n: int, seed: int) -> tuple[float, float]:
     """(trials per second, success rate) for n trials in CHUNK-sized batches."""
@@ -58,13 +61,15 @@ def main() -> None:
     sc = row_scenario(base, base.rows[0]) if base.rows else base
     print(f"scenario {sc.scenario.name} row '{base.rows[0].label if base.rows else '-'}', "
           f"numpy {np.__version__}, one thread")
-    for per_cell, what in ((args.per_cell, f"cycle, {args.per_cell} trials per calibrated cell"),
-                           (1, "cycle + setup, a fresh cell (calibration, sniffer pass) per trial")):
+    cases = ((args.per_cell, f"cycle, {args.per_cell} trials per calibrated cell", TARGET_CALIBRATED),
+             (1, "cycle + setup, a fresh cell (calibration, sniffer pass) per trial", TARGET_FRESH))
+    for per_cell, what, target in cases:
         s = sc.model_copy(deep=True)
         s.campaign.trials_per_cell = per_cell
         for n in args.trials:
             rate, succ = measure(s, n, args.seed)
             print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s  (success {succ:.4f})")
+        print(f"{'':<62} target >= {target:,} trials/s (the scale issue): {'met' if rate >= target else 'NOT met'}")
 
 
 if __name__ == "__main__":
