@@ -18,7 +18,8 @@ make a dozen temporaries of every batch per step. They do the arithmetic numpy
 did, in its order, with the same libm sines: the switch points are the same to
 the last bit. A campaign and the interactive cell (a batch of one) call the
 same kernels; numba caches them on disk (`cache=True`), so only the first run
-on a machine compiles them (about 2 s).
+on a machine compiles them (a few seconds; `python -m twin.warm` does it in
+the install step, see twin/warm.py).
 """
 
 from __future__ import annotations
