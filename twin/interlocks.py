@@ -7,7 +7,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
+from .compiled import nclip, nmax, nmin
 from .errors import InterlockError
 from .model import MODULES, CellModel
 from .state import TOOL_NAMES, CellState, tool_offset, tool_tip_z, tools_on
@@ -93,44 +95,67 @@ def _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise)
     b = p1 + off
     za = tool_tip_z(model, state, tool, r0[:, 2])
     zb = tool_tip_z(model, state, tool, r1[:, 2])
-    zmin = np.minimum(za, zb)
-    # cross-beam heads: below head height inside the keepout, only within the aperture
-    low = zmin < cb.head_clear_z_mm
+    fx = sc.fixture
     ylo, yhi = cb.keepout_y_mm
     cx, hx, ap = cb.aperture_center_x_mm, cb.keepout_half_x_mm, cb.aperture_half_width_mm
-    dy = b[:, 1] - a[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_lo = np.where(dy != 0, (ylo - a[:, 1]) / dy, -np.inf)
-        t_hi = np.where(dy != 0, (yhi - a[:, 1]) / dy, np.inf)
-    t0 = np.clip(np.minimum(t_lo, t_hi), 0, 1)
-    t1 = np.clip(np.maximum(t_lo, t_hi), 0, 1)
-    inside_y = np.where(dy != 0, t1 > t0, (a[:, 1] > ylo) & (a[:, 1] < yhi))
-    t0 = np.where(dy != 0, t0, 0.0)
-    t1 = np.where(dy != 0, t1, 1.0)
-    xa = a[:, 0] + (b[:, 0] - a[:, 0]) * t0
-    xb = a[:, 0] + (b[:, 0] - a[:, 0]) * t1
-    xmin, xmax = np.minimum(xa, xb), np.maximum(xa, xb)
-    in_keep = (xmax > cx - hx) & (xmin < cx + hx)
-    outside_ap = (xmin < cx - ap) | (xmax > cx + ap)
-    hit = low & inside_y & in_keep & outside_ap
-    _raise(hit, "cross-beam heads", lambda i: f"{name} tip at z {zmin[i]:.1f} mm would hit the cross-beam heads: below "
-                          f"{cb.head_clear_z_mm} mm it must stay within {ap} mm of x = {cx} mm "
+    hs = np.asarray(fx.plate_half_size_mm, dtype=float)
+    heads, zmin, xmin, xmax, plate, tray, zrest = _tool_hits(
+        np.ascontiguousarray(a), np.ascontiguousarray(b), za, zb, cb.head_clear_z_mm, ylo, yhi, cx, hx, ap,
+        truth.plate_centre, hs, fx.plate_top_mm - 1e-9, truth.bin_pick, TRAY_HALF_MM, sc.bin.tray_top_mm - 1e-9)
+    # cross-beam heads: below head height inside the keepout, only within the aperture
+    _raise(heads, "cross-beam heads", lambda i: f"{name} tip at z {zmin[i]:.1f} mm would hit the cross-beam heads: "
+                          f"below {cb.head_clear_z_mm} mm it must stay within {ap} mm of x = {cx} mm "
                           f"(path x {xmin[i]:.2f}..{xmax[i]:.2f} mm)")
-    # fixture plate and tray: a vertical move that rises hits nothing new
-    zmin = np.where((zb >= za) & _both(a == b), np.inf, zmin)
     # fixture plate: no tool below its top over the plate (insertion is its own step)
-    fx = sc.fixture
-    centre = truth.plate_centre
-    hs = np.asarray(fx.plate_half_size_mm)
-    lo_box = np.minimum(a, b)
-    hi_box = np.maximum(a, b)
-    over = _both((hi_box > centre - hs) & (lo_box < centre + hs))
-    hit = over & (zmin < fx.plate_top_mm - 1e-9) & ("plate" not in skip)
-    _raise(hit, "fixture plate", lambda i: f"{name} tip would go down to z {zmin[i]:.2f} mm over the fixture plate "
+    hit = plate & ("plate" not in skip)
+    _raise(hit, "fixture plate", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm over the fixture plate "
                           f"(top at {fx.plate_top_mm} mm); only an insertion goes below it")
     # parts tray: only a pick goes below its top
-    tray_half = 30.0
-    over = _both((hi_box > truth.bin_pick - tray_half) & (lo_box < truth.bin_pick + tray_half))
-    hit = over & (zmin < sc.bin.tray_top_mm - 1e-9) & ("tray" not in skip)
-    _raise(hit, "parts tray", lambda i: f"{name} tip would go down to z {zmin[i]:.2f} mm into the parts tray "
+    hit = tray & ("tray" not in skip)
+    _raise(hit, "parts tray", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm into the parts tray "
                           f"(top at {sc.bin.tray_top_mm} mm); only a pick goes below it")
+
+
+#: the parts tray's half size about the pick point, mm
+TRAY_HALF_MM = 30.0
+
+
+@njit(cache=True)
+def _tool_hits(a, b, za, zb, head_z, ylo, yhi, cx, hx, ap, centre, hs, plate_top, pick, tray_half, tray_top):
+    """Per trial, a tool's straight path a -> b (B, 2), tip heights za -> zb:
+    (hits the cross-beam heads, its lowest tip z, the path's x span through the
+    keepout (xmin, xmax), goes below the plate's top over the plate, below the
+    tray's top over the tray, the lowest tip z for those two: inf for a vertical
+    move that rises, which hits nothing new). numpy's arithmetic in its order."""
+    n = a.shape[0]
+    heads, plate, tray = np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n, np.bool_)
+    zmin, xmin, xmax, zrest = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        a0, a1, b0, b1 = a[i, 0], a[i, 1], b[i, 0], b[i, 1]
+        z = nmin(za[i], zb[i])
+        # cross-beam heads: below head height inside the keepout, only within the aperture
+        dy = b1 - a1
+        if dy != 0:
+            t_lo, t_hi = (ylo - a1) / dy, (yhi - a1) / dy
+            t0, t1 = nclip(nmin(t_lo, t_hi), 0.0, 1.0), nclip(nmax(t_lo, t_hi), 0.0, 1.0)
+            inside_y = t1 > t0
+        else:
+            t0, t1 = 0.0, 1.0
+            inside_y = (a1 > ylo) and (a1 < yhi)
+        xa, xb = a0 + (b0 - a0) * t0, a0 + (b0 - a0) * t1
+        lo_x, hi_x = nmin(xa, xb), nmax(xa, xb)
+        in_keep = (hi_x > cx - hx) and (lo_x < cx + hx)
+        outside_ap = (lo_x < cx - ap) or (hi_x > cx + ap)
+        heads[i] = (z < head_z) and inside_y and in_keep and outside_ap
+        zmin[i], xmin[i], xmax[i] = z, lo_x, hi_x
+        # fixture plate and tray: a vertical move that rises hits nothing new
+        zr = np.inf if (zb[i] >= za[i]) and (a0 == b0) and (a1 == b1) else z
+        lo0, lo1, hi0, hi1 = nmin(a0, b0), nmin(a1, b1), nmax(a0, b0), nmax(a1, b1)
+        over = (hi0 > centre[i, 0] - hs[0]) and (lo0 < centre[i, 0] + hs[0]) and \
+            (hi1 > centre[i, 1] - hs[1]) and (lo1 < centre[i, 1] + hs[1])
+        plate[i] = over and zr < plate_top
+        over = (hi0 > pick[i, 0] - tray_half) and (lo0 < pick[i, 0] + tray_half) and \
+            (hi1 > pick[i, 1] - tray_half) and (lo1 < pick[i, 1] + tray_half)
+        tray[i] = over and zr < tray_top
+        zrest[i] = zr
+    return heads, zmin, xmin, xmax, plate, tray, zrest
