@@ -111,12 +111,28 @@ def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
     return p, dp
 
 
-@njit(cache=True)
 def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target,
                  slope, sv, steps):
     """Newton on the exact path for N switches against lines: the tool's signed
     distance nn . (p_true(s) + off - qq) equals `target`, from the chord's
     solution sv; `slope` (the chord's) is the step where the path's vanishes."""
+    return _refine(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target,
+                   slope, sv, steps)
+
+
+def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, rho, sv, steps):
+    """Newton on the exact path for N switches against circles: |p_true(s) + off - c| = rho."""
+    return _refine(True, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, c, rho, rho,
+                   sv, steps)
+
+
+@njit(cache=True)
+def _refine(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, q, target, slope,
+            sv, steps):
+    """The Newton steps of N switches on the exact path, from the chord's solution
+    sv: against circles (centre q, radius target; nn and slope unused) or lines
+    (normal nn through q, signed distance target, the chord's slope where the
+    path's vanishes)."""
     n = rows.shape[0]
     out = np.empty(n)
     for i in range(n):
@@ -128,33 +144,18 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
             if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
                 a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
             px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
-            d = nn[i, 0] * dpx + nn[i, 1] * dpy
-            if not abs(d) > 1e-12:
-                d = sl
-            g = nn[i, 0] * (px + off[i, 0] - qq[i, 0]) + nn[i, 1] * (py + off[i, 1] - qq[i, 1])
-            s = nclip(s - (g - target[i]) / d, 0.0, length[i])
-        out[i] = s
-    return out
-
-
-@njit(cache=True)
-def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, rho, sv, steps):
-    """Newton on the exact path for N switches against circles: |p_true(s) + off - c| = rho."""
-    n = rows.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
-        s = sv[i]
-        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-        for _ in range(steps):
-            if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
-                a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-            px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
-            dx, dy = px + off[i, 0] - c[i, 0], py + off[i, 1] - c[i, 1]
-            dist = math.sqrt(dx * dx + dy * dy)
-            fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
-            if abs(fp) > 1e-6:
-                s = s - (dist - rho[i]) / fp
-            s = nclip(s, 0.0, length[i])
+            dx, dy = px + off[i, 0] - q[i, 0], py + off[i, 1] - q[i, 1]
+            if circle:
+                dist = math.sqrt(dx * dx + dy * dy)
+                fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
+                if abs(fp) > 1e-6:
+                    s = s - (dist - target[i]) / fp
+                s = nclip(s, 0.0, length[i])
+            else:
+                d = nn[i, 0] * dpx + nn[i, 1] * dpy
+                if not abs(d) > 1e-12:
+                    d = sl
+                g = nn[i, 0] * dx + nn[i, 1] * dy
+                s = nclip(s - (g - target[i]) / d, 0.0, length[i])
         out[i] = s
     return out
