@@ -5,12 +5,15 @@ localized (reused): hole sniffed (spiral + Fig. 6 pattern), peg picked and
 localized in passing through the cross-beam, dead-reckoning insertion, outcome.
 Cells are calibrated and their sniffer localized once per `trials_per_cell`
 trials, as in the paper's runs of 100 on one cell; the setup rate (a fresh cell
-per trial) is printed too.
+per trial) is printed too. Then, in the same run, the campaign with one worker
+process and with two (`workcell run --workers`, see campaign_workers.py): their
+rates, their ratio, and whether the two results are byte-identical.
 
-    python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100]
+    python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100] [--workers-trials 64000]
 
 Prints trials/s for each size; numbers are wall-clock on this machine, with
 numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import).
+Exits non-zero if the worker counts' results differ.
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from campaign_workers import report_workers  # noqa: E402
+
 from twin.campaign import CHUNK, trial_batch  # noqa: E402
 from twin.scenario import load, row_scenario  # noqa: E402
 
@@ -50,13 +56,17 @@ def measure(sc, n: int, seed: int) -> tuple[float, float]:
     return n / dt, ok / n
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, nargs="+", default=[1000, 100_000])
     ap.add_argument("--per-cell", type=int, default=100)
     ap.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios/paper-1993.toml"))
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers-trials", type=int, default=64_000,
+                    help="trials of the 1- and 2-worker runs (default 64000; 0 skips them)")
     args = ap.parse_args()
+    if args.workers_trials != 0 and not 16_000 <= args.workers_trials <= 1_000_000:
+        ap.error("--workers-trials: 16000 to 1000000 (two chunks per worker at least), or 0 to skip")
     base = load(args.scenario)
     sc = row_scenario(base, base.rows[0]) if base.rows else base
     print(f"scenario {sc.scenario.name} row '{base.rows[0].label if base.rows else '-'}', "
@@ -70,7 +80,11 @@ def main() -> None:
             rate, succ = measure(s, n, args.seed)
             print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s  (success {succ:.4f})")
         print(f"{'':<62} target >= {target:,} trials/s (the scale issue): {'met' if rate >= target else 'NOT met'}")
+    if args.workers_trials == 0:
+        return 0
+    print("every core, in the same run:")
+    return 0 if report_workers(args.workers_trials, 2) else 1
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

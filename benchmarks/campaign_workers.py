@@ -30,28 +30,46 @@ from twin.scenario import apply_overrides, load, validate  # noqa: E402
 TARGET_RATIO_2 = 1.7
 
 
+def paper_row():
+    """paper-1993's first row as a one-row scenario, and its label."""
+    base = load(REPO / "scenarios" / "paper-1993.toml")
+    return validate(apply_overrides(base.model_dump(), {"rows": [base.rows[0].model_dump()]})), base.rows[0].label
+
+
+def measure_workers(n: int, w: int) -> tuple[dict[int, float], bool]:
+    """Trials/s of `run_campaign` with 1 and with w workers, one after the other,
+    on paper-1993's first row (n trials, a fresh cell per trial), and whether the
+    two results are identical, byte for byte."""
+    sc, _ = paper_row()
+    rates, dumps = {}, {}
+    for workers in (1, w):
+        t0 = time.perf_counter()
+        result = run_campaign(sc, trials=n, seed=1993, workers=workers)
+        rates[workers] = n / (time.perf_counter() - t0)
+        dumps[workers] = json.dumps(result)
+    return rates, dumps[1] == dumps[w]
+
+
+def report_workers(n: int, w: int) -> bool:
+    """Measure and print the rates, their ratio and the target; True if identical."""
+    rates, same = measure_workers(n, w)
+    print(f"{n} trials of paper-1993 '{paper_row()[1]}', a fresh cell per trial, {os.cpu_count()} cores")
+    for workers, rate in rates.items():
+        print(f"  workers {workers:>2}: {rate:>9.0f} trials/s")
+    ratio = rates[w] / rates[1]
+    print(f"  ratio {ratio:.2f}x with {w} workers; results identical: {same}")
+    if w == 2:
+        print(f"  target >= {TARGET_RATIO_2}x: {'met' if ratio >= TARGET_RATIO_2 else 'NOT met'}")
+    return same
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=64_000, help="trials (default 64000; at most 1e6)")
     ap.add_argument("--workers", type=int, default=2, help="workers of the second run (default 2)")
     args = ap.parse_args()
     n, w = max(16_000, min(args.trials, 1_000_000)), max(2, min(args.workers, 64))
-    base = load(REPO / "scenarios" / "paper-1993.toml")
-    sc = validate(apply_overrides(base.model_dump(), {"rows": [base.rows[0].model_dump()]}))
-    runs = {}
-    for workers in (1, w):
-        t0 = time.perf_counter()
-        result = run_campaign(sc, trials=n, seed=1993, workers=workers)
-        runs[workers] = (n / (time.perf_counter() - t0), json.dumps(result))
-    same = runs[1][1] == runs[w][1]
-    print(f"{n} trials of paper-1993 '{base.rows[0].label}', a fresh cell per trial, {os.cpu_count()} cores")
-    for workers, (rate, _) in runs.items():
-        print(f"  workers {workers:>2}: {rate:>9.0f} trials/s")
-    ratio = runs[w][0] / runs[1][0]
-    print(f"  ratio {ratio:.2f}x with {w} workers; results identical: {same}")
-    if w == 2:
-        print(f"  target >= {TARGET_RATIO_2}x: {'met' if ratio >= TARGET_RATIO_2 else 'NOT met'}")
-    return 0 if same else 1
+    return 0 if report_workers(n, w) else 1
 
 
 if __name__ == "__main__":
