@@ -15,7 +15,7 @@ from functools import cache
 import numpy as np
 
 from . import motion
-from .chords import chord, dot2
+from .chords import chord
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at
@@ -36,6 +36,7 @@ from .state import (
     tools_on,
 )
 from .truth import CellTruth, true_xy
+from .vertical import vertical_levels, vertical_switches
 
 ENTER, LEAVE = 0, 1  # sniffer event kinds (same axis as break, make)
 
@@ -288,42 +289,25 @@ class Executor:
 
     def _z_beams(self, module, tool, seg, off, tip0, tip1):
         """A vertical move: the tool's section at beam height changes with its tip
-        height (flat tip, 45 deg chamfer); the switch height is closed form."""
+        height (flat tip, 45 deg chamfer); the switch height is closed form (twin.vertical)."""
         m, st = self.model, self.st
         p = self.st.p_true[:, module] + self.st.eps[:, module] + off
         th = self.truth.beam_angle
         n = np.stack([-np.sin(th), np.cos(th)], axis=-1)
-        g_signed = dot2(n, p[:, None] - self.truth.beam_point)  # (B, 3)
-        g = np.abs(g_signed)
-        # section radius at which it switches: break at |g| + hyst/2, make at |g| - hyst/2,
-        # each with the pending level noise (a make's level is drawn at the break)
-        fresh = self.rng.standard_normal(g.shape + (2,)) * self.sig_beam
+        # each switch draws the next level's noise afresh (a make's level is drawn at the break)
+        fresh = self.rng.standard_normal((st.batch, 3, 2)) * self.sig_beam
         pend = st.beam_noise[:, tool]
-        level = np.stack([g + m.beam_half_hyst_mm - pend, g - m.beam_half_hyst_mm - pend], axis=-1)
         rad, cham = tool_section(m, st, tool)
-        # height above the tip at which the section's radius reaches `level`
-        h_sw = np.where(level <= (rad - cham)[:, None, None], 0.0, level - (rad - cham)[:, None, None])
-        reach = level < rad[:, None, None]
+        g_signed, level, h_sw, reach = vertical_levels(n, self.truth.beam_point, p, pend, m.beam_half_hyst_mm,
+                                                       rad, cham)
         prism = is_prism(m, st, tool)
         if prism.any():  # its reach on the side its axis is, vertex by vertex
             h_p, reach_p = vertical_switch(m, self.truth, st, g_signed, cham, level)
             h_sw = np.where(prism[:, None, None], h_p, h_sw)
             reach = np.where(prism[:, None, None], reach_p, reach)
-        h0 = (m.beam_z_mm - tip0)[:, None]
-        h1 = (m.beam_z_mm - tip1)[:, None]
-        blocked0 = st.blocked[:, tool]
-        down = h1 > h0  # the tip descends: the section at beam height grows
-        hb, hm = h_sw[..., 0], h_sw[..., 1]
-        vb = ~blocked0 & down & reach[..., 0] & (h0 < hb) & (h1 >= hb)
-        vm = blocked0 & ~down & ((h1 < hm) | ~reach[..., 1])
-        s = np.stack([hb - h0, np.clip(h0 - hm, 0, None)], axis=-1)
-        s = np.clip(s, 0, seg.length[:, None, None])
-        valid = np.stack([vb, vm], axis=-1)
-        # at most one switch in a vertical move
-        after = fresh  # each switch draws the next level's noise afresh
-        end_noise = np.where(vm, after[..., 1], np.where(vb, after[..., 0], pend))
-        hits = BeamHits(s[:, None], valid[:, None], ((blocked0 | vb) & ~vm)[:, None], end_noise[:, None],
-                        after[:, None])
+        s, valid, ends, end_noise = vertical_switches(h_sw, reach, m.beam_z_mm - tip0, m.beam_z_mm - tip1,
+                                                      st.blocked[:, tool], seg.length, fresh, pend)
+        hits = BeamHits(s[:, None], valid[:, None], ends[:, None], end_noise[:, None], fresh[:, None])
         return hits, self._latch(seg, lambda: s, valid)
 
     # ---- committing ----------------------------------------------------
