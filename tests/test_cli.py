@@ -329,21 +329,22 @@ def _children(pid: int) -> set[int]:
 def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
     run whose chunks are in worker processes: the command ends (status 130, one
-    line) and none of its workers is left behind."""
+    line) and none of its workers is left behind. (--workers 3: this process and two
+    spawned workers, beside multiprocessing's resource tracker.)"""
     import signal
     import time
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-m", "workcell", "run", "paper-1993", "--trials", "400000",
-                             "--workers", "2", "--no-progress"], env=env, cwd="/", stdout=subprocess.PIPE,
+                             "--workers", "3", "--no-progress"], env=env, cwd="/", stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
         kids: set[int] = set()
-        while time.monotonic() < deadline and len(kids) < 2:
+        while time.monotonic() < deadline and len(_workers(kids)) < 2:
             kids = _children(proc.pid)
             time.sleep(0.2)
-        assert len(kids) >= 2, "the workers did not start"
+        assert len(_workers(kids)) >= 2, "the workers did not start"
         time.sleep(1.0)  # at work on their chunks
         os.killpg(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=60)
@@ -355,6 +356,18 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     time.sleep(1.0)
     alive = {k for k in kids if Path(f"/proc/{k}").exists() and "zombie" not in _state(k)}
     assert not alive, f"workers left behind: {alive}"
+
+
+def _workers(pids: set[int]) -> set[int]:
+    """The spawned pool workers among pids (not the resource tracker)."""
+    out = set()
+    for p in pids:
+        try:
+            if b"spawn_main" in (Path(f"/proc/{p}") / "cmdline").read_bytes():
+                out.add(p)
+        except OSError:
+            continue
+    return out
 
 
 def _state(pid: int) -> str:

@@ -7,10 +7,7 @@ is one object of `workcell run --json`."""
 from __future__ import annotations
 
 import math
-import multiprocessing
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -18,9 +15,10 @@ from . import oracle
 from .batch import trials_of_cells
 from .calibration import calibrate
 from .cycle import insertion_cycle, setup
-from .errors import Stopped, TwinError
+from .errors import TwinError
 from .executor import Executor
 from .model import GRIPPER, compile_model
+from .pool import run_chunks
 from .scenario import RowCfg, Scenario, row_scenario
 from .state import initial_state, part_angle
 from .strategy import run
@@ -257,88 +255,46 @@ def run_row(sc: Scenario, row: RowCfg | None, row_index: int, trials: int, seed:
 
 #: below this many trials in all a campaign runs in this process: starting workers costs more
 POOL_MIN_TRIALS = 2 * CHUNK
-EXECUTORS = ("process", "dask")
-
-
-@contextmanager
-def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
-    """(submit(fn, *args) -> future, as_completed(futures)) of a pool of workers:
-    a local process pool, or a dask.distributed cluster (the optional extra
-    `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
-    of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
-    if executor == "process":
-        ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
-        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
-            yield pool.submit, as_completed
-        return
-    if executor != "dask":
-        raise TwinError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
-    try:
-        from distributed import Client, LocalCluster
-        from distributed import as_completed as dask_completed
-    except ImportError:
-        raise TwinError("the dask executor needs dask.distributed: pip install -e '.[distributed]'") from None
-    cluster = None
-    try:
-        if scheduler:
-            client = Client(scheduler, timeout="30s")
-        else:
-            cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
-    except OSError as err:
-        raise TwinError(f"cannot reach the dask scheduler {scheduler!r}: {err}") from None
-    try:
-        yield (lambda fn, *args: client.submit(fn, *args, pure=False)), dask_completed
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
                  progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
                  workers: int = 1, executor: str = "process", scheduler: str | None = None) -> dict:
     """The whole table: one result per row (or one row for a scenario without rows).
-    `workers` > 1 runs the chunks in a process pool; `executor="dask"` on a
-    dask.distributed cluster (at `scheduler`, or a LocalCluster of `workers`).
-    Each chunk has its own random stream, so the result is the same, byte for
-    byte, wherever and in however many workers the chunks run. (`should_stop` is
-    asked in this process only: with workers, between chunks.)"""
+    `workers` > 1 runs the chunks in that many processes (twin.pool: this one and
+    a process pool); `executor="dask"` on a dask.distributed cluster (at
+    `scheduler`, or a LocalCluster of `workers`). Each chunk has its own random
+    stream, so the result is the same, byte for byte, wherever and in however many
+    workers the chunks run."""
     n = trials if trials is not None else sc.campaign.trials
     s = seed if seed is not None else sc.campaign.seed
-    rows: list[RowCfg | None] = list(sc.rows) or [None]
-    if executor == "dask" or (workers > 1 and n * len(rows) >= POOL_MIN_TRIALS):
-        return _run_pooled(sc, rows, n, s, progress, should_stop, workers, executor, scheduler)
-    out = []
-    for i, row in enumerate(rows):
-        out.append(run_row(sc, row, i, n, s, progress, done_before=i * n, grand_total=n * len(rows),
-                           should_stop=should_stop))
-    return {"scenario": sc.scenario.name, "seed": s, "rows": out}
+    return run_campaigns([sc], n, s, progress, should_stop, workers, executor, scheduler)[0]
 
 
-def _run_pooled(sc: Scenario, rows: list[RowCfg | None], n: int, seed: int, progress: Progress | None,
-                should_stop: Callable[[], bool] | None, workers: int, executor: str = "process",
-                scheduler: str | None = None) -> dict:
-    scenarios = [row_scenario(sc, row) if row is not None else sc for row in rows]
-    jobs = [(i, c, size) for i in range(len(rows)) for c, size in enumerate(_chunks(n))]
-    with chunk_runner(executor, min(workers, len(jobs)), scheduler) as (submit, as_completed):
-        futures = {job: submit(_chunk, scenarios[job[0]], seed, job[0], job[1], job[2]) for job in jobs}
-        sizes = {f: job[2] for job, f in futures.items()}
-        done = 0
-        try:
-            for fut in as_completed(futures.values()):
-                fut.result()  # (a failure is raised here, as soon as it happens)
-                done += sizes[fut]
-                if progress is not None:
-                    progress(done, n * len(rows))
-                if should_stop is not None and should_stop():
-                    raise Stopped("stopped on request")
-        except BaseException:
-            for f in futures.values():
-                f.cancel()
-            raise
-        parts = {job: futures[job].result() for job in jobs}
-    out = [run_row(sc, row, i, n, seed, parts=[parts[(i, c, size)] for c, size in enumerate(_chunks(n))])
-           for i, row in enumerate(rows)]
-    return {"scenario": sc.scenario.name, "seed": seed, "rows": out}
+def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: Progress | None = None,
+                  should_stop: Callable[[], bool] | None = None, workers: int = 1, executor: str = "process",
+                  scheduler: str | None = None) -> list[dict]:
+    """`run_campaign` of each scenario (a sweep's points), `trials` per row and the
+    same seed: their chunks share one pool (or cluster), started once. Each
+    result is the very one `run_campaign` gives for its scenario alone."""
+    tables = [(sc, list(sc.rows) or [None]) for sc in scenarios]
+    rows = [(t, i, row) for t, (_, rs) in enumerate(tables) for i, row in enumerate(rs)]
+    grand = trials * len(rows)
+    out: list[list[dict]] = [[] for _ in tables]
+    if executor == "dask" or (workers > 1 and grand >= POOL_MIN_TRIALS):
+        jobs, sizes, where = [], [], []
+        for t, i, row in rows:
+            rsc = row_scenario(tables[t][0], row) if row is not None else tables[t][0]
+            for c, size in enumerate(_chunks(trials)):
+                jobs.append((rsc, seed, i, c, size))
+                sizes.append(size)
+                where.append((t, i))
+        parts = run_chunks(_chunk, jobs, sizes, workers, executor, scheduler, progress, should_stop)
+        for t, i, row in rows:
+            mine = [p for p, w in zip(parts, where) if w == (t, i)]
+            out[t].append(run_row(tables[t][0], row, i, trials, seed, parts=mine))
+    else:
+        for k, (t, i, row) in enumerate(rows):
+            out[t].append(run_row(tables[t][0], row, i, trials, seed, progress, done_before=k * trials,
+                                  grand_total=grand, should_stop=should_stop))
+    return [{"scenario": sc.scenario.name, "seed": seed, "rows": out[t]} for t, (sc, _) in enumerate(tables)]

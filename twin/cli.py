@@ -29,6 +29,7 @@ from . import scenario as scn
 from .campaign import run_campaign
 from .errors import ScenarioError, TwinError
 from .folders import NamedFiles
+from .pool import EXECUTORS
 from .table import format_table
 
 PROG = "workcell"
@@ -192,7 +193,7 @@ def _configure_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes for the chunks of 8000 trials (default: the number of cores, "
                         f"{os.cpu_count() or 1} here); the same seed gives the same result for any N")
-    p.add_argument("--executor", choices=["process", "dask"], default="process",
+    p.add_argument("--executor", choices=list(EXECUTORS), default="process",
                    help="where the chunks run: local worker processes, or a dask.distributed cluster "
                         "(pip install -e '.[distributed]')")
     p.add_argument("--scheduler", metavar="ADDRESS",

@@ -7,9 +7,10 @@ An axis is `KEY=START:STOP:N` (N values evenly from START to STOP) or
 string); the grid is the product of the axes, the first varying slowest. A
 scenario's `[sweep]` table gives the same (`vary = {"KEY" = "START:STOP:N"}`).
 Every point runs the base scenario (its rows left out) with the point's
-settings, through `twin.campaign.run_campaign`, with the same seed at every
-point (common random numbers: a difference between two points is the
-parameter's, not the draws'). Written: `sweep.json` (every point: its settings,
+settings, through `twin.campaign.run_campaigns` (every point's chunks in one
+pool or cluster, started once), with the same seed at every point (common
+random numbers: a difference between two points is the parameter's, not the
+draws'). Written: `sweep.json` (every point: its settings,
 success rate, Wilson interval, error statistics, cycle split), `sweep.csv` and
 `sweep.png` (success against the first axis with its interval band, a line per
 value of the second).
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import Progress, run_campaign
+from .campaign import Progress, run_campaigns
 from .errors import ScenarioError
 from .scenario import Scenario, apply_overrides, parse_value, validate
 
@@ -83,13 +84,9 @@ def run_sweep(sc: Scenario, axes: list[tuple[str, list[Any]]], trials: int, seed
     points = grid(axes)
     base = sc.model_dump(exclude={"rows", "sweep"})
     scenarios = [validate(apply_overrides(base, p), source=f"sweep point {p}") for p in points]  # all checked first
+    results = run_campaigns(scenarios, trials, seed, progress, should_stop, workers, executor, scheduler)
     out = []
-    for i, (p, psc) in enumerate(zip(points, scenarios)):
-        def tick(done: int, total: int, i=i) -> None:
-            if progress is not None:
-                progress(i * trials + done, len(points) * trials)
-        res = run_campaign(psc, trials=trials, seed=seed, progress=tick, should_stop=should_stop, workers=workers,
-                           executor=executor, scheduler=scheduler)
+    for i, (p, res) in enumerate(zip(points, results)):
         row = res["rows"][0]
         out.append({"point": i, "settings": p, **{k: v for k, v in row.items() if k != "label"}})
     return {"scenario": sc.scenario.name, "seed": seed, "trials": trials,

@@ -1,0 +1,131 @@
+"""Where a campaign's chunks run when there are many: a local process pool, with
+this process taking chunks too, or a dask.distributed cluster.
+
+A chunk is one call `fn(*job)` whose result depends on its arguments only (its
+own random stream), so the results, gathered in the jobs' order, are the same
+whichever process ran which chunk. `workers` counts the processes at work: on
+this machine, this process and `workers - 1` spawned ones. A spawned worker
+takes most of a second to start (numpy, numba, the cached kernels); meanwhile
+this process is already at work instead of waiting for it. Each worker holds
+one chunk at a time, topped up between the motions of this process's own
+chunk, so at the end no worker still has a queue while another is idle.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
+from contextlib import contextmanager
+from typing import Any
+
+from .errors import Stopped, TwinError
+
+EXECUTORS = ("process", "dask")
+
+
+@contextmanager
+def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
+    """(submit(fn, *args) -> future, as_completed(futures)) of a pool of workers:
+    a local process pool, or a dask.distributed cluster (the optional extra
+    `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
+    of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
+    if executor == "process":
+        ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
+        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+            yield pool.submit, as_completed
+        return
+    if executor != "dask":
+        raise TwinError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    try:
+        from distributed import Client, LocalCluster
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise TwinError("the dask executor needs dask.distributed: pip install -e '.[distributed]'") from None
+    cluster = None
+    try:
+        if scheduler:
+            client = Client(scheduler, timeout="30s")
+        else:
+            cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+    except OSError as err:
+        raise TwinError(f"cannot reach the dask scheduler {scheduler!r}: {err}") from None
+    try:
+        yield (lambda fn, *args: client.submit(fn, *args, pure=False)), dask_completed
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[int], workers: int,
+               executor: str = "process", scheduler: str | None = None,
+               progress: Callable[[int, int], None] | None = None,
+               should_stop: Callable[[], bool] | None = None) -> list[Any]:
+    """fn(*job) for every job, in `workers` processes (or on the dask cluster), the
+    results in the jobs' order. `sizes` (trials per job) feed `progress(done, total)`.
+    `should_stop` is asked after every chunk, and at every motion of a chunk this
+    process runs (fn(*job, should_stop)); the first failure is raised at once,
+    and every chunk not yet run is cancelled."""
+    results: list[Any] = [None] * len(jobs)
+    total, done = sum(sizes), 0
+    asked = should_stop or (lambda: False)
+
+    def finished(i: int, result: Any) -> None:
+        nonlocal done
+        results[i] = result
+        done += sizes[i]
+        if progress is not None:
+            progress(done, total)
+
+    def check() -> None:
+        if asked():
+            raise Stopped("stopped on request")
+
+    here = executor == "process"  # this process is one of the workers
+    spawned = min(workers - 1, len(jobs) - 1) if here else min(workers, len(jobs))
+    if spawned < 1 and here:
+        for i, job in enumerate(jobs):
+            finished(i, fn(*job, should_stop))
+            check()
+        return results
+    with chunk_runner(executor, spawned, scheduler) as (submit, completed):
+        flying: dict[Any, int] = {}
+        try:
+            if not here:  # a cluster: every chunk queued there at once
+                flying = {submit(fn, *job): i for i, job in enumerate(jobs)}
+                for fut in completed(list(flying)):
+                    finished(flying.pop(fut), fut.result())
+                    check()
+                return results
+            todo = deque(range(len(jobs)))
+
+            def top_up() -> None:
+                """Gather the pool's finished chunks; give each idle worker the next."""
+                for fut in [f for f in flying if f.done()]:
+                    finished(flying.pop(fut), fut.result())
+                while todo and len(flying) < spawned:
+                    i = todo.popleft()
+                    flying[submit(fn, *jobs[i])] = i
+
+            def between_motions() -> bool:  # (this process's own chunk asks at every motion)
+                top_up()
+                return asked()
+
+            top_up()
+            while todo or flying:
+                if todo:
+                    i = todo.popleft()
+                    finished(i, fn(*jobs[i], between_motions))
+                else:
+                    wait(list(flying), return_when=FIRST_COMPLETED)
+                top_up()
+                check()
+        except BaseException:
+            for fut in flying:
+                fut.cancel()
+            raise
+    return results
