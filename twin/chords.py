@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .truepath import NEWTON_STEPS, path_args, refine_lines
+from . import truepath
+from .truepath import path_args, refine_lines
 
 
 @dataclass(frozen=True)
@@ -46,4 +47,4 @@ def refine_line(truth, module: int, offset: np.ndarray, ch: Chord, ib: np.ndarra
     from the chord's solution sv (N,), with the path's own derivative (twin.truepath's kernel);
     `slope` (the chord's) is the step where the path's vanishes (grazing)."""
     return refine_lines(*path_args(truth, module), ib, ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], offset[ib],
-                        nn, qq, target, slope, sv, NEWTON_STEPS)
+                        nn, qq, target, slope, sv, truepath.NEWTON_STEPS)

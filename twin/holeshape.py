@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .chords import NEWTON_STEPS, Chord, dot2, refine_line
+from . import truepath
+from .chords import Chord, dot2, refine_line
 from .model import CellModel
 from .polygon import edge_normals, edge_offsets, rotate
-from .truepath import path_args, refine_circles
+from .truepath import path_args, refine_hole_switches
 from .truth import CellTruth
 
 
@@ -59,12 +60,8 @@ def _round_terms(ch: Chord, holes: np.ndarray):
 
 def _round_refine(truth, module, offset, ch, holes, s, rho, mask):
     """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
-    ib, ik, ih, ie = np.nonzero(mask)
-    sv = refine_circles(*path_args(truth, module), ib, ch.r0[ib, ik], ch.u[ib, ik], ch.length[ib, ik], offset[ib],
-                        holes[ib, 0, ih], rho[ib, ik, ih, ie], s[ib, ik, ih, ie], NEWTON_STEPS)
-    out = s.copy()
-    out[ib, ik, ih, ie] = sv
-    return out
+    return refine_hole_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, offset, holes, rho, s, mask,
+                                truepath.NEWTON_STEPS)
 
 
 class RoundHole:

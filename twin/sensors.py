@@ -28,8 +28,10 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from .chords import Chord, dot2, refine_line
+from . import truepath
+from .chords import Chord
 from .holeshape import RoundHole
+from .truepath import path_args, refine_beam_switches
 from .truth import CellTruth
 
 #: a switch level crossed by less than this at a segment's start is taken as touched, not
@@ -174,13 +176,9 @@ def _sign(x):
 
 def _refine_beam(truth, module, offset, ch, n, s, target, mask):
     """Newton on the exact path, only at the switches that happened: g_true(s)
-    equals the level crossed (see chords.refine_line); n (B, 3, 2) the beams' normals."""
-    ib, ik, ig, ie = np.nonzero(mask)
-    out = s.copy()
-    nn = n[ib, ig]
-    out[ib, ik, ig, ie] = refine_line(truth, module, offset, ch, ib, ik, nn, truth.beam_point[ib, ig],
-                                      target[ib, ik, ig, ie], dot2(nn, ch.w[ib, ik]), s[ib, ik, ig, ie])
-    return out
+    equals the level crossed (twin.truepath); n (B, 3, 2) the beams' normals."""
+    return refine_beam_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, ch.w, offset, n,
+                                truth.beam_point, target, s, mask, truepath.NEWTON_STEPS)
 
 
 @dataclass(frozen=True)

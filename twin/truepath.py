@@ -13,8 +13,11 @@ quadratically even on a pass that grazes a beam: a step costs two sines and two
 cosines, not eight sines.
 
 Each switch is one short loop of scalar steps (anchor, then NEWTON_STEPS
-Newton steps), so the kernels run per switch, compiled by numba: numpy would
-make a dozen temporaries of every batch per step. They do the arithmetic numpy
+Newton steps: `_newton`), so the kernels run per switch, compiled by numba:
+numpy would make a dozen temporaries of every batch per step. The beams' and
+the round holes' kernels find their switches in the event mask and gather
+each one's chord and target themselves; the polygon walls' are gathered by
+the caller (chords.refine_line). They do the arithmetic numpy
 did, in its order, with the same libm sines: the switch points are the same to
 the last bit. A campaign and the interactive cell (a batch of one) call the
 same kernels; numba caches them on disk (`cache=True`), so only the first run
@@ -111,51 +114,86 @@ def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
     return p, dp
 
 
-def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target,
-                 slope, sv, steps):
-    """Newton on the exact path for N switches against lines: the tool's signed
-    distance nn . (p_true(s) + off - qq) equals `target`, from the chord's
-    solution sv; `slope` (the chord's) is the step where the path's vanishes."""
-    return _refine(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target,
-                   slope, sv, steps)
-
-
-def refine_circles(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, rho, sv, steps):
-    """Newton on the exact path for N switches against circles: |p_true(s) + off - c| = rho."""
-    return _refine(True, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, c, c, rho, rho,
-                   sv, steps)
+@njit(cache=True)
+def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, qq, target, slope,
+                 sv, steps):
+    """Newton on the exact path for N switches against lines (gathered by the caller:
+    chords.refine_line): the tool's signed distance nn . (p_true(s) + off - qq)
+    equals `target`, from the chord's solution sv; `slope` (the chord's) is the
+    step where the path's vanishes."""
+    out = np.empty(rows.shape[0])
+    for i in range(rows.shape[0]):
+        out[i] = _newton(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
+                         u[i, 0], u[i, 1], length[i], off[i, 0], off[i, 1], nn[i, 0], nn[i, 1], qq[i, 0], qq[i, 1],
+                         target[i], slope[i], sv[i], steps)
+    return out
 
 
 @njit(cache=True)
-def _refine(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, length, off, nn, q, target, slope,
-            sv, steps):
-    """The Newton steps of N switches on the exact path, from the chord's solution
-    sv: against circles (centre q, radius target; nn and slope unused) or lines
-    (normal nn through q, signed distance target, the chord's slope where the
-    path's vanishes)."""
-    n = rows.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        sl = slope[i] if abs(slope[i]) > 1e-12 else 1.0
-        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
-        s = sv[i]
-        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-        for _ in range(steps):
-            if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
-                a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-            px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
-            dx, dy = px + off[i, 0] - q[i, 0], py + off[i, 1] - q[i, 1]
-            if circle:
-                dist = math.sqrt(dx * dx + dy * dy)
-                fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
-                if abs(fp) > 1e-6:
-                    s = s - (dist - target[i]) / fp
-                s = nclip(s, 0.0, length[i])
-            else:
-                d = nn[i, 0] * dpx + nn[i, 1] * dpy
-                if not abs(d) > 1e-12:
-                    d = sl
-                g = nn[i, 0] * dx + nn[i, 1] * dy
-                s = nclip(s - (g - target[i]) / d, 0.0, length[i])
-        out[i] = s
+def refine_beam_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, n, q, target, s,
+                         mask, steps):
+    """`s` (B, K, 3, 2) with every switch in `mask` taken to the exact path: on chord
+    (b, c) (r0, u, length, w: chords.Chord's), the tool at `off` (B, 2) from the
+    axis, its signed distance from beam g (normal n, through q: (B, 3, 2)) equal to
+    target (B, K, 3, 2); the gathers done here, not as numpy temporaries."""
+    out = s.copy()
+    for b in range(s.shape[0]):
+        for c in range(s.shape[1]):
+            for g in range(s.shape[2]):
+                for e in range(s.shape[3]):
+                    if mask[b, c, g, e]:
+                        n0, n1 = n[b, g, 0], n[b, g, 1]
+                        slope = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
+                        out[b, c, g, e] = _newton(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
+                                                  r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1], length[b, c],
+                                                  off[b, 0], off[b, 1], n0, n1, q[b, g, 0], q[b, g, 1],
+                                                  target[b, c, g, e], slope, s[b, c, g, e], steps)
     return out
+
+
+@njit(cache=True)
+def refine_hole_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, off, holes, rho, s, mask,
+                         steps):
+    """`s` (B, K, H, 2) with every switch in `mask` taken to the exact path against
+    round holes: |p_true + off - holes[b, 0, h]| = rho (B, K, H, 2)."""
+    out = s.copy()
+    for b in range(s.shape[0]):
+        for c in range(s.shape[1]):
+            for h in range(s.shape[2]):
+                for e in range(s.shape[3]):
+                    if mask[b, c, h, e]:
+                        cx, cy = holes[b, 0, h, 0], holes[b, 0, h, 1]
+                        out[b, c, h, e] = _newton(True, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
+                                                  r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1], length[b, c],
+                                                  off[b, 0], off[b, 1], cx, cy, cx, cy, rho[b, c, h, e],
+                                                  rho[b, c, h, e], s[b, c, h, e], steps)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _newton(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b, r0x, r0y, ux, uy, length, ox, oy, n0, n1,
+            qx, qy, target, slope, s, steps):
+    """One switch of trial b on the line r0 + u s: `steps` Newton steps from s on the
+    exact path, the tool at (ox, oy) from the axis, against a circle (centre q,
+    radius target) or a line (normal n through q, signed distance target; the
+    chord's `slope` is the step where the path's vanishes); s stays in [0, length]."""
+    sl = slope if abs(slope) > 1e-12 else 1.0
+    a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
+    for _ in range(steps):
+        if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
+            a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
+        px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
+        dx, dy = px + ox - qx, py + oy - qy
+        if circle:
+            dist = math.sqrt(dx * dx + dy * dy)
+            fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
+            if abs(fp) > 1e-6:
+                s = s - (dist - target) / fp
+            s = nclip(s, 0.0, length)
+        else:
+            d = n0 * dpx + n1 * dpy
+            if not abs(d) > 1e-12:
+                d = sl
+            g = n0 * dx + n1 * dy
+            s = nclip(s - (g - target) / d, 0.0, length)
+    return s

@@ -28,7 +28,7 @@ import itertools
 import numpy as np
 import pytest
 
-from twin import chords
+from twin import truepath
 from twin.chords import chord
 from twin.guesses import true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
@@ -383,7 +383,7 @@ def test_newton_is_what_gets_below_a_nanometre(cell, monkeypatch):
     closed form alone misses the bent path by more than 0.001 um, so the
     comparison above is sensitive to the refinement."""
     model, truth = cell
-    monkeypatch.setattr(chords, "NEWTON_STEPS", 0)
+    monkeypatch.setattr(truepath, "NEWTON_STEPS", 0)  # (every refinement reads it when it runs)
     off = truth.sniffer_offset
     x = truth.beam_point[:, 1, 0] - truth.b[:, SNIFFER, 0]
     verts = np.stack([np.stack([x, np.full(B, 620.0)], -1), np.stack([x, np.full(B, 700.0)], -1)], axis=1)
