@@ -3,7 +3,10 @@
 cell per trial, the default) timed with `run_campaign(..., workers=1)` and then
 `workers=N`; the two results must be identical, byte for byte, and the ratio of
 the rates is printed (the target on a 2-core machine: >= 1.7x with 2 workers).
-Numbers are wall-clock on a shared machine: compare the ratio of one run.
+Numbers are wall-clock on a shared machine: compare the ratio of one run. Beside
+it, what the host gives N independent processes of the same work at that moment
+(each its own campaign, started and warmed before the clock starts): the ceiling
+any pool could reach there.
 
     .venv/bin/python benchmarks/campaign_workers.py                 # 64,000 trials, 2 workers
     .venv/bin/python benchmarks/campaign_workers.py --trials 32000 --workers 4
@@ -18,6 +21,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -50,9 +54,42 @@ def measure_workers(n: int, w: int) -> tuple[dict[int, float], bool]:
     return rates, dumps[1] == dumps[w]
 
 
+def _alone(n: int, seed: int, ready, go, out) -> None:
+    """One process of `host_parallel`: imported and warmed, it waits for the others,
+    then runs its own campaign in this process."""
+    sc, _ = paper_row()
+    run_campaign(sc, trials=100, seed=seed)  # (the kernels loaded)
+    ready.wait()
+    go.wait()
+    run_campaign(sc, trials=n, seed=seed)
+    out.put(seed)
+
+
+def host_parallel(n: int, w: int) -> float:
+    """Trials/s of w independent single-process campaigns of n / w trials each, run
+    at once once every process has started: what this host gives w processes of
+    this work right now (a shared machine's cores are not always its own), with
+    no pool, no start-up and no chunk left over. The pool's ratio is read beside it."""
+    ctx = multiprocessing.get_context("spawn")
+    ready, go, out = ctx.Barrier(w + 1), ctx.Barrier(w + 1), ctx.Queue()
+    procs = [ctx.Process(target=_alone, args=(n // w, 1993 + i, ready, go, out)) for i in range(w)]
+    for p in procs:
+        p.start()
+    ready.wait()
+    t0 = time.perf_counter()
+    go.wait()
+    for _ in procs:
+        out.get()
+    dt = time.perf_counter() - t0
+    for p in procs:
+        p.join()
+    return (n // w) * w / dt
+
+
 def report_workers(n: int, w: int) -> bool:
     """Measure and print the rates, their ratio and the target; True if identical."""
     rates, same = measure_workers(n, w)
+    host = host_parallel(n, w)
     print(f"{n} trials of paper-1993 '{paper_row()[1]}', a fresh cell per trial, {os.cpu_count()} cores")
     for workers, rate in rates.items():
         print(f"  workers {workers:>2}: {rate:>9.0f} trials/s")
@@ -60,6 +97,8 @@ def report_workers(n: int, w: int) -> bool:
     print(f"  ratio {ratio:.2f}x with {w} workers; results identical: {same}")
     if w == 2:
         print(f"  target >= {TARGET_RATIO_2}x: {'met' if ratio >= TARGET_RATIO_2 else 'NOT met'}")
+    print(f"  the host, in the same run: {w} independent processes at once, {host:.0f} trials/s, "
+          f"{host / rates[1]:.2f}x one; the pool reaches {rates[w] / host:.0%} of that")
     return same
 
 
