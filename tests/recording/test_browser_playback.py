@@ -160,6 +160,10 @@ def drive_the_panel(page: Page, server) -> None:
     page.eval_on_selector(tid("pb-scrubber"), """(el, v) => { el.value = v;
         el.dispatchEvent(new Event('input')); el.dispatchEvent(new Event('change')); }""", str(target))
     expect(page.locator(tid("pb-time"))).to_have_text(f"{target:.3f}")
+    # (the panel shows the scrubber's value as it is dragged; the seek it then posts may land later)
+    deadline = time.monotonic() + 10.0
+    while abs(state(api)["t_s"] - target) > 1e-3 and time.monotonic() < deadline:
+        time.sleep(0.05)
     at = state(api)["at"]
     assert at["t_s"] == pytest.approx(target, abs=1e-3)
     expect(page.locator(tid("pb-gripper-reported-x"))).to_have_text(f"{at['modules']['gripper']['reported_mm'][0]:.3f}")
