@@ -46,9 +46,10 @@
   // (software WebGL) cannot slow the console's buttons, e-stop included. A console opened
   // from another machine reaches both on the host it came from.
   // Where WebGL runs in software (no GPU: SwiftShader, llvmpipe), every pixel of every frame of
-  // a motion costs CPU; the view then renders at this fraction of the window's pixel ratio
-  // (viser's own `fixedDpr`), which keeps it responsive while a module moves.
-  const SOFTWARE_DPR = 0.5;
+  // a motion costs CPU (drawn, then read back for the software compositor); the view then
+  // renders at this fraction of the window's pixel ratio (viser's own `fixedDpr`), which keeps
+  // it responsive while a module moves (README: 0.5 fell to 32 frames/s on a busy host).
+  const SOFTWARE_DPR = 0.35;
   let software;
 
   function softwareWebGL() {
