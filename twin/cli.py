@@ -191,8 +191,9 @@ def configure_run(p: argparse.ArgumentParser) -> None:
 
 def _configure_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
-                   help="worker processes for the chunks of 8000 trials (default: the number of cores, "
-                        f"{os.cpu_count() or 1} here); the same seed gives the same result for any N")
+                   help="processes at work on the chunks of 8000 trials: this one and N - 1 spawned workers "
+                        f"(default: the number of cores, {os.cpu_count() or 1} here); the same seed gives the "
+                        "same result for any N")
     p.add_argument("--executor", choices=list(EXECUTORS), default="process",
                    help="where the chunks run: local worker processes, or a dask.distributed cluster "
                         "(pip install -e '.[distributed]')")
