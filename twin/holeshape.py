@@ -22,7 +22,7 @@ from . import truepath
 from .chords import Chord, dot2, refine_line
 from .model import CellModel
 from .polygon import edge_normals, edge_offsets, rotate
-from .truepath import path_args, refine_hole_switches
+from .truepath import path_args, refine_circle_switches
 from .truth import CellTruth
 
 
@@ -60,8 +60,8 @@ def _round_terms(ch: Chord, holes: np.ndarray):
 
 def _round_refine(truth, module, offset, ch, holes, s, rho, mask):
     """Newton on the exact path at the switches that happened: |p_true(s) - c| = rho."""
-    return refine_hole_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, offset, holes, rho, s, mask,
-                                truepath.NEWTON_STEPS)
+    return refine_circle_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, ch.w, offset, holes[:, 0], rho,
+                                  s, mask, truepath.NEWTON_STEPS)
 
 
 class RoundHole:

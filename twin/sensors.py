@@ -31,7 +31,7 @@ from numba import njit
 from . import truepath
 from .chords import Chord
 from .holeshape import RoundHole
-from .truepath import path_args, refine_beam_switches
+from .truepath import path_args, refine_line_switches
 from .truth import CellTruth
 
 #: a switch level crossed by less than this at a segment's start is taken as touched, not
@@ -177,7 +177,7 @@ def _sign(x):
 def _refine_beam(truth, module, offset, ch, n, s, target, mask):
     """Newton on the exact path, only at the switches that happened: g_true(s)
     equals the level crossed (twin.truepath); n (B, 3, 2) the beams' normals."""
-    return refine_beam_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, ch.w, offset, n,
+    return refine_line_switches(*path_args(truth, module), ch.r0, ch.u, ch.length, ch.w, offset, n,
                                 truth.beam_point, target, s, mask, truepath.NEWTON_STEPS)
 
 

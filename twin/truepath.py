@@ -15,8 +15,9 @@ cosines, not eight sines.
 Each switch is one short loop of scalar steps (anchor, then NEWTON_STEPS
 Newton steps: `_newton`), so the kernels run per switch, compiled by numba:
 numpy would make a dozen temporaries of every batch per step. The beams' and
-the round holes' kernels find their switches in the event mask and gather
-each one's chord and target themselves; the polygon walls' are gathered by
+the round holes' kernels (`refine_line_switches`, `refine_circle_switches`:
+one loop, `_refine_switches`, compiled for each) find their switches in the
+event mask and gather each one's chord and target themselves; the polygon walls' are gathered by
 the caller (chords.refine_line). They do the arithmetic numpy
 did, in its order, with the same libm sines: the switch points are the same to
 the last bit. A campaign and the interactive cell (a batch of one) call the
@@ -130,12 +131,29 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
 
 
 @njit(cache=True)
-def refine_beam_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, n, q, target, s,
-                         mask, steps):
-    """`s` (B, K, 3, 2) with every switch in `mask` taken to the exact path: on chord
+def refine_line_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, n, q, target, s, mask,
+                         steps):
+    """`_refine_switches` against lines (the beams), compiled for them."""
+    return _refine_switches(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, n, q, target,
+                            s, mask, steps)
+
+
+@njit(cache=True)
+def refine_circle_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, q, target, s, mask,
+                           steps):
+    """`_refine_switches` against circles (round holes: centres q), compiled for them."""
+    return _refine_switches(True, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, q, q, target,
+                            s, mask, steps)
+
+
+@njit(cache=True, inline="always")
+def _refine_switches(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, w, off, n, q, target, s,
+                     mask, steps):
+    """`s` (B, K, G, 2) with every switch in `mask` taken to the exact path, on chord
     (b, c) (r0, u, length, w: chords.Chord's), the tool at `off` (B, 2) from the
-    axis, its signed distance from beam g (normal n, through q: (B, 3, 2)) equal to
-    target (B, K, 3, 2); the gathers done here, not as numpy temporaries."""
+    axis, against target g (B, G, 2 each): a line (normal n, through q; the signed
+    distance target (B, K, G, 2)) or, `circle`, a round hole (centre q, radius
+    target; n unused). The gathers are done here, not as numpy temporaries."""
     out = s.copy()
     for b in range(s.shape[0]):
         for c in range(s.shape[1]):
@@ -144,29 +162,10 @@ def refine_beam_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, 
                     if mask[b, c, g, e]:
                         n0, n1 = n[b, g, 0], n[b, g, 1]
                         slope = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
-                        out[b, c, g, e] = _newton(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
+                        out[b, c, g, e] = _newton(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
                                                   r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1], length[b, c],
                                                   off[b, 0], off[b, 1], n0, n1, q[b, g, 0], q[b, g, 1],
                                                   target[b, c, g, e], slope, s[b, c, g, e], steps)
-    return out
-
-
-@njit(cache=True)
-def refine_hole_switches(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0, u, length, off, holes, rho, s, mask,
-                         steps):
-    """`s` (B, K, H, 2) with every switch in `mask` taken to the exact path against
-    round holes: |p_true + off - holes[b, 0, h]| = rho (B, K, H, 2)."""
-    out = s.copy()
-    for b in range(s.shape[0]):
-        for c in range(s.shape[1]):
-            for h in range(s.shape[2]):
-                for e in range(s.shape[3]):
-                    if mask[b, c, h, e]:
-                        cx, cy = holes[b, 0, h, 0], holes[b, 0, h, 1]
-                        out[b, c, h, e] = _newton(True, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
-                                                  r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1], length[b, c],
-                                                  off[b, 0], off[b, 1], cx, cy, cx, cy, rho[b, c, h, e],
-                                                  rho[b, c, h, e], s[b, c, h, e], steps)
     return out
 
 
