@@ -104,11 +104,14 @@ def report_workers(n: int, w: int) -> bool:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=64_000, help="trials (default 64000; at most 1e6)")
+    ap.add_argument("--trials", type=int, default=64_000, help="trials (default 64000; 16000 to 1e6)")
     ap.add_argument("--workers", type=int, default=2, help="workers of the second run (default 2)")
     args = ap.parse_args()
-    n, w = max(16_000, min(args.trials, 1_000_000)), max(2, min(args.workers, 64))
-    return 0 if report_workers(n, w) else 1
+    if not 16_000 <= args.trials <= 1_000_000:
+        ap.error("--trials: 16000 to 1000000 (two chunks per worker at least)")
+    if not 2 <= args.workers <= 64:
+        ap.error("--workers: 2 to 64")
+    return 0 if report_workers(args.trials, args.workers) else 1
 
 
 if __name__ == "__main__":
