@@ -35,7 +35,7 @@ from .state import (
     tool_tip_z,
     tools_on,
 )
-from .truth import CellTruth, true_xy
+from .truth import CellTruth, beam_normals, true_xy
 from .vertical import vertical_levels, vertical_switches
 
 ENTER, LEAVE = 0, 1  # sniffer event kinds (same axis as break, make)
@@ -292,8 +292,7 @@ class Executor:
         height (flat tip, 45 deg chamfer); the switch height is closed form (twin.vertical)."""
         m, st = self.model, self.st
         p = self.st.p_true[:, module] + self.st.eps[:, module] + off
-        th = self.truth.beam_angle
-        n = np.stack([-np.sin(th), np.cos(th)], axis=-1)
+        n = beam_normals(self.truth)
         # each switch draws the next level's noise afresh (a make's level is drawn at the break)
         fresh = self.rng.standard_normal((st.batch, 3, 2)) * self.sig_beam
         pend = st.beam_noise[:, tool]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .localize import BeamCalibration
-from .truth import CellTruth, reported_for_true, true_xy
+from .truth import CellTruth, beam_normals, reported_for_true, true_xy
 
 
 def c_origin_world(truth: CellTruth, cal: BeamCalibration, cal_module: int, cal_offset: np.ndarray) -> np.ndarray:
@@ -35,7 +35,7 @@ def calibration_errors(truth: CellTruth, cal: BeamCalibration, cal_module: int,
     fitted line's distance from the true line at the fitted point (mm)."""
     ang_err = cal.angle + truth.phi[:, None] - truth.beam_angle
     p = true_xy(truth, cal_module, cal.reported(cal.point)) + cal_offset[:, None]
-    n = np.stack([-np.sin(truth.beam_angle), np.cos(truth.beam_angle)], axis=-1)
+    n = beam_normals(truth)
     off_err = np.sum(n * (p - truth.beam_point), axis=-1)
     return {"angle_rad": ang_err, "offset_mm": off_err}
 

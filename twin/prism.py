@@ -20,7 +20,7 @@ import numpy as np
 from .model import CellModel
 from .polygon import miters, rotate
 from .state import HELD_PEG, TOOL_HELD, CellState, part_angle, tool_radius_at, tool_section
-from .truth import CellTruth
+from .truth import CellTruth, beam_normals
 
 
 def is_prism(model: CellModel, state: CellState, tool: int) -> np.ndarray:
@@ -33,8 +33,7 @@ def is_prism(model: CellModel, state: CellState, tool: int) -> np.ndarray:
 def section_terms(model: CellModel, truth: CellTruth, state: CellState) -> tuple[np.ndarray, np.ndarray]:
     """The held prism's reach towards each beam at its full section, a (B, 3, 2, V),
     and how fast each vertex's reach shrinks per mm of chamfer inset, c (B, 3, 2, V)."""
-    th = truth.beam_angle
-    n = np.stack([-np.sin(th), np.cos(th)], axis=-1)  # (B, 3, 2)
+    n = beam_normals(truth)  # (B, 3, 2)
     toward = np.stack([-n, n], axis=2)  # (B, 3, 2 sides, 2)
     ang = part_angle(truth, state)
     v = rotate(model.peg_poly_mm, ang)[:, None, None]  # (B, 1, 1, V, 2)

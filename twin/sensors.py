@@ -32,7 +32,7 @@ from . import truepath
 from .chords import Chord
 from .holeshape import RoundHole
 from .truepath import path_args, refine_line_switches
-from .truth import CellTruth
+from .truth import CellTruth, beam_normals
 
 #: a switch level crossed by less than this at a segment's start is taken as touched, not
 #: crossed (a module that stopped exactly on a level, up to rounding), mm
@@ -93,8 +93,7 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     the previous switch, so a sensor at rest never chatters); with K > 1 the
     segments are consecutive. A straight pass has at most a break then a make."""
     b, k = ch.length.shape
-    theta = truth.beam_angle  # (B, 3)
-    n = np.stack([-np.sin(theta), np.cos(theta)], axis=-1)  # (B, 3, 2)
+    n = beam_normals(truth)  # (B, 3, 2)
     if rad.ndim == 1:  # a cylinder: the same radius towards every beam, from either side
         reach = np.broadcast_to((rad > 0)[:, None], (b, 3))
         rad = np.broadcast_to(rad[:, None, None], (b, 3, 2))

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .compiled import nclip, nmax
-from .truth import TWO_PI, CellTruth
+from .truth import TWO_PI, CellTruth, platen_linear
 
 #: the field's linearization error allowed before a point is evaluated afresh, mm
 FIELD_TOL_MM = 1e-9
@@ -47,10 +47,10 @@ NEWTON_STEPS = 3
 def path_args(truth: CellTruth, module: int) -> tuple:
     """The truth's arrays for module `module`, as the kernels take them (per trial,
     the batch axis first), and the field's linear reach, mm."""
-    g = 1.0 + truth.scale
     reach = np.sqrt(2.0 * FIELD_TOL_MM / max(truth.field_curvature, 1e-300))
+    gc, gs = platen_linear(truth)
     return (np.ascontiguousarray(truth.mod_scale[:, module]), np.ascontiguousarray(truth.b[:, module]),
-            g * np.cos(truth.phi), g * np.sin(truth.phi), np.ascontiguousarray(truth.tooth_phase[:, module]),
+            gc, gs, np.ascontiguousarray(truth.tooth_phase[:, module]),
             float(truth.tooth_amp), TWO_PI / truth.tooth_pitch, truth.field_amp, truth.field_k, truth.field_phase,
             float(reach))
 

@@ -57,12 +57,43 @@ class CellTruth:
         return total / h.shape[1]
 
     @cached_property
+    def _memo(self) -> dict:
+        """Values derived from the truth's arrays, kept by `derived`."""
+        return {}
+
+    @cached_property
     def field_curvature(self) -> float:
         """A bound on the platen field's second derivative along any unit line,
         sum A |k|^2 over its terms, the largest in the batch, 1/mm."""
         if self.field_amp.size == 0:
             return 0.0
         return float(np.max(np.sum(np.abs(self.field_amp) * np.sum(self.field_k**2, axis=-1), axis=(1, 2))))
+
+
+def derived(truth: CellTruth, key: str, compute, *sources: np.ndarray) -> np.ndarray:
+    """compute(*sources), kept on the truth while the sources hold the same numbers:
+    a campaign asks at every move, and a fault may change a source in place
+    (`faults.knock_beam`), so each ask compares them (cheap) before reusing it.
+    Callers must not write into what it returns."""
+    kept = truth._memo.get(key)
+    if kept is not None and all(np.array_equal(a, b) for a, b in zip(kept[0], sources, strict=True)):
+        return kept[1]
+    value = compute(*sources)
+    truth._memo[key] = (tuple(a.copy() for a in sources), value)
+    return value
+
+
+def beam_normals(truth: CellTruth) -> np.ndarray:
+    """(B, 3, 2) each true beam line's unit normal, (-sin, cos) of its angle."""
+    return derived(truth, "beam_normals", lambda th: np.stack([-np.sin(th), np.cos(th)], axis=-1), truth.beam_angle)
+
+
+def platen_linear(truth: CellTruth) -> tuple[np.ndarray, np.ndarray]:
+    """((1 + s_G) cos phi_G, (1 + s_G) sin phi_G), (B,) each: the platen map's linear part."""
+    def compute(phi, scale):
+        g = 1.0 + scale
+        return g * np.cos(phi), g * np.sin(phi)
+    return derived(truth, "platen_linear", compute, truth.phi, truth.scale)
 
 
 def turn_plate(holes: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -129,9 +160,9 @@ def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
     r = np.asarray(r, dtype=float)
     if r.shape[0] != truth.batch or r.shape[-1] != 2:
         raise ValueError(f"true_xy: r is {r.shape}, wanted ({truth.batch}, ..., 2)")
-    g = 1.0 + truth.scale
+    gc, gs = platen_linear(truth)
     flat = np.ascontiguousarray(r).reshape(r.shape[0], math.prod(r.shape[1:-1]), 2)
-    out = _true_xy(flat, truth.mod_scale[:, module], truth.b[:, module], g * np.cos(truth.phi), g * np.sin(truth.phi),
+    out = _true_xy(flat, truth.mod_scale[:, module], truth.b[:, module], gc, gs,
                    truth.field_amp, truth.field_k, truth.field_phase, truth.tooth_phase[:, module],
                    float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
     return out.reshape(r.shape)

@@ -11,7 +11,7 @@ from twin.guesses import draw_guesses, true_crossing
 from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
 from twin.truepath import FIELD_TOL_MM, path_args, path_at
-from twin.truth import draw, reported_for_true, true_xy
+from twin.truth import beam_normals, draw, platen_linear, reported_for_true, true_xy
 
 B = 64
 PLATEN_OFF = {"platen.rotation_mrad": 0.0, "platen.scale_ppm": 0.0, "platen.field_amplitude_um": 0.0}
@@ -218,3 +218,21 @@ def test_nominal_guess_is_the_drawing_from_the_drawings_crossing(which):
     guess = holes if which == "fixture" else pick
     guess[0] += 1.0  # writable and each trial's own, not a broadcast view of the drawing
     np.testing.assert_array_equal(guess[1:], (drawn_h if which == "fixture" else drawn_p)[1:])
+
+
+def test_derived_values_follow_a_truth_changed_in_place():
+    """The beam normals and the platen's linear part are computed once per truth and
+    reused; a source changed in place (a knocked beam) gives fresh ones, never stale."""
+    _, truth = cell(3, 8)
+    n = beam_normals(truth)
+    assert beam_normals(truth) is n
+    np.testing.assert_array_equal(n, np.stack([-np.sin(truth.beam_angle), np.cos(truth.beam_angle)], axis=-1))
+    truth.beam_angle[:, 1] += 2e-3  # what faults.knock_beam does
+    knocked = beam_normals(truth)
+    assert knocked is not n
+    np.testing.assert_array_equal(knocked[:, 1], np.stack([-np.sin(truth.beam_angle[:, 1]),
+                                                           np.cos(truth.beam_angle[:, 1])], axis=-1))
+    gc, gs = platen_linear(truth)
+    np.testing.assert_array_equal(gc, (1.0 + truth.scale) * np.cos(truth.phi))
+    truth.phi[:] += 1e-3
+    np.testing.assert_array_equal(platen_linear(truth)[1], (1.0 + truth.scale) * np.sin(truth.phi))
