@@ -111,12 +111,11 @@ class Executor:
     @property
     def live(self) -> np.ndarray:
         """(B,) bool: trials still running (not refused)."""
-        return self.st.refused == ""
+        return self.st.running.copy()
 
     def refuse(self, mask: np.ndarray, reason: str) -> None:
         """Stop the running trials in `mask` for `reason`: from now on they stand still."""
-        new = mask & self.live
-        self.st.refused[new] = reason
+        self.st.refuse(mask, reason)
 
     def fail(self, mask: np.ndarray, reason: str, error: type[Exception], message: str) -> None:
         """A step that failed in the trials of `mask`: in a campaign they are refused

@@ -54,7 +54,7 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
     name of what they would hit). Trials already refused (state.refused) are not
     checked. p1 (B, 2) is the module axis's true position at r1 (its start is in
     the state). `skip` names checks a dedicated step handles itself ("plate", "tray")."""
-    live = state.refused == ""
+    live = state.running
 
     def _raise_live(mask, reason, message):
         _raise(mask & live, reason, message, refuse)

@@ -37,6 +37,7 @@ class CellState:
     guess_holes_c: np.ndarray  # (B, H, 2) the controller's initial guess of each hole, from C's origin, mm
     guess_pick_c: np.ndarray  # (B, 2) its guess of the bin's pick point, from C's origin, mm
     refused: np.ndarray  # (B,) object: why the controller stopped this trial ("" = running; campaigns only)
+    running: np.ndarray  # (B,) bool: refused == "", kept beside it by `refuse` (asked at every move)
     theta: np.ndarray  # (B, 2) the gripper's theta axis [reported, true], rad (prismatic parts turn with it)
     grasp_rot: np.ndarray  # (B,) true rotation of the held part in the fingers, rad
     estimates: dict = field(default_factory=dict)  # controller beliefs: name -> result
@@ -45,6 +46,12 @@ class CellState:
     @property
     def batch(self) -> int:
         return self.r.shape[0]
+
+    def refuse(self, mask: np.ndarray, reason: str) -> None:
+        """Stop the running trials in `mask` for `reason` (the only writer of refused)."""
+        new = mask & self.running
+        self.refused[new] = reason
+        self.running[new] = False
 
     def copy(self) -> CellState:
         return replace(self, **{k: v.copy() for k, v in self.__dict__.items() if isinstance(v, np.ndarray)},
@@ -85,6 +92,7 @@ def initial_state(model: CellModel, truth: CellTruth, rng: np.random.Generator) 
         guess_holes_c=holes_c,
         guess_pick_c=pick_c,
         refused=np.full(b, "", dtype=object),
+        running=np.ones(b, dtype=bool),
         theta=np.zeros((b, 2)),
         grasp_rot=np.zeros(b),
     )

@@ -91,7 +91,7 @@ def test_fail_raises_interactively_and_refuses_per_trial():
     with pytest.raises(StrategyError, match="lost it"):
         ex.fail(mask, "step", StrategyError, "lost it")
     ex.fail(np.zeros(4, bool), "step", StrategyError, "nothing failed")  # no trial: no error
-    st.refused[:] = np.array(["x", "", "x", ""], dtype=object)
+    st.refuse(np.array([True, False, True, False]), "x")
     ex.fail(mask, "step", StrategyError, "lost it")  # only trials already refused: no error either
     _, _, st, ex = start(per_trial=True)
     ex.fail(mask, "step", StrategyError, "lost it")

@@ -180,10 +180,10 @@ def test_per_trial_mask_and_count():
 def test_trials_already_refused_are_not_checked():
     model, truth, st = cell(n=4)
     xy = np.array([[400.0, 230.0], [30.0, 230.0], [420.0, 230.0], [400.0, 1270.0]])
-    st.refused[1] = "earlier"
+    st.refuse(np.arange(4) == 1, "earlier")
     assert reasons(model, truth, st, GRIPPER, xy=xy) == [([False, False, False, True], "off the platen")]
     with pytest.raises(InterlockError, match=re.escape("target (400.000, 1270.000) mm") + ".*in 1 of 4 trials"):
         check(model, truth, st, GRIPPER, xy=xy)
-    st.refused[3] = "earlier"
+    st.refuse(np.arange(4) == 3, "earlier")
     check(model, truth, st, GRIPPER, xy=xy)
     assert reasons(model, truth, st, GRIPPER, xy=xy) == []
