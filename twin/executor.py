@@ -10,7 +10,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -58,9 +58,14 @@ class _Sense:
     whole: bool = True  # the hits end where the segment does (not a longer line's, retimed)
 
 
+@lru_cache(maxsize=8)
 def _NO_READING(b: int, g: int) -> Latched:
-    z = np.zeros((b, g, 2))
-    return Latched.fixed(z, np.zeros((b, g, 2), dtype=bool), z, z, np.zeros((b, g, 2, 2)))
+    """No switch over g sensors in b trials: one read-only set of zeros per shape,
+    shared (a campaign asks at every motion; writing into it raises)."""
+    z, r, v = np.zeros((b, g, 2)), np.zeros((b, g, 2, 2)), np.zeros((b, g, 2), dtype=bool)
+    for a in (z, r, v):
+        a.flags.writeable = False
+    return Latched.fixed(z, v, z, z, r)
 
 
 def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
