@@ -89,7 +89,8 @@ def cross_beam(ex: Executor, module: int, tool: int, beam: int, on: np.ndarray, 
     yield
     lat = mv.beams[tool]
     shift = latency_shift(ex, speed) * u
-    return lat.r_latch[:, beam, 0] - shift, lat.r_latch[:, beam, 1] - shift, lat.valid[:, beam].all(axis=-1)
+    r = lat.of(beam)[3]  # this beam's readings alone: another crossed in passing is not refined
+    return r[:, 0] - shift, r[:, 1] - shift, lat.valid[:, beam].all(axis=-1)
 
 
 def _calibrate(ex: Executor, module: int, points: int | None) -> Op:

@@ -18,7 +18,7 @@ from . import motion
 from .chords import chord
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
-from .hits import Latched, beam_state_at, first, latch, sniff_state_at
+from .hits import Latched, beam_state_at, first, latch, sniff_state_at, timing
 from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
@@ -74,12 +74,9 @@ def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
         h, lat = pair
 
         @cache
-        def solve():
-            b = lat.s.shape[0]
-            t = motion.t_at(seg, lat.s.reshape(b, -1)).reshape(lat.s.shape)
-            tl = t + (lat.t_latch - lat.t)
-            r = motion.point_at_t(seg, tl.reshape(b, -1))[..., :2].reshape(lat.r_latch.shape)
-            return lat.s, t, tl, r
+        def solve(g=None):
+            s, t, tl, _ = lat._at if g is None else lat.of(g)
+            return timing(seg, s, tl - t)
         return h, Latched(lat.valid, solve)
     return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
                   whole=False)
@@ -268,13 +265,13 @@ class Executor:
                 if np.any(near) or np.any(st.blocked[:, tool]):
                     h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
                                     st.beam_noise[:, tool], m.beam_half_hyst_mm, self.sig_beam, self.rng)
-                    beams[tool] = (h, self._latch(seg, lambda h=h: h.s[:, 0], h.valid[:, 0]))
+                    beams[tool] = (h, self._latch(seg, lambda g, h=h: h.solved(g)[:, 0], h.valid[:, 0]))
                 if tool == TOOL_SNIFFER:
                     ok = self.in_range(seg.r0[:, 2])
                     if np.any(ok):
                         hs = sniff_events(self.truth, module, off, ch, self.hole_shape(), st.sniff, st.sniff_noise,
                                           ok, m.sniff_half_hyst_mm, self.sig_sniff, self.rng)
-                        sniff = (hs, self._latch(seg, lambda hs=hs: hs.s[:, 0], hs.valid[:, 0]))
+                        sniff = (hs, self._latch(seg, lambda g, hs=hs: hs.solved(g)[:, 0], hs.valid[:, 0]))
             else:
                 beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
         return _Sense(beams, sniff)
@@ -311,7 +308,7 @@ class Executor:
         s, valid, ends, end_noise = vertical_switches(h_sw, reach, m.beam_z_mm - tip0, m.beam_z_mm - tip1,
                                                       st.blocked[:, tool], seg.length, fresh, pend)
         hits = BeamHits(s[:, None], valid[:, None], ends[:, None], end_noise[:, None], fresh[:, None])
-        return hits, self._latch(seg, lambda: s, valid)
+        return hits, self._latch(seg, lambda g: s if g is None else s[:, g], valid)
 
     # ---- committing ----------------------------------------------------
     def _finish(self, module: int, seg: motion.Segment, sense: _Sense, p1: np.ndarray, cat: str,

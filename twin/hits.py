@@ -21,16 +21,34 @@ class Latched:
     fixed when the motion runs; the switch points are taken to full precision (the
     sensors' Newton steps on the exact path) and timed when a reading is first read.
     A reading nobody reads (an approach move's, another beam's) costs nothing, and
-    reading it later gives the very numbers it would have given at once."""
+    reading it later gives the very numbers it would have given at once. One
+    group's readings (`of`: one beam's) are solved alone when asked for alone."""
 
-    def __init__(self, valid: np.ndarray, solve: Callable[[], tuple], t0: np.ndarray | None = None):
+    def __init__(self, valid: np.ndarray, solve: Callable[[int | None], tuple], t0: np.ndarray | None = None):
         self.valid = valid  # (B, G, 2)
-        self._solve = solve  # () -> (s, t, t_latch, r_latch) from the segment's start, memoized
+        #: group g or None -> (s, t, t_latch, r_latch) of group g (or all) from the segment's start, memoized
+        self._solve = solve
         self._t0 = t0  # (B,) the segment's start time, s (None: times from the segment's start)
+        self._groups: dict[int, tuple] = {}
 
     @classmethod
     def fixed(cls, s, valid, t, t_latch, r_latch) -> Latched:
-        return cls(valid, lambda: (s, t, t_latch, r_latch))
+        every = (s, t, t_latch, r_latch)
+        return cls(valid, lambda g=None: every if g is None else tuple(a[:, g] for a in every))
+
+    def _timed(self, s, t, tl, r) -> tuple:
+        if self._t0 is not None:
+            shape = (-1,) + (1,) * (t.ndim - 1)
+            t, tl = t + self._t0.reshape(shape), tl + self._t0.reshape(shape)
+        return s, t, tl, r
+
+    def of(self, g: int) -> tuple:
+        """(s, t, t_latch, r_latch) of group g alone: (B, 2) each, r_latch (B, 2, 2)."""
+        if "_at" in self.__dict__:
+            return tuple(a[:, g] for a in self._at)
+        if g not in self._groups:
+            self._groups[g] = self._timed(*self._solve(g))
+        return self._groups[g]
 
     def seen(self, valid: np.ndarray, t0: np.ndarray) -> Latched:
         """The same readings restricted to `valid`, timed from `t0` (B,) on the module's clock."""
@@ -38,10 +56,7 @@ class Latched:
 
     @cached_property
     def _at(self) -> tuple:
-        s, t, tl, r = self._solve()
-        if self._t0 is not None:
-            t, tl = t + self._t0[:, None, None], tl + self._t0[:, None, None]
-        return s, t, tl, r
+        return self._timed(*self._solve(None))
 
     @property
     def s(self) -> np.ndarray:
@@ -64,10 +79,11 @@ class Latched:
         return self._at[3]
 
 
-def latch(seg: motion.Segment, s: Callable[[], np.ndarray], valid: np.ndarray, lat_range_s: tuple[float, float],
-          rng: np.random.Generator) -> Latched:
-    """s() (B, G, 2) the switch points (solved on first use), valid (B, G, 2).
-    Latency is drawn per switch, uniform in lat_range_s, now."""
+def latch(seg: motion.Segment, s: Callable[[int | None], np.ndarray], valid: np.ndarray,
+          lat_range_s: tuple[float, float], rng: np.random.Generator) -> Latched:
+    """s(g) the switch points of group g, (B, 2), or of all (g None: (B, G, 2)),
+    solved on first use; valid (B, G, 2). Latency is drawn per switch, uniform in
+    lat_range_s, now."""
     b = valid.shape[0]
     if not valid.any():  # nothing switched: no reading to latch
         z = np.zeros(valid.shape)
@@ -75,13 +91,21 @@ def latch(seg: motion.Segment, s: Callable[[], np.ndarray], valid: np.ndarray, l
     lat = rng.uniform(lat_range_s[0], lat_range_s[1], (b, valid[0].size))
 
     @cache
-    def solve():
-        sv = s()
-        t = motion.t_at(seg, sv.reshape(b, -1))
-        tl = t + lat
-        r = motion.point_at_t(seg, tl)[..., :2]
-        return sv, t.reshape(sv.shape), tl.reshape(sv.shape), r.reshape(sv.shape + (2,))
+    def solve(g=None):
+        sv = s(g)
+        lg = lat if g is None else lat.reshape(valid.shape)[:, g]
+        return timing(seg, sv, lg)
     return Latched(valid, solve)
+
+
+def timing(seg: motion.Segment, sv: np.ndarray, lat: np.ndarray) -> tuple:
+    """(s, t, t_latch, r_latch) of switches at sv (B, ...) with latencies lat (B, ...):
+    elementwise, so any subset of the switches gets the same numbers."""
+    b = sv.shape[0]
+    t = motion.t_at(seg, sv.reshape(b, -1))
+    tl = t + lat.reshape(b, -1)
+    r = motion.point_at_t(seg, tl)[..., :2]
+    return sv, t.reshape(sv.shape), tl.reshape(sv.shape), r.reshape(sv.shape + (2,))
 
 
 def _pending(after: np.ndarray, v: np.ndarray, noise0: np.ndarray) -> np.ndarray:

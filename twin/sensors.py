@@ -62,8 +62,35 @@ def _comparator_step(inside, pend, fresh_in, fresh_out, enter, leave, length, ok
     return s_in, s_out, v_in, v_out, lvl_in, lvl_out, pend, (inside | v_in) & ~v_out
 
 
+class _Solved:
+    """The exact switch points of a set of hits, solved on first use: all of them
+    (`s`), or one sensor group's alone (`solved(g)`: a reading of one beam does
+    not refine the others'). Every switch is its own Newton solve, so a group
+    solved alone has the very numbers the whole solve gives it."""
+
+    @cached_property
+    def s(self) -> np.ndarray:
+        """(B, K, G, 2) path coordinate of each switch on the exact path, mm."""
+        return self.raw if self.solve is None else self.solve(self.raw, None)
+
+    def solved(self, g: int | None = None) -> np.ndarray:
+        """`s`, or (g given) its group g alone, (B, K, 2)."""
+        if g is None:
+            return self.s
+        if self.solve is None or "s" in self.__dict__:
+            return self.s[:, :, g]
+        if g not in self.groups:
+            self.groups[g] = self.solve(self.raw, g)[:, :, g]
+        return self.groups[g]
+
+
+def _in_group(mask: np.ndarray, g: int | None) -> np.ndarray:
+    """mask (B, K, G, 2) restricted to group g (None: all)."""
+    return mask if g is None else mask & (np.arange(mask.shape[2]) == g)[:, None]
+
+
 @dataclass(frozen=True)
-class BeamHits:
+class BeamHits(_Solved):
     """Events of one tool against the three beams over (B, K) segments.
     Axis -1 of s/valid is (break, make)."""
 
@@ -72,12 +99,9 @@ class BeamHits:
     blocked_end: np.ndarray  # (B, K, 3) bool, tool blocks the beam at the segment's end
     noise_end: np.ndarray  # (B, K, 3) pending level noise after each segment
     after: np.ndarray  # (B, K, 3, 2) the pending noise each switch leaves behind
-    solve: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
-
-    @cached_property
-    def s(self) -> np.ndarray:
-        """(B, K, 3, 2) path coordinate of each switch on the exact path, mm (solved on first use)."""
-        return self.raw if self.solve is None else self.solve(self.raw)
+    #: (raw, group or None) -> the switch points with that group's (all) taken to the exact path
+    solve: Callable[[np.ndarray, int | None], np.ndarray] | None = field(default=None, repr=False, compare=False)
+    groups: dict = field(default_factory=dict, repr=False, compare=False)  # solved(g)'s
 
 
 def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, rad: np.ndarray,
@@ -108,8 +132,8 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
     refine = out_v & (s > 0)
     solve = None
     if refine.any():  # taken to the exact path only when a reading is read (see hits.Latched)
-        def solve(s0):
-            return _refine_beam(truth, module, offset, ch, n, s0, target, refine)
+        def solve(s0, g):
+            return _refine_beam(truth, module, offset, ch, n, s0, target, _in_group(refine, g))
     return BeamHits(s, out_v, ends, noise_end, after, solve)
 
 
@@ -181,7 +205,7 @@ def _refine_beam(truth, module, offset, ch, n, s, target, mask):
 
 
 @dataclass(frozen=True)
-class SniffHits:
+class SniffHits(_Solved):
     """Sniffer events over (B, K) segments; axis -1 is (enter, leave); axis -2 the hole."""
 
     raw: np.ndarray  # (B, K, H, 2) switch points on the chord (closed form), mm
@@ -189,12 +213,8 @@ class SniffHits:
     hole_end: np.ndarray  # (B, K) hole index the spot is in at each segment's end, -1 surface
     noise_end: np.ndarray  # (B, K, H) pending level noise per hole after each segment
     after: np.ndarray  # (B, K, H, 2) the pending noise each switch leaves behind
-    solve: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
-
-    @cached_property
-    def s(self) -> np.ndarray:
-        """(B, K, H, 2) switch points on the exact path, mm (solved on first use)."""
-        return self.raw if self.solve is None else self.solve(self.raw)
+    solve: Callable[[np.ndarray, int | None], np.ndarray] | None = field(default=None, repr=False, compare=False)
+    groups: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_eff,
@@ -288,6 +308,6 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     refine[..., 1] &= ~turned
     solve = None
     if refine.any():
-        def solve(s0):
-            return shape.refine(truth, module, offset, ch, holes, s0, rho, refine)
+        def solve(s0, g):
+            return shape.refine(truth, module, offset, ch, holes, s0, rho, _in_group(refine, g))
     return SniffHits(s, out_v, ends, noise_end, after, solve)

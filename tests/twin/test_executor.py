@@ -223,6 +223,38 @@ def test_a_reading_read_later_is_the_reading_read_at_once():
         np.testing.assert_array_equal(x, y)
 
 
+def test_one_beams_readings_alone_are_those_of_the_whole_solve(monkeypatch):
+    """`Latched.of(g)` solves beam g's switches alone (a calibration crossing reads one
+    beam): the numbers are those the whole solve gives that beam, other beams' switches
+    are not refined, and the whole solve after it is unchanged."""
+    import twin.sensors as sensors
+
+    def crossing(read_one_first: bool):
+        model, truth, st, ex = start(n=6, seed=4)
+        x = model.scenario.crossbeam.aperture_center_x_mm
+        ex.move(SNIFFER, xy=np.tile([x, 600.0], (6, 1)))
+        ex.move(SNIFFER, z=model.beam_z_mm - 2.0)
+        lat = ex.move(SNIFFER, xy=np.tile([x, 700.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
+        assert lat.valid.all()  # all three beams crossed
+        refined, real = [], sensors._refine_beam
+
+        def counting(truth, module, offset, ch, n, s, target, mask):
+            refined.append(mask.sum(axis=(0, 1, 3)))
+            return real(truth, module, offset, ch, n, s, target, mask)
+        monkeypatch.setattr(sensors, "_refine_beam", counting)
+        one = [a.copy() for a in lat.of(1)] if read_one_first else None
+        whole = [lat.s, lat.t, lat.t_latch, lat.r_latch]
+        monkeypatch.setattr(sensors, "_refine_beam", real)
+        return one, whole, refined
+
+    one, whole, refined = crossing(True)
+    _, whole_alone, _ = crossing(False)
+    assert [list(r) for r in refined] == [[0, 12, 0], [12, 12, 12]]  # beam N alone, then all
+    for x, y, z in zip(one, whole, whole_alone, strict=True):
+        np.testing.assert_array_equal(x, y[:, 1])
+        np.testing.assert_array_equal(y, z)
+
+
 # ---- the spiral motion ------------------------------------------------------------------------------
 def test_spiral_stops_on_the_first_hole_reading():
     model, truth, st, ex = start(**NOISELESS)
