@@ -5,11 +5,14 @@ path that take a switch from there to well below 0.001 um."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import truepath
+from .compiled import nmax, nmin
 from .truepath import path_args, refine_lines
 
 
@@ -33,11 +36,39 @@ def dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def chord(p0: np.ndarray, p1: np.ndarray, offset: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> Chord:
     """Chords for segments r0 -> r1 (B, K, 2) reported xy whose module axis is
     truly at p0 -> p1 (B, K, 2); the tool sits at `offset` (B, 2) from the axis."""
-    d = r1 - r0
-    length = np.linalg.norm(d, axis=-1)
-    safe = np.where(length > 0, length, 1.0)[..., None]
-    off = offset[:, None, :]
-    return Chord(r0, d / safe, length, p0 + off, (p1 - p0) / safe)
+    return Chord(r0, *_chord(p0, p1, offset, r0, r1))
+
+
+@njit(cache=True)
+def _chord(p0, p1, offset, r0, r1):
+    """(u, length, tool start, w) of each chord: numpy's arithmetic in its order
+    (np.linalg.norm of two is the square root of a0 a0 + a1 a1): the same bits."""
+    b, k = r0.shape[0], r0.shape[1]
+    u, length, q, w = np.empty((b, k, 2)), np.empty((b, k)), np.empty((b, k, 2)), np.empty((b, k, 2))
+    for i in range(b):
+        for j in range(k):
+            d0, d1 = r1[i, j, 0] - r0[i, j, 0], r1[i, j, 1] - r0[i, j, 1]
+            n = math.sqrt(d0 * d0 + d1 * d1)
+            safe = n if n > 0 else 1.0
+            u[i, j, 0], u[i, j, 1] = d0 / safe, d1 / safe
+            length[i, j] = n
+            q[i, j, 0], q[i, j, 1] = p0[i, j, 0] + offset[i, 0], p0[i, j, 1] + offset[i, 1]
+            w[i, j, 0], w[i, j, 1] = (p1[i, j, 0] - p0[i, j, 0]) / safe, (p1[i, j, 1] - p0[i, j, 1]) / safe
+    return u, length, q, w
+
+
+@njit(cache=True)
+def reaches_box(q, w, length, rad, xlo, xhi, ylo, yhi):
+    """(B,) whether each trial's first chord, its tool at q + w s (B, K, 2), swept
+    over [0, length] and widened by rad (B,), overlaps the box (open bounds)."""
+    out = np.empty(q.shape[0], np.bool_)
+    for i in range(q.shape[0]):
+        a0, a1 = q[i, 0, 0], q[i, 0, 1]
+        b0, b1 = a0 + w[i, 0, 0] * length[i, 0], a1 + w[i, 0, 1] * length[i, 0]
+        r = rad[i]
+        out[i] = (nmax(a0, b0) + r > xlo) and (nmin(a0, b0) - r < xhi) and \
+            (nmax(a1, b1) + r > ylo) and (nmin(a1, b1) - r < yhi)
+    return out
 
 
 def refine_line(truth, module: int, offset: np.ndarray, ch: Chord, ib: np.ndarray, ik: np.ndarray,

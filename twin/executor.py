@@ -15,7 +15,7 @@ from functools import cache, lru_cache
 import numpy as np
 
 from . import motion
-from .chords import chord
+from .chords import chord, reaches_box
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at, timing
@@ -149,7 +149,8 @@ class Executor:
 
     def _hold(self, r0: np.ndarray, r1: np.ndarray, module: int) -> np.ndarray:
         """Refused trials, and those where the module is paused, stand still."""
-        return np.where(self.moving(module)[:, None], r1, r0)
+        moving = self.moving(module)
+        return r1 if moving.all() else np.where(moving[:, None], r1, r0)  # (most moves: every trial moves)
 
     # ---- helpers -------------------------------------------------------
     def check_moves(self, module: int, steps: list[tuple[str, object]]) -> None:
@@ -281,12 +282,9 @@ class Executor:
         beams' span between their heads: beams are only light between emitter
         and receiver, so nowhere else can a tool break one."""
         cb = self.sc.crossbeam
-        a, b = ch.p0[:, 0], ch.p0[:, 0] + ch.w[:, 0] * ch.length[:, 0, None]
-        lo = np.minimum(a, b) - rad[:, None]
-        hi = np.maximum(a, b) + rad[:, None]
         cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
         ylo, yhi = cb.keepout_y_mm
-        return (hi[:, 0] > cx - hx) & (lo[:, 0] < cx + hx) & (hi[:, 1] > ylo) & (lo[:, 1] < yhi)
+        return reaches_box(ch.p0, ch.w, ch.length, rad, cx - hx, cx + hx, ylo, yhi)
 
     def _z_beams(self, module, tool, seg, off, tip0, tip1):
         """A vertical move: the tool's section at beam height changes with its tip
@@ -432,7 +430,7 @@ class Executor:
         p1 = true_xy(self.truth, module, r1[:, :2]) if xy is not None else self.st.p_true[:, module]
         check_move(self.model, self.truth, self.st, module, r0, r1, p1, skip, self._refuser())
         r1 = self._hold(r0, r1, module)
-        p1 = np.where(self.moving(module)[:, None], p1, self.st.p_true[:, module])
+        p1 = self._hold(self.st.p_true[:, module], p1, module)
         seg = motion.plan(r0, r1, vmax, a, v0, v1)
         return self._finish(module, seg, self._sense(module, seg, p1), p1, cat, settle=settle)
 
@@ -450,7 +448,7 @@ class Executor:
         p1 = true_xy(self.truth, module, r1[:, :2])
         check_move(self.model, self.truth, self.st, module, r0, r1, p1, refuse=self._refuser())
         r1 = self._hold(r0, r1, module)
-        p1 = np.where(self.moving(module)[:, None], p1, self.st.p_true[:, module])
+        p1 = self._hold(self.st.p_true[:, module], p1, module)
         seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
         sense = self._sense(module, seg, p1)
         if sense.sniff is None:  # no spot at its standoff (e.g. every trial refused): nothing to read
