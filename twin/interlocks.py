@@ -30,20 +30,15 @@ Refuse = Callable[[np.ndarray, str], None]
 
 
 def _raise(mask: np.ndarray, reason: str, message, refuse: Refuse | None) -> None:
-    i = _first(mask)
-    if i is None:
+    if not mask.any():
         return
+    i = _first(mask)
     if refuse is not None:
         refuse(mask, reason)
         return
     n = int(mask.sum())
     extra = f" (in {n} of {mask.size} trials)" if mask.size > 1 else ""
     raise InterlockError(message(i) + extra)
-
-
-def _both(x: np.ndarray) -> np.ndarray:
-    """(B,) both of x's last axis (B, 2): what np.all(x, axis=1) says, without a reduction."""
-    return x[:, 0] & x[:, 1]
 
 
 def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int,
@@ -64,26 +59,44 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
     half = 0.5 * sc.modules.footprint_mm
     sx, sy = sc.platen.size_x_mm, sc.platen.size_y_mm
     zlo, zhi = sc.modules.z_min_mm, sc.modules.z_max_mm
-    z1 = r1[:, 2]
-    _raise_live((z1 < zlo - 1e-9) | (z1 > zhi + 1e-9), "z travel",
-                lambda i: f"{name}: z {z1[i]:.3f} mm is outside its travel [{zlo}, {zhi}] mm")
-    p0 = state.p_true[:, module]
-    off = (p1 < half) | (p1 > np.array([sx, sy]) - half)
-    _raise_live(off[:, 0] | off[:, 1], "off the platen",
-                lambda i: f"{name}: target {_fmt(r1[i, :2])} would put its {sc.modules.footprint_mm} mm "
-                     f"footprint off the {sx} x {sy} mm platen")
-    # footprint collision: swept box of the mover against the other module, with margin
     other = 1 - module
-    po = state.p_true[:, other] + state.eps[:, other]
-    lo = np.minimum(p0, p1) - half
-    hi = np.maximum(p0, p1) + half
+    p0 = state.p_true[:, module]
     gap = sc.modules.margin_mm
-    hit = _both((lo < po + half + gap) & (hi > po - half - gap))
-    _raise_live(hit, "module footprints",
-                lambda i: f"{name}: move to {_fmt(r1[i, :2])} would bring its footprint within "
-                          f"{gap} mm of the {MODULES[other]} module at {_fmt(state.r[i, other, :2])}")
+    z_out, off, hit = _module_hits(live, r1, p0, p1, state.p_true[:, other], state.eps[:, other], zlo - 1e-9,
+                                   zhi + 1e-9, half, sx - half, sy - half, gap)
+    _raise(z_out, "z travel", lambda i: f"{name}: z {r1[i, 2]:.3f} mm is outside its travel [{zlo}, {zhi}] mm",
+           refuse)
+    _raise(off, "off the platen",
+           lambda i: f"{name}: target {_fmt(r1[i, :2])} would put its {sc.modules.footprint_mm} mm "
+                     f"footprint off the {sx} x {sy} mm platen", refuse)
+    # footprint collision: swept box of the mover against the other module, with margin
+    _raise(hit, "module footprints",
+           lambda i: f"{name}: move to {_fmt(r1[i, :2])} would bring its footprint within "
+                     f"{gap} mm of the {MODULES[other]} module at {_fmt(state.r[i, other, :2])}", refuse)
     for tool in tools_on(model, module):
         _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise_live)
+
+
+@njit(cache=True)
+def _module_hits(live, r1, p0, p1, p_other, eps_other, zlo, zhi, half, xhi, yhi, gap):
+    """Per running trial, a module's move r1 (B, 3), its axis truly p0 -> p1 (B, 2):
+    (z outside its travel [zlo, zhi], target footprint off the platen (its centre
+    outside [half, xhi] x [half, yhi]), the swept footprint box within `gap` of
+    the other module's, centred truly at p_other + eps_other). numpy's arithmetic in its order."""
+    n = r1.shape[0]
+    z_out, off, hit = np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n, np.bool_)
+    for i in range(n):
+        z = r1[i, 2]
+        z_out[i] = live[i] and ((z < zlo) or (z > zhi))
+        x, y = p1[i, 0], p1[i, 1]
+        off[i] = live[i] and ((x < half) or (y < half) or (x > xhi) or (y > yhi))
+        both = live[i]
+        for a in range(2):
+            o = p_other[i, a] + eps_other[i, a]
+            lo, hi = nmin(p0[i, a], p1[i, a]) - half, nmax(p0[i, a], p1[i, a]) + half
+            both = both and (lo < o + half + gap) and (hi > o - half - gap)
+        hit[i] = both
+    return z_out, off, hit
 
 
 def _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise) -> None:
