@@ -73,7 +73,8 @@ class RoundHole:
 
     def distance(self, p: np.ndarray, holes: np.ndarray) -> np.ndarray:
         """(B, H) the spot's distance at p (B, 2) (to compare with r = r_eff + level)."""
-        return np.linalg.norm(p[:, None] - holes, axis=-1)
+        d = p[:, None] - holes
+        return np.sqrt(dot2(d, d))  # np.linalg.norm's very sum, without its reduction
 
     def terms(self, ch: Chord, holes: np.ndarray):
         return _round_terms(ch, holes)

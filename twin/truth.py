@@ -190,15 +190,21 @@ def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
     return out
 
 
+def _inverse_linear(phi: np.ndarray, scale: np.ndarray, mod_scale: np.ndarray) -> np.ndarray:
+    """(B, 2, 2) the inverse of a module's linear map, the platen's rotation and
+    scale times the module's own scale (mod_scale (B, 2))."""
+    c, s = np.cos(phi), np.sin(phi)
+    g = (1.0 + scale)[:, None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    return np.linalg.inv(g * (1.0 + mod_scale)[:, None, :])
+
+
 def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """The oracle's inverse: the reported position at which module `module`'s
     tool (at `offset` from its axis) is truly at p, (B, 2). Fixed-point on
     true_xy with the platen's linear part as the Jacobian: the field and tooth
     slopes (< 0.013) are what is left, so each step gains about two digits."""
-    c, s = np.cos(truth.phi), np.sin(truth.phi)
-    g = (1.0 + truth.scale)[:, None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    jac = g * (1.0 + truth.mod_scale[:, module])[:, None, :]
-    inv = np.linalg.inv(jac)
+    inv = derived(truth, f"inverse_linear_{module}", _inverse_linear, truth.phi, truth.scale,
+                  truth.mod_scale[:, module])
     r = np.einsum("bij,bj->bi", inv, p - offset) - truth.b[:, module]
     for _ in range(4):  # from ~20 um off (field, tooth): 20 um * 0.013^4 < 1e-9 um
         f = true_xy(truth, module, r) + offset - p
