@@ -23,7 +23,7 @@ from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
 from .prism import beam_reach, is_prism, vertical_switch
-from .sensors import BeamHits, beam_events, sniff_events
+from .sensors import BeamHits, beam_events, sniff_events, spot_reading
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
@@ -384,13 +384,9 @@ class Executor:
         p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
         shape = self.hole_shape()
         d = shape.distance(p, self.truth.holes)
-        inside0 = st.sniff[:, None] == np.arange(m.n_holes)[None]
-        level = shape.r_eff + np.where(inside0, m.sniff_half_hyst_mm, -m.sniff_half_hyst_mm) + st.sniff_noise
-        now_in = ok[:, None] & np.where(inside0, d < level, d <= level)
-        hole = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
-        fresh = self.rng.standard_normal(now_in.shape) * self.sig_sniff
-        st.sniff_noise = np.where(now_in != inside0, fresh, st.sniff_noise)  # a switch draws the next level
-        st.sniff = hole
+        fresh = self.rng.standard_normal(d.shape) * self.sig_sniff  # a switch draws the next level
+        st.sniff, st.sniff_noise = spot_reading(d, st.sniff, st.sniff_noise, ok, float(shape.r_eff),
+                                                m.sniff_half_hyst_mm, fresh)
 
     def _emit_switches(self, module, beams, sniff) -> None:
         evs = []

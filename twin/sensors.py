@@ -250,6 +250,28 @@ def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_
     return found, kk, hh, sfull[rows, kk, hh, 0], after
 
 
+@njit(cache=True)
+def spot_reading(d, hole0, noise, ok, r_eff, half_hyst, fresh):
+    """The spot at rest, per trial: the first hole whose level its distance d (B, H)
+    is within (the hole it was in, hole0 (B,), while d < r_eff + half_hyst + its
+    noise; another once d <= r_eff - half_hyst + its noise), -1 for the surface
+    or out of range (not ok); a level crossed takes the next noise from fresh
+    (B, H). Returns (hole (B,), pending noise (B, H)). numpy's order: the same bits."""
+    b, h = d.shape
+    hole, out = np.empty(b, np.int64), np.empty((b, h))
+    for i in range(b):
+        first = -1
+        for j in range(h):
+            was = hole0[i] == j
+            level = r_eff + (half_hyst if was else -half_hyst) + noise[i, j]
+            now = ok[i] and ((d[i, j] < level) if was else (d[i, j] <= level))
+            if now and first < 0:
+                first = j
+            out[i, j] = fresh[i, j] if now != was else noise[i, j]
+        hole[i] = first
+    return hole, out
+
+
 def _shape(r_eff):
     """A hole shape (twin.holeshape), or a round hole's r_eff (mm)."""
     return RoundHole(r_eff) if np.isscalar(r_eff) else r_eff
