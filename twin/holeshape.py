@@ -16,40 +16,150 @@ modelled, a gap of at most the spot's radius, 0.1 mm, along the diagonal).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from . import truepath
 from .chords import Chord, dot2, refine_line
+from .comparator import entered, left, step
+from .compiled import nmax
 from .model import CellModel
 from .polygon import edge_normals, edge_offsets, rotate
 from .truepath import path_args, refine_circle_switches
 from .truth import CellTruth
 
 
-def _round_enter_at(A, beta, C, r_in):
-    """Path coordinate at which a chord first comes within r_in of a hole axis
-    while nearing it (beta < 0): 0 if it starts within r_in and nearing, inf if
-    never. A spot within r_in but receding does not enter (the comparator
-    switches with the signal's direction)."""
-    disc = beta**2 - A * (C - r_in**2)
-    nearing = beta < 0
-    first = np.where(disc > 0, (-beta - np.sqrt(np.maximum(disc, 0))) / A, np.inf)
-    outside = C > r_in**2
-    return np.where(nearing & ~outside, 0.0, np.where(nearing & outside & (first >= 0), first, np.inf))
+@njit(cache=True, inline="always", error_model="numpy")
+def _enter1(A, beta, C, r_in):
+    """Path coordinate at which a chord (|p0 + w s - c|^2 = A s^2 + 2 beta s + C)
+    first comes within r_in of a hole axis while nearing it (beta < 0): 0 if it
+    starts within r_in and nearing, inf if never. A spot within r_in but receding
+    does not enter (the comparator switches with the signal's direction)."""
+    disc = beta * beta - A * (C - r_in * r_in)
+    first = (-beta - math.sqrt(disc)) / A if disc > 0 else np.inf
+    outside = C > r_in * r_in
+    if beta < 0 and not outside:
+        return 0.0
+    return first if beta < 0 and outside and first >= 0 else np.inf
 
 
-def _round_leave_at(A, beta, C, r_out):
+@njit(cache=True, inline="always", error_model="numpy")
+def _leave1(A, beta, C, r_out):
     """(s, turned): the path coordinate at which a chord first recedes through
     r_out from a hole axis (0 if it starts beyond r_out and receding). A chord
     that never comes within r_out (levels crossed by noise) leaves where it
     turns away (`turned`: no level crossing to refine)."""
-    disc = beta**2 - A * (C - r_out**2)
-    turned = (disc <= 0) & (A > 0)
-    s_out = np.where(disc > 0, (-beta + np.sqrt(np.maximum(disc, 0))) / A,
-                     np.maximum(-beta / np.where(A > 0, A, 1.0), 0.0))
-    s_out = np.where(A > 0, s_out, np.inf)
-    at_once = (beta > 0) & (C >= r_out**2)
-    return np.where(at_once, 0.0, s_out), turned & ~at_once
+    disc = beta * beta - A * (C - r_out * r_out)
+    turned = disc <= 0 and A > 0
+    if not A > 0:
+        s_out = np.inf
+    elif disc > 0:
+        s_out = (-beta + math.sqrt(disc)) / A
+    else:
+        s_out = nmax(-beta / A, 0.0)
+    if beta > 0 and C >= r_out * r_out:
+        return 0.0, False
+    return s_out, turned
+
+
+@njit(cache=True, error_model="numpy")
+def _enter_flat(A, beta, C, r_in):
+    out = np.empty(A.shape[0])
+    for i in range(A.shape[0]):
+        out[i] = _enter1(A[i], beta[i], C[i], r_in[i])
+    return out
+
+
+def _round_enter_at(A, beta, C, r_in):
+    """`_enter1` over arrays (broadcast together)."""
+    A, beta, C, r_in = (np.ascontiguousarray(x, dtype=float) for x in np.broadcast_arrays(A, beta, C, r_in))
+    return _enter_flat(A.ravel(), beta.ravel(), C.ravel(), r_in.ravel()).reshape(A.shape)
+
+
+@njit(cache=True, error_model="numpy")
+def _round_switches(p0, w, length, holes, r_eff, half_hyst, hole0, noise0, in_range, fresh):
+    """The spot's comparator against H round holes (centres holes (B, H, 2)) along
+    K consecutive chords (tool at p0 + w s, (B, K, 2); see chords.Chord), per
+    trial: enter level r_eff - half_hyst + pending noise, leave level
+    r_eff + half_hyst + its noise (twin.comparator). numpy's arithmetic in its
+    order: the same bits as the numpy loop polygons use. Returns (s (B, K, H, 2),
+    valid, level, turned (B, K, H), hole at each chord's end (B, K), pending
+    noise there (B, K, H))."""
+    b, k = length.shape
+    h = holes.shape[1]
+    out_s, out_v, rho = np.zeros((b, k, h, 2)), np.zeros((b, k, h, 2), np.bool_), np.zeros((b, k, h, 2))
+    turned, ends, noise_end = np.zeros((b, k, h), np.bool_), np.empty((b, k), np.int64), np.empty((b, k, h))
+    pend = np.empty(h)
+    for i in range(b):
+        ok = in_range[i]
+        state = hole0[i] if ok else -1
+        for c in range(h):
+            pend[c] = noise0[i, c]
+        for j in range(k):
+            L, w0, w1 = length[i, j], w[i, j, 0], w[i, j, 1]
+            A = w0 * w0 + w1 * w1
+            now = -1
+            for c in range(h):
+                d0, d1 = p0[i, j, 0] - holes[i, c, 0], p0[i, j, 1] - holes[i, c, 1]
+                beta, C = w0 * d0 + w1 * d1, d0 * d0 + d1 * d1
+                inside = state == c
+                f_in, f_out = fresh[i, j, c, 0], fresh[i, j, c, 1]
+                r_in = r_eff - half_hyst + pend[c]
+                s_in = _enter1(A, beta, C, r_in)
+                came_in = entered(ok, inside, s_in, L)
+                r_out = r_eff + half_hyst + (f_in if came_in else pend[c])
+                s_out, tu = _leave1(A, beta, C, r_out)
+                went, pend[c], in_now = left(ok, inside, came_in, s_in, s_out, L, f_in, f_out, pend[c])
+                if in_now and now < 0:
+                    now = c
+                out_s[i, j, c, 0], out_s[i, j, c, 1] = s_in, s_out
+                out_v[i, j, c, 0], out_v[i, j, c, 1] = came_in, went
+                rho[i, j, c, 0], rho[i, j, c, 1] = r_in, r_out
+                turned[i, j, c] = tu
+                noise_end[i, j, c] = pend[c]
+            state = now
+            ends[i, j] = state
+    return out_s, out_v, rho, turned, ends, noise_end
+
+
+def _polygon_switches(shape, ch, holes, hole0, noise0, in_range, half_hyst, fresh):
+    """`_round_switches` for a polygonal hole, whose enter and leave are numpy over its edges."""
+    b, k = ch.length.shape
+    h = holes.shape[2]
+    terms = shape.terms(ch, holes)
+    idx = np.arange(h)
+    out_s = np.zeros((b, k, h, 2))
+    out_v = np.zeros((b, k, h, 2), dtype=bool)
+    rho = np.zeros((b, k, h, 2))
+    turned = np.zeros((b, k, h), dtype=bool)
+    ends = np.empty((b, k), dtype=int)
+    noise_end = np.empty((b, k, h))
+    state, pend = np.where(in_range, hole0, -1), noise0.copy()
+    ok = in_range[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(k):
+            L = ch.length[:, j, None]
+            inside = state[:, None] == idx[None]  # (B, H)
+
+            def enter(pend, j=j):
+                r_in = shape.r_eff - half_hyst + pend
+                return shape.enter_at(terms, j, r_in), r_in
+
+            def leave(noise, j=j):
+                r_out = shape.r_eff + half_hyst + noise
+                s_out, turned[:, j] = shape.leave_at(terms, j, r_out)
+                return s_out, r_out
+
+            s_in, s_out, ve, vl, r_in, r_out, pend, now_in = step(
+                inside, pend, fresh[:, j, :, 0], fresh[:, j, :, 1], enter, leave, L, ok)
+            out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
+            out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl
+            rho[:, j, :, 0], rho[:, j, :, 1] = r_in, r_out
+            state = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
+            ends[:, j], noise_end[:, j] = state, pend
+    return out_s, out_v, rho, turned, ends, noise_end
 
 
 def _round_terms(ch: Chord, holes: np.ndarray):
@@ -79,14 +189,13 @@ class RoundHole:
     def terms(self, ch: Chord, holes: np.ndarray):
         return _round_terms(ch, holes)
 
-    def enter_at(self, terms, j, r_in):
-        return _round_enter_at(*(t[:, j] for t in terms), r_in)
-
-    def leave_at(self, terms, j, r_out):
-        return _round_leave_at(*(t[:, j] for t in terms), r_out)
-
     def enter_all(self, terms, r_in):
         return _round_enter_at(*terms, r_in)
+
+    def switches(self, ch: Chord, holes: np.ndarray, hole0, noise0, in_range, half_hyst: float, fresh):
+        """The comparator along the chords (holes (B, 1, H, 2)): see `_round_switches`."""
+        return _round_switches(ch.p0, ch.w, ch.length, holes[:, 0], float(self.r_eff), half_hyst, hole0, noise0,
+                               in_range, fresh)
 
     def refine(self, truth, module, offset, ch, holes, s, rho, mask):
         return _round_refine(truth, module, offset, ch, holes, s, rho, mask)
@@ -140,6 +249,10 @@ class PolygonHole:
 
     def enter_at(self, terms, j, r_in):
         return self._enter(terms[0][:, j], terms[1][:, j], r_in)
+
+    def switches(self, ch: Chord, holes: np.ndarray, hole0, noise0, in_range, half_hyst: float, fresh):
+        """The comparator along the chords: see `_round_switches`."""
+        return _polygon_switches(self, ch, holes, hole0, noise0, in_range, half_hyst, fresh)
 
     def enter_all(self, terms, r_in):
         return self._enter(terms[0], terms[1], r_in)

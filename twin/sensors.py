@@ -30,6 +30,7 @@ from numba import njit
 
 from . import truepath
 from .chords import Chord
+from .comparator import entered, left
 from .holeshape import RoundHole
 from .truepath import path_args, refine_line_switches
 from .truth import CellTruth, beam_normals
@@ -44,22 +45,6 @@ def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
     projected on the switching normal (an isotropic Gaussian projects to one of
     the same sigma), added in quadrature into `sigma`."""
     return rng.standard_normal(shape) * sigma
-
-
-def _comparator_step(inside, pend, fresh_in, fresh_out, enter, leave, length, ok):
-    """One straight segment of a two-level comparator, per target (a beam, a hole):
-    `enter(pend)` gives (path coordinate, level) of the signal crossing into the
-    target with the pending level noise; `leave(noise)` the same out of it. The
-    leave level's noise is the pending one where the target is entered at the
-    start, else drawn afresh (`fresh_in`) at the enter; the leave draws the next
-    (`fresh_out`). Returns (s_in, s_out, entered, left, level_in, level_out,
-    pending noise after, inside at the end)."""
-    s_in, lvl_in = enter(pend)
-    v_in = ok & ~inside & (s_in >= 0) & (s_in <= length)
-    s_out, lvl_out = leave(np.where(v_in, fresh_in, pend))
-    v_out = ok & (inside | v_in) & (s_out >= np.where(v_in, s_in, 0.0)) & (s_out <= length)
-    pend = np.where(v_out, fresh_out, np.where(v_in, fresh_in, pend))
-    return s_in, s_out, v_in, v_out, lvl_in, lvl_out, pend, (inside | v_in) & ~v_out
 
 
 class _Solved:
@@ -167,16 +152,14 @@ def _beam_switches(n, q, p0, w, length, rad, reach, blocked0, noise0, fresh, hal
                     s_b = (_sign(g) * lb - g) / v if abs(g) > lb else 0.0
                 else:
                     s_b = np.inf
-                vb = ok and not state and s_b >= 0 and s_b <= L
+                vb = entered(ok, state, s_b, L)
                 # the make: |g| rising through its level, on the far side
                 lm = (rad[b, i, 0] if v > 0 else rad[b, i, 1]) + half_hyst + (f_in if vb else pend)
                 if state and g * v > 0 and abs(g) >= lm:
                     s_m = 0.0
                 else:
                     s_m = (_sign(v) * lm - g) / v if v != 0 else np.inf
-                vm = ok and (state or vb) and s_m >= (s_b if vb else 0.0) and s_m <= L
-                pend = f_out if vm else (f_in if vb else pend)
-                now = (state or vb) and not vm
+                vm, pend, now = left(ok, state, vb, s_b, s_m, L, f_in, f_out, pend)
                 if not ok and state:  # tool lifted out of the beam plane: made at once
                     vm, s_m, pend = True, 0.0, f_out
                 state = now and ok
@@ -288,43 +271,9 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     which the reading flips, mm, or a hole shape (twin.holeshape)."""
     b, k = ch.length.shape
     holes = truth.holes[:, None]  # (B, 1, H, 2)
-    h = holes.shape[2]
     shape = _shape(r_eff)
-    r_eff = shape.r_eff
-    terms = shape.terms(ch, holes)
-    fresh = _level_noise(rng, (b, k, h, 2), sigma)
-    idx = np.arange(h)
-    out_s = np.zeros((b, k, h, 2))
-    out_v = np.zeros((b, k, h, 2), dtype=bool)
-    rho = np.zeros((b, k, h, 2))
-    after = np.zeros((b, k, h, 2))
-    turned = np.zeros((b, k, h), dtype=bool)
-    ends = np.empty((b, k), dtype=int)
-    noise_end = np.empty((b, k, h))
-    state, pend = np.where(in_range, hole0, -1), noise0.copy()
-    ok = in_range[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for j in range(k):
-            L = ch.length[:, j, None]
-            inside = state[:, None] == idx[None]  # (B, H)
-
-            def enter(pend, j=j):
-                r_in = r_eff - half_hyst + pend
-                return shape.enter_at(terms, j, r_in), r_in
-
-            def leave(noise, j=j):
-                r_out = r_eff + half_hyst + noise
-                s_out, turned[:, j] = shape.leave_at(terms, j, r_out)
-                return s_out, r_out
-
-            s_in, s_out, ve, vl, r_in, r_out, pend, now_in = _comparator_step(
-                inside, pend, fresh[:, j, :, 0], fresh[:, j, :, 1], enter, leave, L, ok)
-            out_s[:, j, :, 0], out_s[:, j, :, 1] = s_in, s_out
-            out_v[:, j, :, 0], out_v[:, j, :, 1] = ve, vl
-            rho[:, j, :, 0], rho[:, j, :, 1] = r_in, r_out
-            after[:, j, :, 0], after[:, j, :, 1] = fresh[:, j, :, 0], fresh[:, j, :, 1]
-            state = np.where(now_in.any(axis=1), np.argmax(now_in, axis=1), -1)
-            ends[:, j], noise_end[:, j] = state, pend
+    fresh = _level_noise(rng, (b, k, holes.shape[2], 2), sigma)  # the pending noise each switch leaves behind
+    out_s, out_v, rho, turned, ends, noise_end = shape.switches(ch, holes, hole0, noise0, in_range, half_hyst, fresh)
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)
     refine[..., 1] &= ~turned
@@ -332,4 +281,4 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     if refine.any():
         def solve(s0, g):
             return shape.refine(truth, module, offset, ch, holes, s0, rho, _in_group(refine, g))
-    return SniffHits(s, out_v, ends, noise_end, after, solve)
+    return SniffHits(s, out_v, ends, noise_end, fresh, solve)

@@ -601,3 +601,32 @@ def test_beam_stopped_on_the_make_level_moving_in_stays_broken(cell):
                         np.zeros((1, 3)), 0.0, 0.0, np.random.default_rng(0))
         spurious += int(not h.blocked_end[0, 0, 0])
     assert spurious == 0, f"{spurious} of {len(offsets)} stops on the make level remade the beam at s = 0"
+
+
+def test_the_comparators_compiled_and_numpy_forms_agree():
+    """twin.comparator's rule is written twice: `entered` and `left` for the compiled
+    kernels (beams, round holes), `step` for numpy callers (polygonal holes). On
+    random segments, levels starting inside and out, enter and leave points on
+    either side of the segment and at its ends, they give the same switches, the
+    same pending noise and the same state."""
+    from twin.comparator import entered, left, step
+
+    rng = np.random.default_rng(5)
+    n = 4000
+    inside, ok = rng.random(n) < 0.4, rng.random(n) < 0.9
+    pend, f_in, f_out = rng.normal(size=(3, n))
+    length = rng.choice([0.0, 1.0, 5.0], n)
+    s_in = rng.choice([-1.0, 0.0, 0.5, 1.0, 3.0, 5.0, np.inf], n)
+    base = rng.choice([-1.0, 0.0, 0.2, 1.0, 4.0, 6.0, np.inf], n)
+
+    def leave(noise):  # where the leave lands depends on the level noise it is given
+        return base + np.where(noise > 0, 1.0, 0.0), noise
+
+    got = step(inside, pend, f_in, f_out, lambda p: (s_in, p), leave, length, ok)
+    for i in range(n):
+        came = entered(ok[i], inside[i], s_in[i], length[i])
+        noise = f_in[i] if came else pend[i]
+        s_out = base[i] + (1.0 if noise > 0 else 0.0)
+        went, p, now = left(ok[i], inside[i], came, s_in[i], s_out, length[i], f_in[i], f_out[i], pend[i])
+        assert (came, went, p, now) == (got[2][i], got[3][i], got[6][i], got[7][i]), i
+    assert got[2].any() and got[3].any() and (got[2] & got[3]).any() and (got[3] & ~got[2]).any()
