@@ -330,11 +330,12 @@ class Executor:
                 interrupted = Interrupted(max(stop.t_s, float(t0[0])))
                 s_cut = motion.s_at(seg, np.array([interrupted.t_s]) - t0)
                 s_cut = np.minimum(s_cut, seg.length)
-        stopped = bool(np.all(s_cut >= seg.length - 1e-12)) and float(np.max(seg.v1)) == 0.0
+        ran_out = full and interrupted is None  # s_cut is the segment's length: nothing was cut short
+        stopped = float(np.max(seg.v1)) == 0.0 and (ran_out or bool(np.all(s_cut >= seg.length - 1e-12)))
         dur = motion.t_at(seg, s_cut)
         st.r[:, module] = motion.point_at_s(seg, s_cut)
-        cut = s_cut < seg.length
-        if np.any(cut):  # stopped short: the true position where it stopped
+        cut = None if ran_out else s_cut < seg.length
+        if cut is not None and np.any(cut):  # stopped short: the true position where it stopped
             p1 = np.where(cut[:, None], true_xy(self.truth, module, st.r[:, module, :2]), p1)
         st.p_true[:, module] = p1
         # a stop settles; a null segment (a trial that stands still: refused, or already there) does not
@@ -356,7 +357,7 @@ class Executor:
             if t not in mine:
                 other |= st.blocked[:, t]
         # every switch of a whole segment happened: its switch points are not needed to say so
-        cut_at = None if full and interrupted is None and sense.whole else s_cut
+        cut_at = None if ran_out and sense.whole else s_cut
         beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
         for tool, (h, lat) in sense.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(

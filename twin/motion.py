@@ -44,8 +44,15 @@ def plan(r0: np.ndarray, r1: np.ndarray, vmax, a, v0=0.0, v1=0.0) -> Segment:
     r0 = np.asarray(r0, dtype=float)
     r1 = np.asarray(r1, dtype=float)
     b = r0.shape[0]
-    vmax, a, v0, v1 = (np.array(np.broadcast_to(np.asarray(x, dtype=float), (b,))) for x in (vmax, a, v0, v1))  # copies
+    vmax, a, v0, v1 = (_per_row(x, b) for x in (vmax, a, v0, v1))
     return Segment(r0, r1, *_plan(np.ascontiguousarray(r0), np.ascontiguousarray(r1), vmax, a, v0, v1))
+
+
+def _per_row(x, b: int) -> np.ndarray:
+    """x (a number, or one per row) as a new (B,) float array."""
+    if isinstance(x, (int, float)):
+        return np.full(b, float(x))
+    return np.array(np.broadcast_to(np.asarray(x, dtype=float), (b,)))
 
 
 @njit(cache=True)
