@@ -15,7 +15,7 @@ from functools import cache, lru_cache
 import numpy as np
 
 from . import motion
-from .chords import chord, reaches_box
+from .chords import Chord, chord, reaches_box
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at, timing
@@ -80,6 +80,13 @@ def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
         return h, Latched(lat.valid, solve)
     return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
                   whole=False)
+
+
+def _at_rest(p: np.ndarray) -> Chord:
+    """A tool standing at p (B, 2), as a chord of length 0 (for `Executor._near_beams`)."""
+    b = p.shape[0]
+    return Chord(p[:, None], np.zeros((b, 1, 2)), np.zeros((b, 1)), np.ascontiguousarray(p)[:, None],
+                 np.zeros((b, 1, 2)))
 
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
@@ -296,13 +303,22 @@ class Executor:
         fresh = self.rng.standard_normal((st.batch, 3, 2)) * self.sig_beam
         pend = st.beam_noise[:, tool]
         rad, cham = tool_section(m, st, tool)
+        prism = is_prism(m, st, tool)
+        # beams are light only between their heads (as for a move in xy, `_near_beams`)
+        light = self._near_beams(_at_rest(p), np.where(prism, m.peg_circumradius_mm, rad) if prism.any() else rad)
+        if not light.any() and not st.blocked[:, tool].any():
+            # nowhere near the light, and holding no beam: nothing switches (the draws above are kept)
+            none = np.zeros((st.batch, 3, 2), dtype=bool)
+            hits = BeamHits(np.zeros((st.batch, 1, 3, 2)), none[:, None], none[:, None, :, 0], pend[:, None],
+                            fresh[:, None])
+            return hits, self._latch(seg, lambda g: hits.raw[:, 0] if g is None else hits.raw[:, 0, g], none)
         g_signed, level, h_sw, reach = vertical_levels(n, self.truth.beam_point, p, pend, m.beam_half_hyst_mm,
                                                        rad, cham)
-        prism = is_prism(m, st, tool)
         if prism.any():  # its reach on the side its axis is, vertex by vertex
             h_p, reach_p = vertical_switch(m, self.truth, st, g_signed, cham, level)
             h_sw = np.where(prism[:, None, None], h_p, h_sw)
             reach = np.where(prism[:, None, None], reach_p, reach)
+        reach = reach & light[:, None, None]
         s, valid, ends, end_noise = vertical_switches(h_sw, reach, m.beam_z_mm - tip0, m.beam_z_mm - tip1,
                                                       st.blocked[:, tool], seg.length, fresh, pend)
         hits = BeamHits(s[:, None], valid[:, None], ends[:, None], end_noise[:, None], fresh[:, None])

@@ -50,6 +50,11 @@ class CellModel:
         return self.peg_poly_mm is not None
 
     @property
+    def peg_circumradius_mm(self) -> float:
+        """How far a prismatic peg's section reaches from its axis (its farthest vertex), mm."""
+        return float(np.max(np.hypot(self.peg_poly_mm[:, 0], self.peg_poly_mm[:, 1])))
+
+    @property
     def n_holes(self) -> int:
         return self.holes_nom_mm.shape[0]
 

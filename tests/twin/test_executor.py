@@ -202,6 +202,21 @@ def test_a_vertical_move_breaks_and_remakes_a_beam():
     assert not st.blocked.any()
 
 
+def test_a_vertical_move_beyond_the_beams_heads_breaks_nothing():
+    """Beams are light only between their heads: the sniffer lowered through beam
+    height on beam M's line produced past the cross-beam's span breaks nothing, as
+    a move in xy there would not; on the line inside the span it breaks M."""
+    model, truth, st, ex = start(n=2, **NOISELESS)
+    cb = model.scenario.crossbeam
+    th = truth.beam_angle[:, 0]
+    along = np.stack([np.cos(th), np.sin(th)], -1)
+    x = np.array([[cb.aperture_center_x_mm - cb.keepout_half_x_mm - 30.0], [cb.aperture_center_x_mm]])
+    on_m = truth.beam_point[:, 0] + (x - truth.beam_point[:, 0, :1]) / along[:, :1] * along
+    sniffer_over(ex, truth, on_m, z=80.0)
+    lat = ex.move(SNIFFER, z=model.beam_z_mm - 2.0).beams[TOOL_SNIFFER]
+    assert list(lat.valid[:, 0, 0]) == [False, True] and list(st.blocked[:, TOOL_SNIFFER, 0]) == [False, True]
+
+
 def test_a_reading_read_later_is_the_reading_read_at_once():
     """Switch points are solved when a reading is first read (hits.Latched): read
     after two more moves (one a pass of its own), a pass's readings are the very
