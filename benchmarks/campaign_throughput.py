@@ -9,7 +9,7 @@ per trial) is printed too. Then, in the same run, the campaign with one worker
 process and with two (`workcell run --workers`, see campaign_workers.py): their
 rates, their ratio, and whether the two results are byte-identical.
 
-    python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100] [--workers-trials 64000]
+    python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100] [--workers-trials 160000]
 
 Prints trials/s for each size; numbers are wall-clock on this machine, with
 numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import).
@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from campaign_workers import report_workers  # noqa: E402
+from campaign_workers import WORKERS_TRIALS, report_workers  # noqa: E402
 
 from twin.campaign import CHUNK, trial_batch  # noqa: E402
 from twin.scenario import load, row_scenario  # noqa: E402
@@ -62,8 +62,8 @@ def main() -> int:
     ap.add_argument("--per-cell", type=int, default=100)
     ap.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios/paper-1993.toml"))
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--workers-trials", type=int, default=64_000,
-                    help="trials of the 1- and 2-worker runs (default 64000; 0 skips them)")
+    ap.add_argument("--workers-trials", type=int, default=WORKERS_TRIALS,
+                    help=f"trials of the 1- and 2-worker runs (default {WORKERS_TRIALS}; 0 skips them)")
     args = ap.parse_args()
     if args.workers_trials != 0 and not 16_000 <= args.workers_trials <= 1_000_000:
         ap.error("--workers-trials: 16000 to 1000000 (two chunks per worker at least), or 0 to skip")

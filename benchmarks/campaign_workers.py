@@ -8,7 +8,12 @@ it, what the host gives N independent processes of the same work at that moment
 (each its own campaign, started and warmed before the clock starts): the ceiling
 any pool could reach there.
 
-    .venv/bin/python benchmarks/campaign_workers.py                 # 64,000 trials, 2 workers
+The default size is 160,000 trials (20 chunks): a spawned worker takes ~0.7 s
+to start and the last chunk may run alone, so on a campaign of a few seconds
+those fixed costs, not the pool, set the ratio (at 64,000 trials, 8 chunks of
+~0.5 s each, two workers cannot pass ~1.7x).
+
+    .venv/bin/python benchmarks/campaign_workers.py                 # 160,000 trials, 2 workers
     .venv/bin/python benchmarks/campaign_workers.py --trials 32000 --workers 4
 """
 
@@ -102,9 +107,14 @@ def report_workers(n: int, w: int) -> bool:
     return same
 
 
+#: trials of the 1- and N-worker runs: long enough that a worker's start and the last chunk are small
+WORKERS_TRIALS = 160_000
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=64_000, help="trials (default 64000; 16000 to 1e6)")
+    ap.add_argument("--trials", type=int, default=WORKERS_TRIALS,
+                    help=f"trials (default {WORKERS_TRIALS}; 16000 to 1e6)")
     ap.add_argument("--workers", type=int, default=2, help="workers of the second run (default 2)")
     args = ap.parse_args()
     if not 16_000 <= args.trials <= 1_000_000:
