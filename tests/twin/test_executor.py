@@ -217,16 +217,23 @@ def test_a_vertical_move_beyond_the_beams_heads_breaks_nothing():
     assert list(lat.valid[:, 0, 0]) == [False, True] and list(st.blocked[:, TOOL_SNIFFER, 0]) == [False, True]
 
 
+def pass_through_beams(n: int, seed: int):
+    """A cell whose sniffer has just passed through the three beams along +y at the
+    aperture's centre, at beam height: (model, truth, state, executor, the pass's readings)."""
+    model, truth, st, ex = start(n=n, seed=seed)
+    x = model.scenario.crossbeam.aperture_center_x_mm
+    ex.move(SNIFFER, xy=np.tile([x, 600.0], (n, 1)))
+    ex.move(SNIFFER, z=model.beam_z_mm - 2.0)
+    return model, truth, st, ex, ex.move(SNIFFER, xy=np.tile([x, 700.0], (n, 1)), speed=100.0).beams[TOOL_SNIFFER]
+
+
 def test_a_reading_read_later_is_the_reading_read_at_once():
     """Switch points are solved when a reading is first read (hits.Latched): read
     after two more moves (one a pass of its own), a pass's readings are the very
     numbers the same pass gave when read at once, and so is everything after it."""
     def session(read_at_once: bool):
-        model, truth, st, ex = start(n=6, seed=9)
+        model, truth, st, ex, first = pass_through_beams(6, 9)
         x = model.scenario.crossbeam.aperture_center_x_mm
-        ex.move(SNIFFER, xy=np.tile([x, 600.0], (6, 1)))
-        ex.move(SNIFFER, z=model.beam_z_mm - 2.0)
-        first = ex.move(SNIFFER, xy=np.tile([x, 700.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
         early = [first.s.copy(), first.t_latch.copy(), first.r_latch.copy()] if read_at_once else []
         back = ex.move(SNIFFER, xy=np.tile([x + 2.0, 600.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
         ex.move(SNIFFER, z=80.0)
@@ -245,11 +252,7 @@ def test_one_beams_readings_alone_are_those_of_the_whole_solve(monkeypatch):
     import twin.sensors as sensors
 
     def crossing(read_one_first: bool):
-        model, truth, st, ex = start(n=6, seed=4)
-        x = model.scenario.crossbeam.aperture_center_x_mm
-        ex.move(SNIFFER, xy=np.tile([x, 600.0], (6, 1)))
-        ex.move(SNIFFER, z=model.beam_z_mm - 2.0)
-        lat = ex.move(SNIFFER, xy=np.tile([x, 700.0], (6, 1)), speed=100.0).beams[TOOL_SNIFFER]
+        lat = pass_through_beams(6, 4)[4]
         assert lat.valid.all()  # all three beams crossed
         refined, real = [], sensors._refine_beam
 
