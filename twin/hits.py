@@ -8,6 +8,7 @@ from collections.abc import Callable
 from functools import cache, cached_property
 
 import numpy as np
+from numba import njit
 
 from . import motion
 from .sensors import BeamHits, SniffHits
@@ -113,13 +114,26 @@ def _pending(after: np.ndarray, v: np.ndarray, noise0: np.ndarray) -> np.ndarray
     return np.where(v[..., 1], after[..., 1], np.where(v[..., 0], after[..., 0], noise0))
 
 
+@njit(cache=True)
+def _beams_after(v, blocked0, noise0, after):
+    """(blocking state, pending level noise) (B, G) once the switches in v (B, G, 2)
+    have happened: `_pending`, and broken if it was or broke, unless it made."""
+    b, g = blocked0.shape
+    blocked, pend = np.empty((b, g), np.bool_), np.empty((b, g))
+    for i in range(b):
+        for j in range(g):
+            broke, made = v[i, j, 0], v[i, j, 1]
+            blocked[i, j] = (blocked0[i, j] or broke) and not made
+            pend[i, j] = after[i, j, 1] if made else (after[i, j, 0] if broke else noise0[i, j])
+    return blocked, pend
+
+
 def beam_state_at(h: BeamHits, blocked0: np.ndarray, noise0: np.ndarray,
                   s_cut: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(valid restricted to s <= s_cut, blocking state, pending noise there), K = 1;
     s_cut None: the whole segment (its switch points are not needed)."""
     v = h.valid[:, 0] if s_cut is None else h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
-    broke, made = v[..., 0], v[..., 1]
-    return v, (blocked0 | broke) & ~made, _pending(h.after[:, 0], v, noise0)
+    return (v, *_beams_after(v, blocked0, noise0, h.after[:, 0]))
 
 
 def sniff_state_at(h: SniffHits, hole0: np.ndarray, noise0: np.ndarray,

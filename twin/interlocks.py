@@ -50,10 +50,6 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
     checked. p1 (B, 2) is the module axis's true position at r1 (its start is in
     the state). `skip` names checks a dedicated step handles itself ("plate", "tray")."""
     live = state.running
-
-    def _raise_live(mask, reason, message):
-        _raise(mask & live, reason, message, refuse)
-
     sc = model.scenario
     name = MODULES[module]
     half = 0.5 * sc.modules.footprint_mm
@@ -74,7 +70,7 @@ def check_move(model: CellModel, truth: CellTruth, state: CellState, module: int
            lambda i: f"{name}: move to {_fmt(r1[i, :2])} would bring its footprint within "
                      f"{gap} mm of the {MODULES[other]} module at {_fmt(state.r[i, other, :2])}", refuse)
     for tool in tools_on(model, module):
-        _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise_live)
+        _check_tool(model, truth, state, tool, r0, r1, p0, p1, skip, live, refuse)
 
 
 @njit(cache=True)
@@ -99,13 +95,11 @@ def _module_hits(live, r1, p0, p1, p_other, eps_other, zlo, zhi, half, xhi, yhi,
     return z_out, off, hit
 
 
-def _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise) -> None:
+def _check_tool(model, truth, state, tool, r0, r1, p0, p1, skip, live, refuse) -> None:
     sc = model.scenario
     cb = sc.crossbeam
     name = TOOL_NAMES[tool]
     off = tool_offset(model, truth, state, tool)
-    a = p0 + off
-    b = p1 + off
     za = tool_tip_z(model, state, tool, r0[:, 2])
     zb = tool_tip_z(model, state, tool, r1[:, 2])
     fx = sc.fixture
@@ -113,20 +107,19 @@ def _check_tool(model, truth, state, module, tool, r0, r1, p0, p1, skip, _raise)
     cx, hx, ap = cb.aperture_center_x_mm, cb.keepout_half_x_mm, cb.aperture_half_width_mm
     hs = np.asarray(fx.plate_half_size_mm, dtype=float)
     heads, zmin, xmin, xmax, plate, tray, zrest = _tool_hits(
-        np.ascontiguousarray(a), np.ascontiguousarray(b), za, zb, cb.head_clear_z_mm, ylo, yhi, cx, hx, ap,
-        truth.plate_centre, hs, fx.plate_top_mm - 1e-9, truth.bin_pick, TRAY_HALF_MM, sc.bin.tray_top_mm - 1e-9)
+        live, p0, p1, off, za, zb, cb.head_clear_z_mm, ylo, yhi, cx, hx, ap, truth.plate_centre, hs,
+        fx.plate_top_mm - 1e-9, "plate" not in skip, truth.bin_pick, TRAY_HALF_MM, sc.bin.tray_top_mm - 1e-9,
+        "tray" not in skip)
     # cross-beam heads: below head height inside the keepout, only within the aperture
     _raise(heads, "cross-beam heads", lambda i: f"{name} tip at z {zmin[i]:.1f} mm would hit the cross-beam heads: "
                           f"below {cb.head_clear_z_mm} mm it must stay within {ap} mm of x = {cx} mm "
-                          f"(path x {xmin[i]:.2f}..{xmax[i]:.2f} mm)")
+                          f"(path x {xmin[i]:.2f}..{xmax[i]:.2f} mm)", refuse)
     # fixture plate: no tool below its top over the plate (insertion is its own step)
-    hit = plate & ("plate" not in skip)
-    _raise(hit, "fixture plate", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm over the fixture plate "
-                          f"(top at {fx.plate_top_mm} mm); only an insertion goes below it")
+    _raise(plate, "fixture plate", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm over the fixture "
+                          f"plate (top at {fx.plate_top_mm} mm); only an insertion goes below it", refuse)
     # parts tray: only a pick goes below its top
-    hit = tray & ("tray" not in skip)
-    _raise(hit, "parts tray", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm into the parts tray "
-                          f"(top at {sc.bin.tray_top_mm} mm); only a pick goes below it")
+    _raise(tray, "parts tray", lambda i: f"{name} tip would go down to z {zrest[i]:.2f} mm into the parts tray "
+                          f"(top at {sc.bin.tray_top_mm} mm); only a pick goes below it", refuse)
 
 
 #: the parts tray's half size about the pick point, mm
@@ -134,17 +127,20 @@ TRAY_HALF_MM = 30.0
 
 
 @njit(cache=True)
-def _tool_hits(a, b, za, zb, head_z, ylo, yhi, cx, hx, ap, centre, hs, plate_top, pick, tray_half, tray_top):
-    """Per trial, a tool's straight path a -> b (B, 2), tip heights za -> zb:
-    (hits the cross-beam heads, its lowest tip z, the path's x span through the
-    keepout (xmin, xmax), goes below the plate's top over the plate, below the
-    tray's top over the tray, the lowest tip z for those two: inf for a vertical
-    move that rises, which hits nothing new). numpy's arithmetic in its order."""
-    n = a.shape[0]
+def _tool_hits(live, p0, p1, off, za, zb, head_z, ylo, yhi, cx, hx, ap, centre, hs, plate_top, plate_on, pick,
+               tray_half, tray_top, tray_on):
+    """Per running trial (`live`), a tool at `off` (B, 2) from its module's axis, the
+    axis truly moving p0 -> p1 (B, 2), its tip heights za -> zb: (hits the
+    cross-beam heads, its lowest tip z, the path's x span through the keepout
+    (xmin, xmax), goes below the plate's top over the plate (if `plate_on`),
+    below the tray's top over the tray (if `tray_on`), the lowest tip z for those
+    two: inf for a vertical move that rises, which hits nothing new). numpy's
+    arithmetic in its order."""
+    n = p0.shape[0]
     heads, plate, tray = np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n, np.bool_)
     zmin, xmin, xmax, zrest = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for i in range(n):
-        a0, a1, b0, b1 = a[i, 0], a[i, 1], b[i, 0], b[i, 1]
+        a0, a1, b0, b1 = p0[i, 0] + off[i, 0], p0[i, 1] + off[i, 1], p1[i, 0] + off[i, 0], p1[i, 1] + off[i, 1]
         z = nmin(za[i], zb[i])
         # cross-beam heads: below head height inside the keepout, only within the aperture
         dy = b1 - a1
@@ -159,16 +155,16 @@ def _tool_hits(a, b, za, zb, head_z, ylo, yhi, cx, hx, ap, centre, hs, plate_top
         lo_x, hi_x = nmin(xa, xb), nmax(xa, xb)
         in_keep = (hi_x > cx - hx) and (lo_x < cx + hx)
         outside_ap = (lo_x < cx - ap) or (hi_x > cx + ap)
-        heads[i] = (z < head_z) and inside_y and in_keep and outside_ap
+        heads[i] = live[i] and (z < head_z) and inside_y and in_keep and outside_ap
         zmin[i], xmin[i], xmax[i] = z, lo_x, hi_x
         # fixture plate and tray: a vertical move that rises hits nothing new
         zr = np.inf if (zb[i] >= za[i]) and (a0 == b0) and (a1 == b1) else z
         lo0, lo1, hi0, hi1 = nmin(a0, b0), nmin(a1, b1), nmax(a0, b0), nmax(a1, b1)
         over = (hi0 > centre[i, 0] - hs[0]) and (lo0 < centre[i, 0] + hs[0]) and \
             (hi1 > centre[i, 1] - hs[1]) and (lo1 < centre[i, 1] + hs[1])
-        plate[i] = over and zr < plate_top
+        plate[i] = plate_on and live[i] and over and zr < plate_top
         over = (hi0 > pick[i, 0] - tray_half) and (lo0 < pick[i, 0] + tray_half) and \
             (hi1 > pick[i, 1] - tray_half) and (lo1 < pick[i, 1] + tray_half)
-        tray[i] = over and zr < tray_top
+        tray[i] = tray_on and live[i] and over and zr < tray_top
         zrest[i] = zr
     return heads, zmin, xmin, xmax, plate, tray, zrest
