@@ -160,33 +160,40 @@ def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
     r = np.asarray(r, dtype=float)
     if r.shape[0] != truth.batch or r.shape[-1] != 2:
         raise ValueError(f"true_xy: r is {r.shape}, wanted ({truth.batch}, ..., 2)")
-    gc, gs = platen_linear(truth)
     flat = np.ascontiguousarray(r).reshape(r.shape[0], math.prod(r.shape[1:-1]), 2)
-    out = _true_xy(flat, truth.mod_scale[:, module], truth.b[:, module], gc, gs,
-                   truth.field_amp, truth.field_k, truth.field_phase, truth.tooth_phase[:, module],
-                   float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
-    return out.reshape(r.shape)
+    return _true_xy(flat, *_map_args(truth, module)).reshape(r.shape)
+
+
+def _map_args(truth: CellTruth, module: int) -> tuple:
+    """The truth's arrays for module `module`'s map, as `_map_point` takes them."""
+    gc, gs = platen_linear(truth)
+    return (truth.mod_scale[:, module], truth.b[:, module], gc, gs, truth.field_amp, truth.field_k,
+            truth.field_phase, truth.tooth_phase[:, module], float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
+
+
+@njit(cache=True, inline="always")
+def _map_point(i, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w):
+    """The map of trial i at reported (rx, ry), numpy's arithmetic in numpy's order
+    (so the same bits), without its temporaries."""
+    qx = (1.0 + ms[i, 0]) * rx + b[i, 0]
+    qy = (1.0 + ms[i, 1]) * ry + b[i, 1]
+    px = gc[i] * qx - gs[i] * qy
+    py = gs[i] * qx + gc[i] * qy
+    # smooth platen field, per axis: sum_t A sin(k . q + phase)
+    for t in range(amp.shape[2]):
+        px = px + amp[i, 0, t] * math.sin(k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t])
+        py = py + amp[i, 1, t] * math.sin(k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t])
+    # the module's own microstepping error on its own reported coordinate
+    return px + ta * math.sin(w * rx + tph[i, 0]), py + ta * math.sin(w * ry + tph[i, 1])
 
 
 @njit(cache=True)
 def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
-    """The map point by point (r is (B, M, 2)), numpy's arithmetic in numpy's order
-    (so the same bits), without its temporaries: a campaign calls it at every move's end."""
+    """`_map_point` at every point of r (B, M, 2): a campaign calls it at every move's end."""
     out = np.empty(r.shape)
     for i in range(r.shape[0]):
         for j in range(r.shape[1]):
-            rx, ry = r[i, j, 0], r[i, j, 1]
-            qx = (1.0 + ms[i, 0]) * rx + b[i, 0]
-            qy = (1.0 + ms[i, 1]) * ry + b[i, 1]
-            px = gc[i] * qx - gs[i] * qy
-            py = gs[i] * qx + gc[i] * qy
-            # smooth platen field, per axis: sum_t A sin(k . q + phase)
-            for t in range(amp.shape[2]):
-                px = px + amp[i, 0, t] * math.sin(k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t])
-                py = py + amp[i, 1, t] * math.sin(k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t])
-            # the module's own microstepping error on its own reported coordinate
-            out[i, j, 0] = px + ta * math.sin(w * rx + tph[i, 0])
-            out[i, j, 1] = py + ta * math.sin(w * ry + tph[i, 1])
+            out[i, j, 0], out[i, j, 1] = _map_point(i, r[i, j, 0], r[i, j, 1], ms, b, gc, gs, amp, k, ph, tph, ta, w)
     return out
 
 
@@ -205,8 +212,27 @@ def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.n
     slopes (< 0.013) are what is left, so each step gains about two digits."""
     inv = derived(truth, f"inverse_linear_{module}", _inverse_linear, truth.phi, truth.scale,
                   truth.mod_scale[:, module])
-    r = np.einsum("bij,bj->bi", inv, p - offset) - truth.b[:, module]
-    for _ in range(4):  # from ~20 um off (field, tooth): 20 um * 0.013^4 < 1e-9 um
-        f = true_xy(truth, module, r) + offset - p
-        r = r - np.einsum("bij,bj->bi", inv, f)
-    return r
+    p, offset = (np.ascontiguousarray(a, dtype=float) for a in np.broadcast_arrays(p, offset))
+    return _reported_for_true(inv, p, offset, *_map_args(truth, module))
+
+
+#: fixed-point steps of the oracle's inverse: from ~20 um off (field, tooth), 20 um * 0.013^4 < 1e-9 um
+INVERSE_STEPS = 4
+
+
+@njit(cache=True)
+def _reported_for_true(inv, p, offset, ms, b, gc, gs, amp, k, ph, tph, ta, w):
+    """Per trial: r = inv (p - offset) - b, then INVERSE_STEPS times r -= inv (map(r) +
+    offset - p), numpy's arithmetic in its order (einsum's sum is a0 f0 + a1 f1)."""
+    out = np.empty(p.shape)
+    for i in range(p.shape[0]):
+        t0, t1 = p[i, 0] - offset[i, 0], p[i, 1] - offset[i, 1]
+        rx = (inv[i, 0, 0] * t0 + inv[i, 0, 1] * t1) - b[i, 0]
+        ry = (inv[i, 1, 0] * t0 + inv[i, 1, 1] * t1) - b[i, 1]
+        for _ in range(INVERSE_STEPS):
+            x, y = _map_point(i, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w)
+            f0, f1 = (x + offset[i, 0]) - p[i, 0], (y + offset[i, 1]) - p[i, 1]
+            rx = rx - (inv[i, 0, 0] * f0 + inv[i, 0, 1] * f1)
+            ry = ry - (inv[i, 1, 0] * f0 + inv[i, 1, 1] * f1)
+        out[i, 0], out[i, 1] = rx, ry
+    return out
