@@ -75,7 +75,7 @@ def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
 
         @cache
         def solve(g=None):
-            s, t, tl, _ = lat._at if g is None else lat.of(g)
+            s, t, tl, _ = (lat.s, lat.t, lat.t_latch, None) if g is None else lat.of(g)
             return timing(seg, s, tl - t)
         return h, Latched(lat.valid, solve)
     return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
