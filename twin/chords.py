@@ -57,6 +57,14 @@ def _chord(p0, p1, offset, r0, r1):
     return u, length, q, w
 
 
+def at_rest(p: np.ndarray) -> Chord:
+    """A tool standing truly at p (B, 2), as chords of length 0 (K = 1), for tests of where it is
+    (`reaches_box`); their reported start is p too."""
+    b = p.shape[0]
+    return Chord(p[:, None], np.zeros((b, 1, 2)), np.zeros((b, 1)), np.ascontiguousarray(p)[:, None],
+                 np.zeros((b, 1, 2)))
+
+
 @njit(cache=True)
 def reaches_box(q, w, length, rad, xlo, xhi, ylo, yhi):
     """(B,) whether each trial's first chord, its tool at q + w s (B, K, 2), swept

@@ -15,7 +15,7 @@ from functools import cache, lru_cache
 import numpy as np
 
 from . import motion
-from .chords import Chord, chord, reaches_box
+from .chords import at_rest, chord, reaches_box
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, latch, sniff_state_at, timing
@@ -80,13 +80,6 @@ def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
         return h, Latched(lat.valid, solve)
     return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
                   whole=False)
-
-
-def _at_rest(p: np.ndarray) -> Chord:
-    """A tool standing at p (B, 2), as a chord of length 0 (for `Executor._near_beams`)."""
-    b = p.shape[0]
-    return Chord(p[:, None], np.zeros((b, 1, 2)), np.zeros((b, 1)), np.ascontiguousarray(p)[:, None],
-                 np.zeros((b, 1, 2)))
 
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
@@ -305,7 +298,7 @@ class Executor:
         rad, cham = tool_section(m, st, tool)
         prism = is_prism(m, st, tool)
         # beams are light only between their heads (as for a move in xy, `_near_beams`)
-        light = self._near_beams(_at_rest(p), np.where(prism, m.peg_circumradius_mm, rad) if prism.any() else rad)
+        light = self._near_beams(at_rest(p), np.where(prism, m.peg_circumradius_mm, rad) if prism.any() else rad)
         if not light.any() and not st.blocked[:, tool].any():
             # nowhere near the light, and holding no beam: nothing switches (the draws above are kept)
             none = np.zeros((st.batch, 3, 2), dtype=bool)

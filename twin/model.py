@@ -52,7 +52,7 @@ class CellModel:
     @property
     def peg_circumradius_mm(self) -> float:
         """How far a prismatic peg's section reaches from its axis (its farthest vertex), mm."""
-        return float(np.max(np.hypot(self.peg_poly_mm[:, 0], self.peg_poly_mm[:, 1])))
+        return float(np.max(np.linalg.norm(self.peg_poly_mm, axis=1)))
 
     @property
     def n_holes(self) -> int:

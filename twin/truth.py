@@ -197,11 +197,10 @@ def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
     return out
 
 
-def _inverse_linear(phi: np.ndarray, scale: np.ndarray, mod_scale: np.ndarray) -> np.ndarray:
-    """(B, 2, 2) the inverse of a module's linear map, the platen's rotation and
-    scale times the module's own scale (mod_scale (B, 2))."""
-    c, s = np.cos(phi), np.sin(phi)
-    g = (1.0 + scale)[:, None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+def _inverse_linear(gc: np.ndarray, gs: np.ndarray, mod_scale: np.ndarray) -> np.ndarray:
+    """(B, 2, 2) the inverse of a module's linear map: the platen's linear part
+    (`platen_linear`) times the module's own scale (mod_scale (B, 2))."""
+    g = np.stack([np.stack([gc, -gs], -1), np.stack([gs, gc], -1)], -2)
     return np.linalg.inv(g * (1.0 + mod_scale)[:, None, :])
 
 
@@ -210,8 +209,8 @@ def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.n
     tool (at `offset` from its axis) is truly at p, (B, 2). Fixed-point on
     true_xy with the platen's linear part as the Jacobian: the field and tooth
     slopes (< 0.013) are what is left, so each step gains about two digits."""
-    inv = derived(truth, f"inverse_linear_{module}", _inverse_linear, truth.phi, truth.scale,
-                  truth.mod_scale[:, module])
+    inv = derived(truth, f"inverse_linear_{module}", lambda _phi, _scale, ms: _inverse_linear(
+        *platen_linear(truth), ms), truth.phi, truth.scale, truth.mod_scale[:, module])
     p, offset = (np.ascontiguousarray(a, dtype=float) for a in np.broadcast_arrays(p, offset))
     return _reported_for_true(inv, p, offset, *_map_args(truth, module))
 

@@ -29,7 +29,7 @@ DEG = np.pi / 180.0
 def sweep_radius(ex: Executor) -> np.ndarray:
     """(B,) how far from the gripper's axis the held part reaches, mm (truth)."""
     st, m = ex.st, ex.model
-    part = np.max(np.linalg.norm(m.peg_poly_mm, axis=1)) if m.polygon else m.peg_radius_mm
+    part = m.peg_circumradius_mm if m.polygon else m.peg_radius_mm
     return np.linalg.norm(st.grasp, axis=1) + part
 
 

@@ -252,7 +252,7 @@ def test_one_beams_readings_alone_are_those_of_the_whole_solve(monkeypatch):
     import twin.sensors as sensors
 
     def crossing(read_one_first: bool):
-        lat = pass_through_beams(6, 4)[4]
+        lat = pass_through_beams(n, 4)[4]
         assert lat.valid.all()  # all three beams crossed
         refined, real = [], sensors._refine_beam
 
@@ -265,9 +265,10 @@ def test_one_beams_readings_alone_are_those_of_the_whole_solve(monkeypatch):
         monkeypatch.setattr(sensors, "_refine_beam", real)
         return one, whole, refined
 
+    n = 6  # trials, each breaking and making every beam once
     one, whole, refined = crossing(True)
     _, whole_alone, _ = crossing(False)
-    assert [list(r) for r in refined] == [[0, 12, 0], [12, 12, 12]]  # beam N alone, then all
+    assert [list(r) for r in refined] == [[0, 2 * n, 0], [2 * n] * 3]  # beam N alone, then all
     for x, y, z in zip(one, whole, whole_alone, strict=True):
         np.testing.assert_array_equal(x, y[:, 1])
         np.testing.assert_array_equal(y, z)
