@@ -57,6 +57,8 @@ def test_jog_moves_the_module_in_the_panel_and_the_api(page: Page, instant_serve
     expect(page.locator(tid("gripper-reported-x"))).to_have_text(f"{x0 + 10:.3f}")
     page.click(tid("jog-gripper-step-0.1"))
     page.click(tid("jog-gripper-y-"))
+    # (the click posts the jog: wait for it to land before asking the API)
+    expect(page.locator(tid("gripper-reported-y"))).to_have_text(f"{230.0 - 0.1:.3f}")
     y = instant_server.cell()["modules"]["gripper"]["reported_mm"]
     assert y["x"] == pytest.approx(x0 + 10) and y["y"] == pytest.approx(230.0 - 0.1)
     expect(page.locator(tid("gripper-reported-y"))).to_have_text(f"{y['y']:.3f}")
