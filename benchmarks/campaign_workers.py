@@ -8,10 +8,11 @@ it, what the host gives N independent processes of the same work at that moment
 (each its own campaign, started and warmed before the clock starts): the ceiling
 any pool could reach there.
 
-The default size is 160,000 trials (20 chunks): a spawned worker takes ~0.7 s
-to start and the last chunk may run alone, so on a campaign of a few seconds
-those fixed costs, not the pool, set the ratio (at 64,000 trials, 8 chunks of
-~0.5 s each, two workers cannot pass ~1.7x).
+The default size is 160,000 trials (20 chunks), so that the last chunk, which
+may run alone, is a small part of the run. From the command line (and here) the
+workers are forked and start at once; where a worker is spawned (a process that
+runs threads, the server) it takes ~0.7 s to start, and on a campaign of a few
+seconds that, not the pool, bounds the ratio.
 
     .venv/bin/python benchmarks/campaign_workers.py                 # 160,000 trials, 2 workers
     .venv/bin/python benchmarks/campaign_workers.py --trials 32000 --workers 4
@@ -50,6 +51,7 @@ def measure_workers(n: int, w: int) -> tuple[dict[int, float], bool]:
     on paper-1993's first row (n trials, a fresh cell per trial), and whether the
     two results are identical, byte for byte."""
     sc, _ = paper_row()
+    run_campaign(sc, trials=100, seed=1)  # (the kernels loaded before either clock starts)
     rates, dumps = {}, {}
     for workers in (1, w):
         t0 = time.perf_counter()

@@ -307,6 +307,25 @@ def test_scheduler_without_dask_executor_is_a_usage_error():
     assert p.returncode == 2 and "--scheduler is for --executor dask" in p.stderr
 
 
+def test_ctrl_c_inside_a_compiled_kernel_is_an_interrupt_not_a_traceback(capsys):
+    """Ctrl-C landing in the Python that a numba kernel calls back (boxing a returned
+    array) reaches the command as a SystemError chained to the KeyboardInterrupt:
+    it ends the command as an interrupt (130, one line). A SystemError of any other
+    cause is not hidden."""
+    def raising(cause):
+        def handler(args):
+            try:
+                raise cause
+            except BaseException as err:
+                raise SystemError("<function _numba_unpickle> returned a result with an exception set") from err
+        return [cli.Command("boom", "raise", lambda p: None, handler)]
+
+    assert cli.main(["boom"], raising(KeyboardInterrupt())) == 130
+    assert capsys.readouterr().err.strip() == "workcell: interrupted"
+    with pytest.raises(SystemError):
+        cli.main(["boom"], raising(ValueError("not a Ctrl-C")))
+
+
 def _children(pid: int) -> set[int]:
     """Every descendant of pid (from /proc)."""
     parent: dict[int, int] = {}
@@ -330,7 +349,7 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
     run whose chunks are in worker processes: the command ends (status 130, one
     line) and none of its workers is left behind. (--workers 3: this process and two
-    spawned workers, beside multiprocessing's resource tracker.)"""
+    forked workers, beside multiprocessing's resource tracker.)"""
     import signal
     import time
 
@@ -359,11 +378,12 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
 
 
 def _workers(pids: set[int]) -> set[int]:
-    """The spawned pool workers among pids (not the resource tracker)."""
+    """The pool's workers among pids (forked from the command, not multiprocessing's
+    resource tracker)."""
     out = set()
     for p in pids:
         try:
-            if b"spawn_main" in (Path(f"/proc/{p}") / "cmdline").read_bytes():
+            if b"resource_tracker" not in (Path(f"/proc/{p}") / "cmdline").read_bytes():
                 out.add(p)
         except OSError:
             continue

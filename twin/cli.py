@@ -191,7 +191,7 @@ def configure_run(p: argparse.ArgumentParser) -> None:
 
 def _configure_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
-                   help="processes at work on the chunks of 8000 trials: this one and N - 1 spawned workers "
+                   help="processes at work on the chunks of 8000 trials: this one and N - 1 workers "
                         f"(default: the number of cores, {os.cpu_count() or 1} here); the same seed gives the "
                         "same result for any N")
     p.add_argument("--executor", choices=list(EXECUTORS), default="process",
@@ -343,6 +343,20 @@ def _note(message: str) -> None:
     sys.stderr.write(f"{PROG}: note: {_one_line(message)}\n")
 
 
+def _caused_by_ctrl_c(err: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is behind err: Ctrl-C landing in Python code that
+    a compiled kernel calls back (numba's boxing of a returned array) surfaces as a
+    SystemError ("returned a result with an exception set") chained to it."""
+    seen: set[int] = set()
+    e: BaseException | None = err
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def main(argv: list[str] | None = None, commands: list[Command] | None = None) -> int:
     args = build_parser(commands).parse_args(argv)  # usage errors exit 2 here
     try:
@@ -351,6 +365,11 @@ def main(argv: list[str] | None = None, commands: list[Command] | None = None) -
         sys.stderr.write(f"{PROG}: error: {_one_line(str(err))}\n")
         return EXIT_ERROR
     except KeyboardInterrupt:
+        sys.stderr.write(f"\n{PROG}: interrupted\n")
+        return 130
+    except SystemError as err:
+        if not _caused_by_ctrl_c(err):
+            raise
         sys.stderr.write(f"\n{PROG}: interrupted\n")
         return 130
     except BrokenPipeError:  # e.g. `workcell schema | head`

@@ -4,9 +4,12 @@ this process taking chunks too, or a dask.distributed cluster.
 A chunk is one call `fn(*job)` whose result depends on its arguments only (its
 own random stream), so the results, gathered in the jobs' order, are the same
 whichever process ran which chunk. `workers` counts the processes at work: on
-this machine, this process and `workers - 1` spawned ones. A spawned worker
-takes most of a second to start (numpy, numba, the cached kernels); meanwhile
-this process is already at work instead of waiting for it. Each worker holds
+this machine, this process and `workers - 1` started ones. A worker is forked
+where this process runs no other thread (the command line: it starts in
+milliseconds, with numpy and the compiled kernels already loaded), else spawned
+(the server, whose threads a fork would copy mid-step): a spawned one takes most
+of a second to start, and meanwhile this process is already at work instead of
+waiting for it. Each worker holds
 one chunk at a time, topped up between the motions of this process's own
 chunk, so at the end no worker still has a queue while another is idle.
 """
@@ -14,6 +17,8 @@ chunk, so at the end no worker still has a queue while another is idle.
 from __future__ import annotations
 
 import multiprocessing
+import signal
+import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
@@ -25,6 +30,22 @@ from .errors import Stopped, TwinError
 EXECUTORS = ("process", "dask")
 
 
+def _deaf_to_ctrl_c() -> None:
+    """A worker's start: Ctrl-C (SIGINT to the terminal's whole process group) is
+    for the process that owns the pool, which cancels what is queued and lets each
+    worker finish its chunk; a worker interrupted mid-chunk would instead hand back
+    an error in place of a result."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def start_method() -> str:
+    """How the pool's workers start: "fork" where this process runs its main thread
+    alone (a fork copies no other thread's half-done state; numpy's own BLAS pool
+    stops itself across a fork), else "spawn", a fresh interpreter that imports
+    everything again."""
+    return "fork" if threading.active_count() == 1 else "spawn"
+
+
 @contextmanager
 def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
     """(submit(fn, *args) -> future, as_completed(futures)) of a pool of workers:
@@ -32,8 +53,8 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
     `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
     of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
     if executor == "process":
-        ctx = multiprocessing.get_context("spawn")  # (no fork of a process that may run threads)
-        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        ctx = multiprocessing.get_context(start_method())
+        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, initializer=_deaf_to_ctrl_c) as pool:
             yield pool.submit, as_completed
         return
     if executor != "dask":

@@ -78,3 +78,24 @@ def test_one_worker_runs_everything_here():
     assert calls == [1, 2, 3]
     with pytest.raises(Stopped):
         pool.run_chunks(fn, [(1,), (2,)], [1, 1], workers=1, should_stop=lambda: True)
+
+
+def test_workers_fork_from_a_lone_thread_and_spawn_beside_other_threads():
+    """A process running its main thread alone (the command line) forks its workers,
+    which start at once; beside another thread (the server's), a fork would copy
+    that thread's half-done state, so they are spawned."""
+    import subprocess
+    import sys
+    import threading
+
+    lone = subprocess.run([sys.executable, "-c", "from twin.pool import start_method; print(start_method())"],
+                          capture_output=True, text=True, check=True)
+    assert lone.stdout.strip() == "fork"
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert pool.start_method() == "spawn"
+    finally:
+        release.set()
+        other.join()
