@@ -236,6 +236,8 @@ def test_a_square_peg_cell_operates_in_the_console(page: Page, instant_server: L
         view.get_by_text("inserted" if job["result"]["outcome"]["inserted"] else "missed").first.wait_for(
             timeout=15_000)
         view.get_by_role("button", name="Fixture").click()  # the camera on the holes: the square peg in hole 1
+        for close in view.locator(".mantine-Notification-closeButton").all():  # (viser's software-WebGL notice)
+            close.click()
         time.sleep(4.0)
         page.locator(tid("viewer")).screenshot(path=str(ARTIFACTS / "viewer_square_peg.png"))
     finally:
