@@ -26,6 +26,7 @@ from server.hosting.scenarios import ScenarioRegistry
 from server.sessions.playback import Playback
 from server.sessions.recorder import Recorder
 from server.settings import Settings
+from twin.pool import start_fork_server
 
 log = logging.getLogger("workcell.server")
 
@@ -68,8 +69,9 @@ async def lifespan(app: FastAPI):
     recorder.attach(bus, host)  # before the first reset, which starts the first recording
     host.reset_cell(settings.scenario, settings.seed)
     runner = JobRunner(host, bus, settings.max_jobs, settings.campaign_workers, settings.max_queued_jobs,
-                       settings.job_ttl_s)
+                       settings.job_ttl_s, settings.campaign_processes)
     runner.start()
+    start_fork_server()  # (in the background: a campaign's workers fork from it, warm)
     app.state.bus, app.state.host, app.state.runner = bus, host, runner
     app.state.view = _start_view(settings, host, bus)
     app.state.recorder = recorder

@@ -48,6 +48,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="a Host name the API also answers to (repeatable; loopback names and --host always)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="HOST:PORT",
                    help="another page origin that may send state-changing requests (repeatable)")
+    p.add_argument("--campaign-processes", type=int, metavar="N",
+                   help=f"worker processes per campaign or sweep job (default: the number of cores, "
+                        f"{d.campaign_processes} here)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
 
 
@@ -57,7 +60,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                              viewer=False if args.no_viewer else None, scenario=args.scenario, seed=args.seed,
                              time_scale=args.time_scale, token=args.token, data_dir=args.data_dir,
                              allow_hosts=tuple(getattr(args, "allow_host", None) or ()) or None,
-                             allow_origins=tuple(getattr(args, "allow_origin", None) or ()) or None)
+                             allow_origins=tuple(getattr(args, "allow_origin", None) or ()) or None,
+                             campaign_processes=getattr(args, "campaign_processes", None))
 
 
 def serve(settings: Settings, log_level: str = "info") -> int:

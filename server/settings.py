@@ -64,7 +64,12 @@ class Settings(BaseModel):
         64, description="jobs queued or running at once (429 with Retry-After beyond)")
     job_ttl_s: Annotated[float, Field(gt=0, le=30 * 86_400)] = Field(
         3600.0, description="a finished job is forgotten this long after it ended")
-    campaign_workers: Annotated[int, Field(ge=1, le=16)] = 2
+    campaign_workers: Annotated[int, Field(ge=1, le=16)] = Field(
+        2, description="campaign and sweep jobs that run at once (more wait their turn)")
+    campaign_processes: Annotated[int, Field(ge=1, le=64)] = Field(
+        default_factory=lambda: os.cpu_count() or 1,
+        description="worker processes each campaign or sweep job runs its chunks in (default: the number of "
+                    "cores); the server's own process runs none, so the API and the 3D view keep their time")
     max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
         1_000_000, description="most trials per row a campaign request may ask for")
     recordings_max_bytes: Annotated[int, Field(ge=1 << 20)] | None = Field(

@@ -259,21 +259,23 @@ POOL_MIN_TRIALS = 2 * CHUNK
 
 def run_campaign(sc: Scenario, trials: int | None = None, seed: int | None = None,
                  progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
-                 workers: int = 1, executor: str = "process", scheduler: str | None = None) -> dict:
+                 workers: int = 1, executor: str = "process", scheduler: str | None = None,
+                 run_here: bool = True) -> dict:
     """The whole table: one result per row (or one row for a scenario without rows).
     `workers` > 1 runs the chunks in that many processes (twin.pool: this one and
-    a process pool); `executor="dask"` on a dask.distributed cluster (at
-    `scheduler`, or a LocalCluster of `workers`). Each chunk has its own random
-    stream, so the result is the same, byte for byte, wherever and in however many
-    workers the chunks run."""
+    a process pool; with `run_here` False, `workers` pool processes and none of
+    the chunks here, at any size); `executor="dask"` on a dask.distributed
+    cluster (at `scheduler`, or a LocalCluster of `workers`). Each chunk has its
+    own random stream, so the result is the same, byte for byte, wherever and in
+    however many workers the chunks run."""
     n = trials if trials is not None else sc.campaign.trials
     s = seed if seed is not None else sc.campaign.seed
-    return run_campaigns([sc], n, s, progress, should_stop, workers, executor, scheduler)[0]
+    return run_campaigns([sc], n, s, progress, should_stop, workers, executor, scheduler, run_here)[0]
 
 
 def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: Progress | None = None,
                   should_stop: Callable[[], bool] | None = None, workers: int = 1, executor: str = "process",
-                  scheduler: str | None = None) -> list[dict]:
+                  scheduler: str | None = None, run_here: bool = True) -> list[dict]:
     """`run_campaign` of each scenario (a sweep's points), `trials` per row and the
     same seed: their chunks share one pool (or cluster), started once. Each
     result is the very one `run_campaign` gives for its scenario alone."""
@@ -281,7 +283,7 @@ def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: P
     rows = [(t, i, row) for t, (_, rs) in enumerate(tables) for i, row in enumerate(rs)]
     grand = trials * len(rows)
     out: list[list[dict]] = [[] for _ in tables]
-    if executor == "dask" or (workers > 1 and grand >= POOL_MIN_TRIALS):
+    if executor == "dask" or not run_here or (workers > 1 and grand >= POOL_MIN_TRIALS):
         jobs, sizes, where = [], [], []
         for t, i, row in rows:
             rsc = row_scenario(tables[t][0], row) if row is not None else tables[t][0]
@@ -289,7 +291,7 @@ def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: P
                 jobs.append((rsc, seed, i, c, size))
                 sizes.append(size)
                 where.append((t, i))
-        parts = run_chunks(_chunk, jobs, sizes, workers, executor, scheduler, progress, should_stop)
+        parts = run_chunks(_chunk, jobs, sizes, workers, executor, scheduler, progress, should_stop, run_here)
         for t, i, row in rows:
             mine = [p for p, w in zip(parts, where) if w == (t, i)]
             out[t].append(run_row(tables[t][0], row, i, trials, seed, parts=mine))

@@ -6,10 +6,12 @@ own random stream), so the results, gathered in the jobs' order, are the same
 whichever process ran which chunk. `workers` counts the processes at work: on
 this machine, this process and `workers - 1` started ones. A worker is forked
 where this process runs no other thread (the command line: it starts in
-milliseconds, with numpy and the compiled kernels already loaded), else spawned
-(the server, whose threads a fork would copy mid-step): a spawned one takes most
-of a second to start, and meanwhile this process is already at work instead of
-waiting for it. Each worker holds
+milliseconds, with numpy and the compiled kernels already loaded). Beside other
+threads (the server), whose half-done state a fork would copy, the workers are
+forked from multiprocessing's fork server instead: a single-threaded process
+that imported the twin and loaded its kernels once (`twin.pool_preload`; the
+server starts it at start-up, `start_fork_server`). Meanwhile this process is
+at work on its own chunk instead of waiting for them. Each worker holds
 one chunk at a time, topped up between the motions of this process's own
 chunk, so at the end no worker still has a queue while another is idle.
 """
@@ -23,6 +25,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, as_completed, wait
 from contextlib import contextmanager
+from multiprocessing import forkserver
 from typing import Any
 
 from .errors import Stopped, TwinError
@@ -41,9 +44,28 @@ def _deaf_to_ctrl_c() -> None:
 def start_method() -> str:
     """How the pool's workers start: "fork" where this process runs its main thread
     alone (a fork copies no other thread's half-done state; numpy's own BLAS pool
-    stops itself across a fork), else "spawn", a fresh interpreter that imports
-    everything again."""
-    return "fork" if threading.active_count() == 1 else "spawn"
+    stops itself across a fork), else "forkserver": forked from a single-threaded
+    server process that has the twin imported and its kernels loaded."""
+    return "fork" if threading.active_count() == 1 else "forkserver"
+
+
+#: what the fork server imports before it forks any worker
+PRELOAD = ["twin.pool_preload"]
+
+
+def _context(method: str):
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(PRELOAD)
+    return ctx
+
+
+def start_fork_server() -> None:
+    """Start the fork server now, in the background (it imports the twin and loads
+    its kernels, about a second), so that a threaded process's first campaign
+    does not wait for it. The server calls this at start-up; it returns at once."""
+    _context("forkserver")
+    forkserver.ensure_running()
 
 
 @contextmanager
@@ -53,9 +75,14 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
     `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
     of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
     if executor == "process":
-        ctx = multiprocessing.get_context(start_method())
-        with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, initializer=_deaf_to_ctrl_c) as pool:
+        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=_context(start_method()),
+                                   initializer=_deaf_to_ctrl_c)
+        try:
             yield pool.submit, as_completed
+        except BaseException:  # a stop or a failure: no chunk still running is wanted, so none is waited for
+            _terminate_workers(pool)
+            raise
+        pool.shutdown(wait=True)
         return
     if executor != "dask":
         raise TwinError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
@@ -82,15 +109,38 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
             cluster.close()
 
 
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool now: what is queued is cancelled and the workers are ended
+    mid-chunk (their results would be thrown away), then reaped."""
+    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
+        pool.terminate_workers()
+        return
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        proc.terminate()
+    for proc in workers:
+        proc.join()
+
+
+#: how often a process that runs no chunk of its own asks should_stop while the pool works, s
+STOP_POLL_S = 0.05
+
+
 def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[int], workers: int,
                executor: str = "process", scheduler: str | None = None,
                progress: Callable[[int, int], None] | None = None,
-               should_stop: Callable[[], bool] | None = None) -> list[Any]:
+               should_stop: Callable[[], bool] | None = None, run_here: bool = True) -> list[Any]:
     """fn(*job) for every job, in `workers` processes (or on the dask cluster), the
     results in the jobs' order. `sizes` (trials per job) feed `progress(done, total)`.
     `should_stop` is asked after every chunk, and at every motion of a chunk this
     process runs (fn(*job, should_stop)); the first failure is raised at once,
-    and every chunk not yet run is cancelled."""
+    and every chunk not yet run is cancelled.
+
+    With `run_here` False the `workers` are all pool processes and this one runs
+    no chunk: it only hands them out and asks should_stop every STOP_POLL_S (the
+    server, whose own process keeps its time, and its GIL, for the API and the
+    3D view). A stop or a failure ends the workers at once, mid-chunk."""
     results: list[Any] = [None] * len(jobs)
     total, done = sum(sizes), 0
     asked = should_stop or (lambda: False)
@@ -106,7 +156,7 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
         if asked():
             raise Stopped("stopped on request")
 
-    here = executor == "process"  # this process is one of the workers
+    here = executor == "process" and run_here  # this process is one of the workers
     spawned = min(workers - 1, len(jobs) - 1) if here else min(workers, len(jobs))
     if spawned < 1 and here:
         for i, job in enumerate(jobs):
@@ -116,7 +166,7 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
     with chunk_runner(executor, spawned, scheduler) as (submit, completed):
         flying: dict[Any, int] = {}
         try:
-            if not here:  # a cluster: every chunk queued there at once
+            if executor != "process":  # a cluster: every chunk queued there at once
                 flying = {submit(fn, *job): i for i, job in enumerate(jobs)}
                 for fut in completed(list(flying)):
                     finished(flying.pop(fut), fut.result())
@@ -138,11 +188,11 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
 
             top_up()
             while todo or flying:
-                if todo:
+                if here and todo:
                     i = todo.popleft()
                     finished(i, fn(*jobs[i], between_motions))
                 else:
-                    wait(list(flying), return_when=FIRST_COMPLETED)
+                    wait(list(flying), timeout=None if here else STOP_POLL_S, return_when=FIRST_COMPLETED)
                 top_up()
                 check()
         except BaseException:

@@ -79,12 +79,14 @@ def axes_of(sc: Scenario, vary: list[str]) -> list[tuple[str, list[Any]]]:
 
 def run_sweep(sc: Scenario, axes: list[tuple[str, list[Any]]], trials: int, seed: int,
               progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
-              workers: int = 1, executor: str = "process", scheduler: str | None = None) -> dict:
-    """Every point of the grid: its settings and its campaign's one row."""
+              workers: int = 1, executor: str = "process", scheduler: str | None = None,
+              run_here: bool = True) -> dict:
+    """Every point of the grid: its settings and its campaign's one row (the
+    chunks of all the points in one pool: `run_campaigns`)."""
     points = grid(axes)
     base = sc.model_dump(exclude={"rows", "sweep"})
     scenarios = [validate(apply_overrides(base, p), source=f"sweep point {p}") for p in points]  # all checked first
-    results = run_campaigns(scenarios, trials, seed, progress, should_stop, workers, executor, scheduler)
+    results = run_campaigns(scenarios, trials, seed, progress, should_stop, workers, executor, scheduler, run_here)
     out = []
     for i, (p, res) in enumerate(zip(points, results)):
         row = res["rows"][0]

@@ -78,8 +78,9 @@ class _Stop(Exception):
 
 class JobRunner:
     def __init__(self, host: CellHost, bus: EventBus, max_jobs: int = 1000, campaign_workers: int = 2,
-                 max_queued: int = 64, ttl_s: float = 3600.0):
+                 max_queued: int = 64, ttl_s: float = 3600.0, campaign_processes: int = 1):
         self.host, self.bus, self.max_jobs = host, bus, max_jobs
+        self.processes = campaign_processes  # each campaign's chunks run in this many worker processes
         self.max_queued, self.ttl_s = max_queued, ttl_s
         self._jobs: OrderedDict[str, Job] = OrderedDict()
         self._lock = threading.Lock()
@@ -275,7 +276,8 @@ class JobRunner:
         from twin.sweep import run_sweep, write
 
         p = job.params
-        result = run_sweep(sc, axes, p["trials"], p["seed"], progress, should_stop=job.cancel.is_set)
+        result = run_sweep(sc, axes, p["trials"], p["seed"], progress, should_stop=job.cancel.is_set,
+                           workers=self.processes, run_here=False)
         paths = write(result, out / job.id)
         return {**result, "files": {k: f"/api/sweeps/{job.id}/{v.name}" for k, v in paths.items()}}
 
@@ -302,7 +304,8 @@ class JobRunner:
                 result = jsonable(run(progress))
             else:
                 result = jsonable(run_campaign(sc, trials=p["trials"], seed=p["seed"], progress=progress,
-                                               should_stop=job.cancel.is_set))
+                                               should_stop=job.cancel.is_set, workers=self.processes,
+                                               run_here=False))
         except (_Stop, Stopped):
             err = problem_for(Cancelled(f"campaign cancelled after {job.progress.get('done_trials')} trials"))
             self._finish(job, "cancelled", error=err)

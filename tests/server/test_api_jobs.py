@@ -136,6 +136,27 @@ async def test_campaign_result_is_what_workcell_run_prints(client, job_done):
     assert job["result"] == json.loads(json.dumps(direct))
 
 
+async def test_a_campaign_job_runs_in_worker_processes_and_none_of_it_in_the_server_s(app_with, job_done,
+                                                                                       monkeypatch):
+    """A campaign job's chunks run in worker processes (forked from the fork server,
+    which imported the twin on its own): the server's process runs no trial of it,
+    so the API and the 3D view keep their time. Here its trial_batch fails, and the
+    job still succeeds, with the result of the same campaign run in one process."""
+    import twin.campaign
+
+    alone = json.loads(json.dumps(run_campaign(load(SCENARIO_DIR / "paper-1993.toml"), trials=3000, seed=8)))
+
+    def not_here(*args, **kw):
+        raise AssertionError("a chunk of the campaign ran in the server's process")
+    monkeypatch.setattr(twin.campaign, "trial_batch", not_here)
+    async with app_with(campaign_processes=2) as c:
+        loc, _ = await submit(c, "/api/campaigns", {"scenario": "paper-1993", "trials": 3000, "seed": 8})
+        job = await job_done(c, loc, timeout_s=60)
+    assert job["status"] == "succeeded", job["error"]
+    assert job["result"] == alone
+    assert job["progress"]["done_trials"] == job["progress"]["total_trials"] == 9000
+
+
 async def test_campaign_defaults_come_from_the_scenario(client, job_done):
     loc, job = await submit(client, "/api/campaigns", {"scenario": "baseline-no-sensing", "trials": 5})
     sc = load(SCENARIO_DIR / "baseline-no-sensing.toml")

@@ -80,10 +80,10 @@ def test_one_worker_runs_everything_here():
         pool.run_chunks(fn, [(1,), (2,)], [1, 1], workers=1, should_stop=lambda: True)
 
 
-def test_workers_fork_from_a_lone_thread_and_spawn_beside_other_threads():
+def test_workers_fork_from_a_lone_thread_and_from_the_fork_server_beside_other_threads():
     """A process running its main thread alone (the command line) forks its workers,
     which start at once; beside another thread (the server's), a fork would copy
-    that thread's half-done state, so they are spawned."""
+    that thread's half-done state, so they fork from the fork server instead."""
     import subprocess
     import sys
     import threading
@@ -95,7 +95,7 @@ def test_workers_fork_from_a_lone_thread_and_spawn_beside_other_threads():
     other = threading.Thread(target=release.wait)
     other.start()
     try:
-        assert pool.start_method() == "spawn"
+        assert pool.start_method() == "forkserver"
     finally:
         release.set()
         other.join()
