@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from . import jog, oracle
+from . import jog, report
 from .calibration import calibrate
 from .crossings import localize_sniffer
 from .cycle import insertion_cycle, setup
@@ -31,16 +31,13 @@ from .gripper import open_fingers
 from .listeners import Listeners
 from .model import BEAMS, GRIPPER, MODULES, SNIFFER, compile_model
 from .prism_strategy import sniff_polygon_hole
-from .report import angle_beside, beside, closeup_path, scalar_beside, xy_mm, xyz_mm
+from .report import DEG_PER_RAD, xy_mm, xyz_mm
 from .scenario import Scenario, load
 from .state import HELD_NAMES, HELD_NONE, HELD_PEG, TOOL_HELD, initial_state, part_angle
 from .strategy import home as home_op
 from .strategy import pass_beams, pick, put_back, rise, run, sniff_hole
 from .truth import draw
 from .turn import check_turn, turn
-from .uncertainty import sigma_report, world_cov
-
-DEG_PER_RAD = 180.0 / np.pi
 
 
 class Cell:
@@ -186,26 +183,7 @@ class Cell:
         return self.last["calibration"]
 
     def calibration_report(self) -> dict | None:
-        cal = self.state.estimates.get("calibration")
-        if cal is None:
-            return None
-        mod, off = self.state.hidden["calibration"]
-        err = oracle.calibration_errors(self.truth, cal, mod, off)
-        beams = {}
-        for j, name in enumerate(BEAMS):
-            beams[name] = {
-                "angle_deg": round(float(cal.angle[0, j] * DEG_PER_RAD), 6),
-                "true_angle_deg": round(float(self.truth.beam_angle[0, j] * DEG_PER_RAD), 6),
-                "nominal_angle_deg": round(float(self.model.beam_angle_nom_rad[j] * DEG_PER_RAD), 6),
-                "angle_error_mrad": round(float(err["angle_rad"][0, j] * 1e3), 5),
-                "offset_error_um": round(float(err["offset_mm"][0, j] * 1e3), 4),
-                "residual_rms_um": round(float(cal.residual_rms[0, j] * 1e3), 4),
-            }
-        return {"module": MODULES[mod], "beams": beams, "c_origin_mm": xy_mm(cal.crossing[0])}
-
-    def _c_world(self):
-        cal = self.state.estimates["calibration"]
-        return oracle.c_origin_world(self.truth, cal, *self.state.hidden["calibration"])
+        return report.calibration(self.truth, self.model, self.state)
 
     def localize_sniffer(self) -> dict:
         self._need_calibration()
@@ -215,20 +193,14 @@ class Cell:
             run(home_op(self.ex, SNIFFER, "setup"))
         return self._report_sniffer(est)
 
-    def _sigma(self, what: str, est: dict) -> dict:
-        """An estimate's standard deviation and 1-sigma ellipse from its own fit (where it has one)."""
-        cov = world_cov(self.state.estimates, what, est)
-        return sigma_report(None if cov is None else cov[0])
-
-    def _report_sniffer(self, est) -> dict:
-        sm = self.model.sniffer_module
-        truth = oracle.at_c(self.truth, sm, self._c_world(), self.truth.sniffer_offset)
-        rep = {"what": "sniffer", "module": MODULES[sm], **beside([est["x"][0], est["y"][0]], truth),
-               "diameter": scalar_beside(est["diameter"], 2 * self.model.sniffer_radius_mm),
-               **self._sigma("sniffer", est)}
-        self.last["sniffer"] = rep
+    def _publish(self, key: str, rep: dict) -> dict:
+        """An estimate's report: kept as the last of its kind, and heard by every listener."""
+        self.last[key] = rep
         self._emit(Estimate(self.t_s, rep["what"], rep))
         return rep
+
+    def _report_sniffer(self, est) -> dict:
+        return self._publish("sniffer", report.sniffer(self.truth, self.model, self.state, est))
 
     def pick(self) -> dict:
         self.ex.sync()
@@ -259,17 +231,7 @@ class Cell:
         return self._report_peg(est)
 
     def _report_peg(self, est) -> dict:
-        truth = oracle.at_c(self.truth, GRIPPER, self._c_world(), self.state.grasp)
-        rep = {"what": "peg", "module": "gripper", **beside([est["x"][0], est["y"][0]], truth),
-               **self._sigma("peg", est)}
-        if "phi" in est:  # a prism: its angle in the gripper's frame (the platen grid's), beside the truth
-            rep["angle"] = angle_beside(est["phi"], part_angle(self.truth, self.state) - self.truth.phi)
-            rep["angle_ambiguous"] = bool(est["ambiguous"][0])
-        else:
-            rep["diameter"] = scalar_beside(est["diameter"], 2 * self.model.peg_radius_mm)
-        self.last["peg"] = rep
-        self._emit(Estimate(self.t_s, rep["what"], rep))
-        return rep
+        return self._publish("peg", report.peg(self.truth, self.model, self.state, est))
 
     def localize_hole(self, hole: int, guess_mm=None) -> dict:
         h = self.hole_index(hole)
@@ -309,20 +271,9 @@ class Cell:
             stop()
 
     def _report_hole(self, h: int, est, path: list | None = None) -> dict:
-        sm = self.model.sniffer_module
-        truth = oracle.hole_at(self.truth, sm, np.array([h]), self.truth.sniffer_offset)
-        rep = {"what": "hole", "hole": h, "module": MODULES[sm], **beside(est["centre"], truth),
-               "edges_mm": [xy_mm(p) for p in est["edges"][0]], **self._sigma("hole", est)}
-        if "phi" in est:  # a polygonal hole: its angle in the sniffer's frame, beside the plate's
-            rep["angle"] = angle_beside(est["phi"], self.truth.plate_rot - self.truth.phi)
-        else:
-            rep["diameter"] = scalar_beside(est["diameter"], 2 * self.model.hole_r_eff_mm)
-        if path:
-            rep["path_mm"] = closeup_path(path, est["centre"])
+        rep = report.hole(self.truth, self.model, self.state, h, est, path)
         self.state.estimates.setdefault("holes", {})[h] = est
-        self.last[f"hole:{h}"] = rep
-        self._emit(Estimate(self.t_s, rep["what"], rep))
-        return rep
+        return self._publish(f"hole:{h}", rep)
 
     def insert(self, hole: int) -> dict:
         """The paper's whole cycle into `hole`: sniffer localized first if needed,
@@ -335,29 +286,7 @@ class Cell:
             self._report_sniffer(self.state.estimates["sniffer"])
         with self._sniff_trace() as path:
             res = insertion_cycle(self.ex, np.array([h]))
-        out = res["outcome"]
-        ideal = oracle.hole_at(self.truth, GRIPPER, np.array([h]), self.state.grasp)
-        rep: dict[str, Any] = {
-            "n": len(self.insertions) + 1,  # this cell's insertion number (the console's row)
-            "hole": h,
-            "strategy": kind,
-            "outcome": {"inserted": bool(out["inserted"][0]),
-                        "attempted": bool(out["attempted"][0]),
-                        "declined": res["reason"][0] or None,
-                        "radial_error_um": round(float(out["radial_error"][0] * 1e3), 4),
-                        # the peg's axis minus the hole's, truly (what the paper's Fig. 8 plots); none
-                        # when the strategy declined (the gripper never went to the hole)
-                        "miss_um": [round(float(v * 1e3), 4) for v in out["miss"][0]] if out["attempted"][0]
-                        else None,
-                        "margin_um": round(self.model.insert_margin_mm * 1e3, 4),
-                        "clearance_um": self.scenario.hole.clearance_um,
-                        **({"angle_error_mrad": round(float(out["angle_error"][0] * 1e3), 4),
-                            "overlap_um": round(float(out["overlap"][0] * 1e3), 4)} if "angle_error" in out else {})},
-            "target": {**beside(res["target"][0], ideal), **self._sigma("insertion", res.get("plan", {}))},
-            "cycle_s": {k: round(float(v[0]), 4) for k, v in res["cycle_s"].items()},
-        }
-        if "plan" in res:  # the strategy's own prediction, before the insertion
-            rep["target"]["p_miss"] = round(float(res["plan"]["p_miss"][0]), 6)
+        rep = report.insertion(self.truth, self.model, self.scenario, self.state, h, res, len(self.insertions) + 1)
         if kind != "baseline":
             rep["hole_estimate"] = self._report_hole(h, res["hole"], path)
             rep["peg_estimate"] = self._report_peg(res["peg"])
