@@ -35,9 +35,10 @@ EXECUTORS = ("process", "dask")
 
 def _deaf_to_ctrl_c() -> None:
     """A worker's start: Ctrl-C (SIGINT to the terminal's whole process group) is
-    for the process that owns the pool, which cancels what is queued and lets each
-    worker finish its chunk; a worker interrupted mid-chunk would instead hand back
-    an error in place of a result."""
+    for the process that owns the pool, which then ends the workers itself
+    (`_terminate_workers`); a worker interrupted on its own would hand back an
+    error in place of a result, which the owner could report before its own
+    interrupt."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 

@@ -18,8 +18,9 @@ router = APIRouter(prefix="/api/campaigns", tags=["campaigns"])
              summary="Run a campaign; its result is what `workcell run --json` prints")
 async def campaign(body: CampaignRequest, response: Response, host: HostDep, runner: RunnerDep,
                    settings: SettingsDep, caller: Caller):
-    """The scenario and its overrides are checked now (404, 422); the job runs in
-    its own thread. Answers 202 with `Location: /api/jobs/{id}`."""
+    """The scenario and its overrides are checked now (404, 422); the job's trials
+    run in the server's campaign worker processes (`--campaign-processes`), not
+    in the process that answers the API. Answers 202 with `Location: /api/jobs/{id}`."""
     sc = await run_in_threadpool(host.scenarios.load, body.scenario, body.set)
     params = {"scenario": body.scenario, "set": body.set,
               "trials": body.trials if body.trials is not None else sc.campaign.trials,

@@ -25,9 +25,10 @@ MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png":
              summary="Run a sweep: a campaign at every point of a grid of parameter values")
 async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: RunnerDep, settings: SettingsDep,
                 caller: Caller):
-    """The scenario, its overrides and the grid are checked now (404, 422); the job
-    runs in its own thread and writes sweep.json, sweep.csv and sweep.png, which
-    its result lists. Answers 202 with `Location: /api/jobs/{id}`."""
+    """The scenario, its overrides and the grid are checked now (404, 422); the job's
+    trials run in the server's campaign worker processes (`--campaign-processes`),
+    and it writes sweep.json, sweep.csv and sweep.png, which its result lists.
+    Answers 202 with `Location: /api/jobs/{id}`."""
     sc = await run_in_threadpool(host.scenarios.load, body.scenario, body.set)
     axes = axes_of(sc, body.vary)
     points = len(grid(axes))
