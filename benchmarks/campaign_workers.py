@@ -10,9 +10,9 @@ any pool could reach there.
 
 The default size is 160,000 trials (20 chunks), so that the last chunk, which
 may run alone, is a small part of the run. From the command line (and here) the
-workers are forked and start at once; where a worker is spawned (a process that
-runs threads, the server) it takes ~0.7 s to start, and on a campaign of a few
-seconds that, not the pool, bounds the ratio.
+workers are forked and start at once; the kernels are loaded before either
+clock starts, so the forked workers have them too (a cold command's workers
+each load them from numba's cache at their first chunk, ~0.25 s).
 
     .venv/bin/python benchmarks/campaign_workers.py                 # 160,000 trials, 2 workers
     .venv/bin/python benchmarks/campaign_workers.py --trials 32000 --workers 4

@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from server.settings import Settings
+from server.settings import MAX_CAMPAIGN_PROCESSES, Settings
 
 PROG = "workcell serve"
 
@@ -27,6 +27,18 @@ def _time_scale(text: str) -> float | str:
     if not v > 0 or v == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
     return v
+
+
+def _processes(text: str) -> int:
+    """--campaign-processes: a whole number within the setting's range."""
+    top = MAX_CAMPAIGN_PROCESSES
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 1 <= n <= top:
+        raise argparse.ArgumentTypeError(f"must be 1 to {top}: {text!r}")
+    return n
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -48,7 +60,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="a Host name the API also answers to (repeatable; loopback names and --host always)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="HOST:PORT",
                    help="another page origin that may send state-changing requests (repeatable)")
-    p.add_argument("--campaign-processes", type=int, metavar="N",
+    p.add_argument("--campaign-processes", type=_processes, metavar="N",
                    help=f"worker processes per campaign or sweep job (default: the number of cores, "
                         f"{d.campaign_processes} here)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])

@@ -29,6 +29,9 @@ DEFAULT_DATA_DIR = user_data_dir()
 
 Port = Annotated[int, Field(ge=0, le=65535)]
 
+#: the most worker processes one campaign job may have
+MAX_CAMPAIGN_PROCESSES = 64
+
 
 def is_loopback(host: str) -> bool:
     """True for addresses that only this machine can reach (127.0.0.0/8, ::1, localhost)."""
@@ -66,10 +69,11 @@ class Settings(BaseModel):
         3600.0, description="a finished job is forgotten this long after it ended")
     campaign_workers: Annotated[int, Field(ge=1, le=16)] = Field(
         2, description="campaign and sweep jobs that run at once (more wait their turn)")
-    campaign_processes: Annotated[int, Field(ge=1, le=64)] = Field(
-        default_factory=lambda: os.cpu_count() or 1,
+    campaign_processes: Annotated[int, Field(ge=1, le=MAX_CAMPAIGN_PROCESSES)] = Field(
+        default_factory=lambda: min(os.cpu_count() or 1, MAX_CAMPAIGN_PROCESSES),
         description="worker processes each campaign or sweep job runs its chunks in (default: the number of "
-                    "cores); the server's own process runs none, so the API and the 3D view keep their time")
+                    "cores); the server's own process runs none, so the API and the 3D view keep their time. "
+                    "Each of the campaign_workers jobs running at once has its own")
     max_campaign_trials: Annotated[int, Field(ge=1, le=10_000_000)] = Field(
         1_000_000, description="most trials per row a campaign request may ask for")
     recordings_max_bytes: Annotated[int, Field(ge=1 << 20)] | None = Field(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -375,6 +376,45 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     time.sleep(1.0)
     alive = {k for k in kids if Path(f"/proc/{k}").exists() and "zombie" not in _state(k)}
     assert not alive, f"workers left behind: {alive}"
+
+
+@pytest.mark.slow
+def test_a_killed_command_leaves_no_worker_behind():
+    """SIGKILL to the command (no handler runs, no pool shuts down): its workers,
+    armed with the parent-death signal, end on their own."""
+    import signal
+    import time
+
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "workcell", "run", "paper-1993", "--trials", "400000",
+                             "--workers", "3", "--no-progress"], env=env, cwd="/", stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    kids: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(_workers(kids)) < 2:
+            kids = _children(proc.pid)
+            time.sleep(0.2)
+        workers = _workers(kids)
+        assert len(workers) >= 2, "the workers did not start"
+        time.sleep(1.0)  # at work on their chunks
+        proc.kill()
+        proc.wait(10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not {w for w in workers if _alive(w)}, "workers outlived their killed parent"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        for w in kids:  # (had the test failed: none outlives it)
+            with contextlib.suppress(OSError):
+                if b"workcell" in Path(f"/proc/{w}/cmdline").read_bytes():
+                    os.kill(w, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    return Path(f"/proc/{pid}").exists() and _state(pid) != "zombie"
 
 
 def _workers(pids: set[int]) -> set[int]:

@@ -1,25 +1,38 @@
 """Where a campaign's chunks run when there are many: a local process pool, with
-this process taking chunks too, or a dask.distributed cluster.
+this process taking chunks too (or, `run_here=False`, only handing them out),
+or a dask.distributed cluster.
 
 A chunk is one call `fn(*job)` whose result depends on its arguments only (its
 own random stream), so the results, gathered in the jobs' order, are the same
 whichever process ran which chunk. `workers` counts the processes at work: on
-this machine, this process and `workers - 1` started ones. A worker is forked
-where this process runs no other thread (the command line: it starts in
-milliseconds, with numpy and the compiled kernels already loaded). Beside other
-threads (the server), whose half-done state a fork would copy, the workers are
-forked from multiprocessing's fork server instead: a single-threaded process
-that imported the twin and loaded its kernels once (`twin.pool_preload`; the
-server starts it at start-up, `start_fork_server`). Meanwhile this process is
-at work on its own chunk instead of waiting for them. Each worker holds
-one chunk at a time, topped up between the motions of this process's own
-chunk, so at the end no worker still has a queue while another is idle.
+this machine, this process and `workers - 1` started ones. On Linux a worker
+is forked where this process runs no other thread (the command line: it starts
+in milliseconds with numpy and the twin imported, and with every kernel this
+process has already called). Beside other threads (the server), whose
+half-done state a fork would copy, the workers are forked from
+multiprocessing's fork server instead: a single-threaded process that imported
+the twin and loaded its kernels once (`twin.pool_preload`; the server starts it
+at start-up, `start_fork_server`, and a campaign started in the second or so it
+takes waits for it). Meanwhile this process is at work on its own chunk
+instead of waiting for them. Each worker holds one chunk at a time, topped up
+between the motions of this process's own chunk (or, not running one, as soon
+as a chunk ends), so at the end no worker still has a queue while another is
+idle.
+
+A stop (should_stop, Ctrl-C) or a failure sets a flag every worker's chunk
+reads at each of its motions, as this process's own chunk asks should_stop:
+the running chunks end within a motion, and the pool is gone when the call
+returns. A worker also ends when the process that started it dies (Linux's
+parent-death signal), so even a killed server or command leaves none behind.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
 import signal
+import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -33,21 +46,51 @@ from .errors import Stopped, TwinError
 EXECUTORS = ("process", "dask")
 
 
-def _deaf_to_ctrl_c() -> None:
-    """A worker's start: Ctrl-C (SIGINT to the terminal's whole process group) is
-    for the process that owns the pool, which then ends the workers itself
-    (`_terminate_workers`); a worker interrupted on its own would hand back an
-    error in place of a result, which the owner could report before its own
-    interrupt."""
+#: a worker's stop flag (None in any other process), set by its owner: see `_in_worker`
+_STOP = None
+
+
+def _worker_start(stop) -> None:
+    """A worker's start. Ctrl-C (SIGINT to the terminal's whole process group) is
+    for the process that owns the pool, which then stops the workers itself
+    (`stop`); a worker interrupted on its own would hand back an error in place
+    of a result. And the worker ends if its parent dies before it does."""
+    global _STOP
+    _STOP = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with_parent()
+
+
+def _end_with_parent() -> None:
+    """SIGTERM to this process when its parent dies (Linux's PR_SET_PDEATHSIG);
+    if the parent is already gone, end now. Elsewhere a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    parent = os.getppid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:  # it died before the signal was armed
+        os._exit(1)
+
+
+#: prctl's option: the signal this process gets when its parent dies (linux/prctl.h)
+PR_SET_PDEATHSIG = 1
+
+
+def _in_worker(fn: Callable[..., Any], *job: Any) -> Any:
+    """fn(*job, should_stop) in a worker: its chunk asks the owner's flag at each motion."""
+    return fn(*job, _STOP.is_set)
 
 
 def start_method() -> str:
-    """How the pool's workers start: "fork" where this process runs its main thread
-    alone (a fork copies no other thread's half-done state; numpy's own BLAS pool
-    stops itself across a fork), else "forkserver": forked from a single-threaded
-    server process that has the twin imported and its kernels loaded."""
-    return "fork" if threading.active_count() == 1 else "forkserver"
+    """How the pool's workers start: on Linux, "fork" where this process runs its
+    main thread alone (a fork copies no other thread's half-done state; numpy's
+    own BLAS pool stops itself across a fork); else "forkserver": forked from a
+    single-threaded server process that has the twin imported and its kernels
+    loaded (where there is none, Windows, "spawn")."""
+    if threading.active_count() == 1 and sys.platform.startswith("linux"):
+        return "fork"
+    return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
 
 
 #: what the fork server imports before it forks any worker
@@ -76,12 +119,15 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
     `pip install -e '.[distributed]'`): the one at `scheduler`, else a LocalCluster
     of `workers` processes. Either way the futures answer `.result()` and `.cancel()`."""
     if executor == "process":
-        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=_context(start_method()),
-                                   initializer=_deaf_to_ctrl_c)
+        ctx = _context(start_method())
+        stop = ctx.Event()
+        pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, initializer=_worker_start,
+                                   initargs=(stop,))
         try:
-            yield pool.submit, as_completed
-        except BaseException:  # a stop or a failure: no chunk still running is wanted, so none is waited for
-            _terminate_workers(pool)
+            yield (lambda fn, *args: pool.submit(_in_worker, fn, *args)), as_completed
+        except BaseException:  # a stop or a failure: the running chunks end at their next motion
+            stop.set()
+            pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
         return
@@ -110,20 +156,6 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
             cluster.close()
 
 
-def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """End the pool now: what is queued is cancelled and the workers are ended
-    mid-chunk (their results would be thrown away), then reaped."""
-    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
-        pool.terminate_workers()
-        return
-    workers = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in workers:
-        proc.terminate()
-    for proc in workers:
-        proc.join()
-
-
 #: how often a process that runs no chunk of its own asks should_stop while the pool works, s
 STOP_POLL_S = 0.05
 
@@ -141,7 +173,7 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
     With `run_here` False the `workers` are all pool processes and this one runs
     no chunk: it only hands them out and asks should_stop every STOP_POLL_S (the
     server, whose own process keeps its time, and its GIL, for the API and the
-    3D view). A stop or a failure ends the workers at once, mid-chunk."""
+    3D view). A stop or a failure ends the workers' chunks within a motion."""
     results: list[Any] = [None] * len(jobs)
     total, done = sum(sizes), 0
     asked = should_stop or (lambda: False)

@@ -47,7 +47,7 @@ def _iso(t: float | None) -> str | None:
 
 @dataclass
 class Job:
-    kind: str  # "insertion" | "campaign"
+    kind: str  # "insertion" | "campaign" | "sweep"
     command: str
     params: dict[str, Any]
     caller: dict[str, Any]
@@ -61,6 +61,11 @@ class Job:
     finished_at: float | None = None
     cancel: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def uses_cell(self) -> bool:
+        """A command of the cell (an insertion), not a campaign or a sweep, which run without it."""
+        return self.kind not in ("campaign", "sweep")
 
     def public(self) -> dict[str, Any]:
         end = self.finished_at or time.time()
@@ -329,7 +334,7 @@ class JobRunner:
         err = problem_for(Cancelled(f"{reason} before it started"))
         if self._finish(job, "cancelled", error=err, expect="queued"):
             return job
-        if job.kind != "campaign":  # running: cut its motion where it is
+        if job.uses_cell:  # running: cut its motion where it is
             self.host.stop_current()
         return job
 
@@ -348,6 +353,6 @@ class JobRunner:
         out = []
         for job in self.list():
             err = problem_for(Cancelled("e-stop engaged before it started"))
-            if job.kind != "campaign" and self._finish(job, "cancelled", error=err, expect="queued"):
+            if job.uses_cell and self._finish(job, "cancelled", error=err, expect="queued"):
                 out.append(job.id)
         return out

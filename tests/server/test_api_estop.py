@@ -107,3 +107,26 @@ async def test_campaigns_are_not_stopped(client, job_done):
     await client.post("/api/estop")
     job = await job_done(client, r.headers["location"])
     assert job["status"] == "succeeded"
+
+
+async def test_a_sweep_is_not_a_cell_job_the_estop_or_its_cancel_touch_the_cell(app_with, job_done):
+    """A sweep, like a campaign, runs without the cell: a queued one outlives the
+    e-stop, and cancelling a running one does not cut the cell's motion (a paced
+    jog under way goes on to its end)."""
+    import asyncio
+
+    async with app_with(time_scale=1.0, campaign_workers=1, max_campaign_trials=1_000_000) as c:
+        sweep = {"scenario": "paper-1993", "trials": 200_000, "vary": ["hole.clearance_um=20,30"]}
+        running = (await c.post("/api/sweeps", json=sweep)).headers["location"]
+        queued = (await c.post("/api/sweeps", json=sweep)).headers["location"]
+        await job_done(c, running, until=lambda j: j["status"] == "running")
+        assert (await c.post("/api/estop")).status_code == 200
+        assert (await c.get(queued)).json()["status"] == "queued"
+        assert (await c.post("/api/estop/release")).status_code == 200
+        jog = asyncio.create_task(c.post("/api/modules/gripper/jog", json={"dy_mm": 100, "speed_mm_s": 100}))
+        await asyncio.sleep(0.3)  # the 1 s move is under way
+        assert (await c.delete(running)).status_code == 200
+        r = await asyncio.wait_for(jog, 5.0)
+        assert r.status_code == 200, r.text
+        assert r.json()["reported_mm"]["y"] == pytest.approx(330.0)
+        assert (await c.delete(queued)).status_code == 200
