@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.processes import alive, descendants
 from twin import cli
 
 REPO = Path(__file__).resolve().parents[1]
@@ -327,24 +328,6 @@ def test_ctrl_c_inside_a_compiled_kernel_is_an_interrupt_not_a_traceback(capsys)
         cli.main(["boom"], raising(ValueError("not a Ctrl-C")))
 
 
-def _children(pid: int) -> set[int]:
-    """Every descendant of pid (from /proc)."""
-    parent: dict[int, int] = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        kids = {c for c, pp in parent.items() if pp == p}
-        out |= kids
-        todo.extend(kids)
-    return out
-
-
 @pytest.mark.slow
 def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
@@ -362,7 +345,7 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
         deadline = time.monotonic() + 60
         kids: set[int] = set()
         while time.monotonic() < deadline and len(_workers(kids)) < 2:
-            kids = _children(proc.pid)
+            kids = descendants(proc.pid)
             time.sleep(0.2)
         assert len(_workers(kids)) >= 2, "the workers did not start"
         time.sleep(1.0)  # at work on their chunks
@@ -374,8 +357,8 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     time.sleep(1.0)
-    alive = {k for k in kids if Path(f"/proc/{k}").exists() and "zombie" not in _state(k)}
-    assert not alive, f"workers left behind: {alive}"
+    left = {k for k in kids if alive(k)}
+    assert not left, f"workers left behind: {left}"
 
 
 @pytest.mark.slow
@@ -393,7 +376,7 @@ def test_a_killed_command_leaves_no_worker_behind():
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and len(_workers(kids)) < 2:
-            kids = _children(proc.pid)
+            kids = descendants(proc.pid)
             time.sleep(0.2)
         workers = _workers(kids)
         assert len(workers) >= 2, "the workers did not start"
@@ -401,9 +384,9 @@ def test_a_killed_command_leaves_no_worker_behind():
         proc.kill()
         proc.wait(10)
         deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        while time.monotonic() < deadline and any(alive(w) for w in workers):
             time.sleep(0.1)
-        assert not {w for w in workers if _alive(w)}, "workers outlived their killed parent"
+        assert not {w for w in workers if alive(w)}, "workers outlived their killed parent"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -411,10 +394,6 @@ def test_a_killed_command_leaves_no_worker_behind():
             with contextlib.suppress(OSError):
                 if b"workcell" in Path(f"/proc/{w}/cmdline").read_bytes():
                     os.kill(w, signal.SIGKILL)
-
-
-def _alive(pid: int) -> bool:
-    return Path(f"/proc/{pid}").exists() and _state(pid) != "zombie"
 
 
 def _workers(pids: set[int]) -> set[int]:
@@ -428,10 +407,3 @@ def _workers(pids: set[int]) -> set[int]:
         except OSError:
             continue
     return out
-
-
-def _state(pid: int) -> str:
-    try:
-        return {"Z": "zombie"}.get((Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[0], "")
-    except OSError:
-        return "zombie"

@@ -22,8 +22,8 @@ idle.
 A stop (should_stop, Ctrl-C) or a failure sets a flag every worker's chunk
 reads at each of its motions, as this process's own chunk asks should_stop:
 the running chunks end within a motion, and the pool is gone when the call
-returns. A worker also ends when the process that started it dies (Linux's
-parent-death signal), so even a killed server or command leaves none behind.
+returns. A worker also ends when the process that owns it dies (`_end_with`),
+so even a killed server or command leaves none behind.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from __future__ import annotations
 import ctypes
 import multiprocessing
 import os
+import select
 import signal
 import sys
 import threading
@@ -50,27 +51,41 @@ EXECUTORS = ("process", "dask")
 _STOP = None
 
 
-def _worker_start(stop) -> None:
+def _worker_start(stop, owner: int) -> None:
     """A worker's start. Ctrl-C (SIGINT to the terminal's whole process group) is
     for the process that owns the pool, which then stops the workers itself
     (`stop`); a worker interrupted on its own would hand back an error in place
-    of a result. And the worker ends if its parent dies before it does."""
+    of a result. And the worker ends if its owner dies first (`_end_with`)."""
     global _STOP
     _STOP = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _end_with_parent()
+    _end_with(owner)
 
 
-def _end_with_parent() -> None:
-    """SIGTERM to this process when its parent dies (Linux's PR_SET_PDEATHSIG);
-    if the parent is already gone, end now. Elsewhere a no-op."""
+def _end_with(owner: int) -> None:
+    """End this worker when the process `owner` that handed it chunks dies, on
+    Linux: its parent's death signal (PR_SET_PDEATHSIG) where the owner forked it,
+    and a thread waiting on the owner's pidfd where the fork server did (the fork
+    server outlives a killed owner for as long as any of its children lives, and
+    a worker blocked sending its result to a dead owner would never end).
+    Elsewhere a no-op."""
     if not sys.platform.startswith("linux"):
         return
-    parent = os.getppid()
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != parent:  # it died before the signal was armed
+    if os.getppid() == owner:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != owner:  # it died before the signal was armed
+            os._exit(1)
+        return
+    try:
+        pidfd = os.pidfd_open(owner)
+    except OSError:  # already gone
         os._exit(1)
+
+    def watch() -> None:
+        select.select([pidfd], [], [])  # readable once the owner has exited
+        os._exit(1)
+    threading.Thread(target=watch, name="twin-pool-owner-watch", daemon=True).start()
 
 
 #: prctl's option: the signal this process gets when its parent dies (linux/prctl.h)
@@ -122,7 +137,7 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
         ctx = _context(start_method())
         stop = ctx.Event()
         pool = ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, initializer=_worker_start,
-                                   initargs=(stop,))
+                                   initargs=(stop, os.getpid()))
         try:
             yield (lambda fn, *args: pool.submit(_in_worker, fn, *args)), as_completed
         except BaseException:  # a stop or a failure: the running chunks end at their next motion

@@ -76,6 +76,9 @@ def test_python_m_server_prints_addresses_and_refuses_exposure(tmp_path):
     proc, base, lines = start(tmp_path, "--time-scale", "instant")
     try:
         assert base.startswith("http://127.0.0.1:")
+        deadline = time.monotonic() + 10  # (the line after the address: read by start()'s drain thread)
+        while not any("3D viewer" in ln for ln in lines) and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert any("3D viewer" in ln for ln in lines)
         assert httpx.get(f"{base}/openapi.json").json()["info"]["title"] == "Workcell Twin"
     finally:
@@ -85,3 +88,46 @@ def test_python_m_server_prints_addresses_and_refuses_exposure(tmp_path):
     r = subprocess.run([sys.executable, "-m", "server", "--host", "0.0.0.0", "--no-viewer"], env=env,
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "not a loopback address" in r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_a_server_stopped_or_killed_mid_campaign_leaves_no_process_behind(tmp_path, how):
+    """A campaign job's chunks run in worker processes (from the server's fork
+    server). Stopped (SIGTERM, an operator's Ctrl-C) or killed (SIGKILL: no
+    handler runs) while they work, the server leaves none of them, nor the fork
+    server, behind."""
+    import signal
+
+    from tests.processes import alive, descendants
+
+    proc, base, _ = start(tmp_path, "--time-scale", "instant", "--campaign-processes", "2")
+    kids: set[int] = set()
+    try:
+        r = httpx.post(f"{base}/api/campaigns", json={"scenario": "paper-1993", "trials": 300_000, "seed": 1})
+        assert r.status_code == 202, r.text
+        job = f"{base}{r.headers['location']}"
+        deadline = time.monotonic() + 30
+        while httpx.get(job).json()["progress"].get("done_trials", 0) < 8000:  # the workers at work
+            assert time.monotonic() < deadline, "the campaign did not start"
+            time.sleep(0.1)
+        kids = descendants(proc.pid)
+        assert len(kids) >= 3, kids  # the fork server and the two workers (and the resource tracker)
+        if how == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)
+        else:
+            proc.kill()
+        assert proc.wait(10) == (0 if how == "SIGTERM" else -signal.SIGKILL)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(alive(k) for k in kids):
+            time.sleep(0.1)
+        assert not {k for k in kids if alive(k)}, "processes outlived the server"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for k in kids:  # (had it failed: a leftover also holds the server's stdout open)
+            if alive(k) and b"python" in open(f"/proc/{k}/cmdline", "rb").read():
+                os.kill(k, signal.SIGKILL)
+        proc.wait(10)
+        proc.drain.join(5)
+        proc.stdout.close()
