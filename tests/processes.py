@@ -3,6 +3,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
+import time
 from pathlib import Path
 
 
@@ -30,3 +34,20 @@ def alive(pid: int) -> bool:
         return (Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def outlived(pids: set[int], within_s: float = 10.0) -> set[int]:
+    """Those of pids still alive after waiting up to within_s for them all to end."""
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline and any(alive(p) for p in pids):
+        time.sleep(0.1)
+    return {p for p in pids if alive(p)}
+
+
+def kill_left(pids: set[int], marker: bytes) -> None:
+    """SIGKILL to those of pids still alive whose command line holds marker (a
+    failed test's leftovers; the marker guards against a pid reused meanwhile)."""
+    for p in pids:
+        with contextlib.suppress(OSError):
+            if alive(p) and marker in (Path(f"/proc/{p}") / "cmdline").read_bytes():
+                os.kill(p, signal.SIGKILL)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import os
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.processes import alive, descendants
+from tests.processes import alive, descendants, kill_left, outlived
 from twin import cli
 
 REPO = Path(__file__).resolve().parents[1]
@@ -383,17 +382,11 @@ def test_a_killed_command_leaves_no_worker_behind():
         time.sleep(1.0)  # at work on their chunks
         proc.kill()
         proc.wait(10)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and any(alive(w) for w in workers):
-            time.sleep(0.1)
-        assert not {w for w in workers if alive(w)}, "workers outlived their killed parent"
+        assert not outlived(workers), "workers outlived their killed parent"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-        for w in kids:  # (had the test failed: none outlives it)
-            with contextlib.suppress(OSError):
-                if b"workcell" in Path(f"/proc/{w}/cmdline").read_bytes():
-                    os.kill(w, signal.SIGKILL)
+        kill_left(kids, b"workcell")  # (had the test failed: none outlives it)
 
 
 def _workers(pids: set[int]) -> set[int]:

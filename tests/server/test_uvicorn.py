@@ -99,7 +99,7 @@ def test_a_server_stopped_or_killed_mid_campaign_leaves_no_process_behind(tmp_pa
     server, behind."""
     import signal
 
-    from tests.processes import alive, descendants
+    from tests.processes import descendants, kill_left, outlived
 
     proc, base, _ = start(tmp_path, "--time-scale", "instant", "--campaign-processes", "2")
     kids: set[int] = set()
@@ -118,16 +118,11 @@ def test_a_server_stopped_or_killed_mid_campaign_leaves_no_process_behind(tmp_pa
         else:
             proc.kill()
         assert proc.wait(10) == (0 if how == "SIGTERM" else -signal.SIGKILL)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and any(alive(k) for k in kids):
-            time.sleep(0.1)
-        assert not {k for k in kids if alive(k)}, "processes outlived the server"
+        assert not outlived(kids), "processes outlived the server"
     finally:
         if proc.poll() is None:
             proc.kill()
-        for k in kids:  # (had it failed: a leftover also holds the server's stdout open)
-            if alive(k) and b"python" in open(f"/proc/{k}/cmdline", "rb").read():
-                os.kill(k, signal.SIGKILL)
+        kill_left(kids, b"multiprocessing")  # (had it failed: a leftover also holds the server's stdout open)
         proc.wait(10)
         proc.drain.join(5)
         proc.stdout.close()
