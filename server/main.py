@@ -31,13 +31,12 @@ def _time_scale(text: str) -> float | str:
 
 def _processes(text: str) -> int:
     """--campaign-processes: a whole number within the setting's range."""
-    top = MAX_CAMPAIGN_PROCESSES
     try:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if not 1 <= n <= top:
-        raise argparse.ArgumentTypeError(f"must be 1 to {top}: {text!r}")
+    if not 1 <= n <= MAX_CAMPAIGN_PROCESSES:
+        raise argparse.ArgumentTypeError(f"must be 1 to {MAX_CAMPAIGN_PROCESSES}: {text!r}")
     return n
 
 

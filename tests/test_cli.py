@@ -363,7 +363,7 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
 @pytest.mark.slow
 def test_a_killed_command_leaves_no_worker_behind():
     """SIGKILL to the command (no handler runs, no pool shuts down): its workers,
-    armed with the parent-death signal, end on their own."""
+    each watching its owner (twin.pool._end_with), end on their own."""
     import signal
     import time
 

@@ -364,10 +364,7 @@ def main(argv: list[str] | None = None, commands: list[Command] | None = None) -
     except TwinError as err:
         sys.stderr.write(f"{PROG}: error: {_one_line(str(err))}\n")
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        sys.stderr.write(f"\n{PROG}: interrupted\n")
-        return 130
-    except SystemError as err:
+    except (KeyboardInterrupt, SystemError) as err:
         if not _caused_by_ctrl_c(err):
             raise
         sys.stderr.write(f"\n{PROG}: interrupted\n")

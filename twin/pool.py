@@ -28,7 +28,6 @@ so even a killed server or command leaves none behind.
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import os
 import select
@@ -63,19 +62,12 @@ def _worker_start(stop, owner: int) -> None:
 
 
 def _end_with(owner: int) -> None:
-    """End this worker when the process `owner` that handed it chunks dies, on
-    Linux: its parent's death signal (PR_SET_PDEATHSIG) where the owner forked it,
-    and a thread waiting on the owner's pidfd where the fork server did (the fork
-    server outlives a killed owner for as long as any of its children lives, and
-    a worker blocked sending its result to a dead owner would never end).
-    Elsewhere a no-op."""
-    if not sys.platform.startswith("linux"):
-        return
-    if os.getppid() == owner:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        if os.getppid() != owner:  # it died before the signal was armed
-            os._exit(1)
+    """End this worker when the process `owner` that hands it chunks dies (Linux:
+    a thread waits on the owner's pidfd). Its parent's death is not enough: where
+    the fork server forked it, that server outlives a killed owner for as long as
+    any of its children lives, and a worker blocked sending its result to a dead
+    owner would never end. Elsewhere a no-op."""
+    if not hasattr(os, "pidfd_open"):
         return
     try:
         pidfd = os.pidfd_open(owner)
@@ -86,10 +78,6 @@ def _end_with(owner: int) -> None:
         select.select([pidfd], [], [])  # readable once the owner has exited
         os._exit(1)
     threading.Thread(target=watch, name="twin-pool-owner-watch", daemon=True).start()
-
-
-#: prctl's option: the signal this process gets when its parent dies (linux/prctl.h)
-PR_SET_PDEATHSIG = 1
 
 
 def _in_worker(fn: Callable[..., Any], *job: Any) -> Any:
