@@ -328,16 +328,20 @@ def test_ctrl_c_inside_a_compiled_kernel_is_an_interrupt_not_a_traceback(capsys)
 
 
 @pytest.mark.slow
-def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process():
+@pytest.mark.parametrize("command", [["run", "paper-1993", "--trials", "400000"],
+                                     ["sweep", "paper-1993", "--vary", "hole.clearance_um=20,30", "--trials",
+                                      "200000", "--out", "OUT"]], ids=["run", "sweep"])
+def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process(command, tmp_path):
     """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
-    run whose chunks are in worker processes: the command ends (status 130, one
-    line) and none of its workers is left behind. (--workers 3: this process and two
-    forked workers, beside multiprocessing's resource tracker.)"""
+    campaign or a sweep whose chunks are in worker processes: the command ends
+    (status 130, one line) and none of its workers is left behind. (--workers 3:
+    this process and two forked workers, beside multiprocessing's resource tracker.)"""
     import signal
     import time
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "workcell", "run", "paper-1993", "--trials", "400000",
+    args = [str(tmp_path / "sweep") if a == "OUT" else a for a in command]
+    proc = subprocess.Popen([sys.executable, "-m", "workcell", *args,
                              "--workers", "3", "--no-progress"], env=env, cwd="/", stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
