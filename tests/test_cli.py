@@ -327,15 +327,12 @@ def test_ctrl_c_inside_a_compiled_kernel_is_an_interrupt_not_a_traceback(capsys)
         cli.main(["boom"], raising(ValueError("not a Ctrl-C")))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("command", [["run", "paper-1993", "--trials", "400000"],
-                                     ["sweep", "paper-1993", "--vary", "hole.clearance_um=20,30", "--trials",
-                                      "200000", "--out", "OUT"]], ids=["run", "sweep"])
-def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process(command, tmp_path):
-    """Ctrl-C (SIGINT to the foreground process group, as a terminal sends it) on a
-    campaign or a sweep whose chunks are in worker processes: the command ends
-    (status 130, one line) and none of its workers is left behind. (--workers 3:
-    this process and two forked workers, beside multiprocessing's resource tracker.)"""
+def _interrupt_pooled(command: list[str], tmp_path: Path, presses: int = 1, after: float = 1.0) -> None:
+    """Run `workcell COMMAND --workers 3` (this process and two forked workers,
+    beside multiprocessing's resource tracker); `after` s after the workers are
+    seen, press Ctrl-C `presses` times 1 ms apart (SIGINT to the foreground process group, as
+    a terminal sends it). The command must end with status 130 and one line, and
+    leave none of its workers behind."""
     import signal
     import time
 
@@ -351,9 +348,13 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process(command, tmp_path):
             kids = descendants(proc.pid)
             time.sleep(0.2)
         assert len(_workers(kids)) >= 2, "the workers did not start"
-        time.sleep(1.0)  # at work on their chunks
-        os.killpg(proc.pid, signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        time.sleep(after)
+        for _ in range(presses):
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.001)
+        out, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the command did not end within 30 s of {presses} Ctrl-C")
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -362,6 +363,26 @@ def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process(command, tmp_path):
     time.sleep(1.0)
     left = {k for k in kids if alive(k)}
     assert not left, f"workers left behind: {left}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", [["run", "paper-1993", "--trials", "400000"],
+                                     ["sweep", "paper-1993", "--vary", "hole.clearance_um=20,30", "--trials",
+                                      "200000", "--out", "OUT"]], ids=["run", "sweep"])
+def test_ctrl_c_on_a_pooled_run_leaves_no_orphan_process(command, tmp_path):
+    """Ctrl-C on a campaign or a sweep whose chunks are in worker processes."""
+    _interrupt_pooled(command, tmp_path)
+
+
+@pytest.mark.slow
+def test_ctrl_c_pressed_twice_still_ends_a_pooled_run(tmp_path):
+    """Two Ctrl-Cs 1 ms apart, four times over, from as the workers start to when they
+    are at work. Before the pool noted a Ctrl-C (and raised it once the pool had
+    gone), one could land inside the pool's own machinery (its start, its
+    shutdown) and leave a worker that never heard the word to end, and the
+    command waiting for it for good: 4 tries in 6 hung."""
+    for after in (0.0, 0.1, 0.3, 0.6):
+        _interrupt_pooled(["run", "paper-1993", "--trials", "400000"], tmp_path, presses=2, after=after)
 
 
 @pytest.mark.slow

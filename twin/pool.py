@@ -159,8 +159,30 @@ def chunk_runner(executor: str, workers: int, scheduler: str | None = None):
             cluster.close()
 
 
-#: how often a process that runs no chunk of its own asks should_stop while the pool works, s
+#: how often a process waiting on the pool asks should_stop (and for a Ctrl-C) while the pool works, s
 STOP_POLL_S = 0.05
+
+
+@contextmanager
+def _ctrl_c_noted(executor: str):
+    """While a local pool works: in the main thread, a Ctrl-C is noted, not raised
+    where it lands; yields `pressed()`. Raised inside the pool's own machinery
+    (a submit, its shutdown), a KeyboardInterrupt can leave a worker without the
+    word to end and the process waiting for it at exit, for good: two quick
+    Ctrl-Cs did so in 6 of 10 tries. Noted, the first stops the chunks at their
+    next motion and is raised as a KeyboardInterrupt once the pool has gone; one
+    pressed again meanwhile changes nothing (the pool is already stopping). A
+    handler of the caller's own, another thread, or a cluster: left as they are."""
+    if (executor != "process" or threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield lambda: False
+        return
+    pressed = threading.Event()
+    signal.signal(signal.SIGINT, lambda _sig, _frame: pressed.set())
+    try:
+        yield pressed.is_set
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[int], workers: int,
@@ -189,8 +211,7 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
             progress(done, total)
 
     def check() -> None:
-        if asked():
-            raise Stopped("stopped on request")
+        _check(asked)
 
     here = executor == "process" and run_here  # this process is one of the workers
     spawned = min(workers - 1, len(jobs) - 1) if here else min(workers, len(jobs))
@@ -199,6 +220,26 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
             finished(i, fn(*job, should_stop))
             check()
         return results
+    with _ctrl_c_noted(executor) as ctrl_c:
+        try:
+            return _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results,
+                           lambda: asked() or ctrl_c())
+        except Stopped:
+            if ctrl_c():
+                raise KeyboardInterrupt from None
+            raise
+
+
+def _check(asked: Callable[[], bool]) -> None:
+    if asked():
+        raise Stopped("stopped on request")
+
+
+def _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results, asked) -> list[Any]:
+    """run_chunks' pool: `spawned` workers, this process running chunks too where `here`."""
+    def check() -> None:
+        _check(asked)
+
     with chunk_runner(executor, spawned, scheduler) as (submit, completed):
         flying: dict[Any, int] = {}
         try:
@@ -228,7 +269,7 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
                     i = todo.popleft()
                     finished(i, fn(*jobs[i], between_motions))
                 else:
-                    wait(list(flying), timeout=None if here else STOP_POLL_S, return_when=FIRST_COMPLETED)
+                    wait(list(flying), timeout=STOP_POLL_S, return_when=FIRST_COMPLETED)
                 top_up()
                 check()
         except BaseException:
