@@ -9,6 +9,7 @@ import argparse
 import contextlib
 import gc
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -75,6 +76,21 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                              campaign_processes=getattr(args, "campaign_processes", None))
 
 
+def check_data_dir(data_dir: Path) -> None:
+    """The server records every session into data_dir/recordings (and sweeps into
+    data_dir/sweeps): made now, or a TwinError saying why it cannot be."""
+    from twin.errors import TwinError
+
+    for sub in ("recordings", "sweeps"):
+        folder = data_dir / sub
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise TwinError(f"--data-dir {str(data_dir)!r}: cannot make {sub}/ there: {err.strerror or err}") from None
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise TwinError(f"--data-dir {str(data_dir)!r}: cannot write into {folder}")
+
+
 def serve(settings: Settings, log_level: str = "info") -> int:
     why = settings.check_exposure()
     if why:
@@ -83,8 +99,9 @@ def serve(settings: Settings, log_level: str = "info") -> int:
     from server.hosting.scenarios import ScenarioRegistry
     from twin.errors import TwinError
 
-    try:  # a wrong scenario is a usage error, not a failed startup
+    try:  # a wrong scenario, or a data folder it cannot record into, is a usage error, not a failed startup
         ScenarioRegistry(settings.scenario_dir).load(settings.scenario)
+        check_data_dir(settings.data_dir)
     except TwinError as err:
         sys.stderr.write(f"{PROG}: error: {err}\n")
         return 2
@@ -130,8 +147,15 @@ def serve(settings: Settings, log_level: str = "info") -> int:
 
 def run_from_args(args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, args.log_level.upper()), format="%(levelname)s %(name)s: %(message)s")
+    from pydantic import ValidationError
+
     try:
         settings = settings_from_args(args)
+    except ValidationError as err:  # one line: the setting's flag, what is wrong, what was given
+        e = err.errors()[0]
+        name = "--" + "-".join(str(x) for x in e["loc"]).replace("_", "-")
+        sys.stderr.write(f"{PROG}: error: {name}: {e['msg']} (given: {e.get('input')!r})\n")
+        return 2
     except ValueError as err:
         sys.stderr.write(f"{PROG}: error: {err}\n")
         return 2

@@ -220,7 +220,12 @@ def test_invalid_scenario_file_is_a_one_line_error(tmp_path):
 
 
 @pytest.mark.parametrize("args", [[], ["bogus"], ["run"], ["run", "paper-1993", "--trials", "0"],
-                                  ["run", "paper-1993", "--trials", "x"], ["run", "paper-1993", "--seed", "-1"]])
+                                  ["run", "paper-1993", "--trials", "x"], ["run", "paper-1993", "--seed", "-1"],
+                                  # (unbounded, 10**20 trials grew memory without end planning its chunks)
+                                  ["run", "paper-1993", "--trials", "99999999999999999999"],
+                                  ["run", "paper-1993", "--trials", "10000001"],
+                                  ["sweep", "paper-1993", "--vary", "hole.clearance_um=20,30", "--trials", "10000001"],
+                                  ["run", "paper-1993", "--workers", "100000"]])
 def test_usage_errors_exit_2(args):
     proc = workcell(*args)
     assert proc.returncode == 2

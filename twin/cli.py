@@ -29,7 +29,7 @@ from . import scenario as scn
 from .campaign import run_campaign
 from .errors import ScenarioError, TwinError
 from .folders import NamedFiles
-from .pool import EXECUTORS
+from .pool import EXECUTORS, MAX_WORKERS
 from .table import format_table
 
 PROG = "workcell"
@@ -148,20 +148,22 @@ class Progress:
 
 
 # ---- subcommands ---------------------------------------------------------------------------------
-def _int_at_least(lo: int, words: str) -> Callable[[str], int]:
+def _int_in(lo: int, hi: int | None, words: str) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if v < lo:
+        if v < lo or (hi is not None and v > hi):
             raise argparse.ArgumentTypeError(f"must be {words}: {v}")
         return v
     return parse
 
 
-_positive_int = _int_at_least(1, "at least 1")
-_non_negative_int = _int_at_least(0, "0 or more")
+_positive_int = _int_in(1, None, "at least 1")
+_non_negative_int = _int_in(0, None, "0 or more")
+_trials = _int_in(1, scn.MAX_TRIALS, f"1 to {scn.MAX_TRIALS:,} (a scenario's campaign.trials at most)")
+_workers = _int_in(1, MAX_WORKERS, f"1 to {MAX_WORKERS}")
 
 
 def configure_schema(p: argparse.ArgumentParser) -> None:
@@ -176,7 +178,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO",
                    help="a scenario TOML file, or a name in scenarios/ (e.g. paper-1993)")
-    p.add_argument("--trials", type=_positive_int, metavar="N",
+    p.add_argument("--trials", type=_trials, metavar="N",
                    help="trials per row (default: the scenario's campaign.trials)")
     p.add_argument("--seed", type=_non_negative_int, metavar="S",
                    help="random seed (default: the scenario's campaign.seed); same seed, same result")
@@ -190,7 +192,7 @@ def configure_run(p: argparse.ArgumentParser) -> None:
 
 
 def _configure_workers(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1, metavar="N",
+    p.add_argument("--workers", type=_workers, default=min(os.cpu_count() or 1, MAX_WORKERS), metavar="N",
                    help="processes at work on the chunks of 8000 trials: this one and N - 1 workers "
                         f"(default: the number of cores, {os.cpu_count() or 1} here); the same seed gives the "
                         "same result for any N")
@@ -213,7 +215,7 @@ def configure_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file, or a name in scenarios/")
     p.add_argument("--vary", action="append", default=[], metavar="KEY=START:STOP:N|KEY=V1,V2",
                    help="an axis of the grid (repeatable; default: the scenario's [sweep] table)")
-    p.add_argument("--trials", type=_positive_int, metavar="N", help="trials per point (default: the "
+    p.add_argument("--trials", type=_trials, metavar="N", help="trials per point (default: the "
                    "scenario's sweep.trials, else campaign.trials)")
     p.add_argument("--seed", type=_non_negative_int, metavar="S", help="the seed of every point")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="PATH=VALUE",
@@ -224,17 +226,26 @@ def configure_sweep(p: argparse.ArgumentParser) -> None:
     _configure_workers(p)
 
 
+def _progress(args: argparse.Namespace, total: int) -> Progress | None:
+    """The progress bar of `total` trials: on a terminal, or elsewhere for more than
+    PROGRESS_MIN_TRIALS; never with --no-progress."""
+    if args.no_progress or not (_isatty(sys.stderr) or total > PROGRESS_MIN_TRIALS):
+        return None
+    return Progress(sys.stderr, _isatty(sys.stderr))
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import axes_of, run_sweep, write
+    from .sweep import axes_of, plan, prepare, run_sweep, write
 
     sc = load_scenario(args.scenario, parse_sets(args.sets))
     axes = axes_of(sc, args.vary)
     trials = args.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
     seed = args.seed if args.seed is not None else sc.campaign.seed
-    out = args.out or Path(f"sweep-{sc.scenario.name}")
-    progress = None if args.no_progress else Progress(sys.stderr, _isatty(sys.stderr))
+    planned = plan(sc, axes)
+    out = prepare(args.out or Path(f"sweep-{sc.scenario.name}"))  # before the trials, not after them
+    progress = _progress(args, trials * len(planned[0]))
     try:
-        result = run_sweep(sc, axes, trials, seed, progress, **_pool_args(args))
+        result = run_sweep(sc, axes, trials, seed, progress, **_pool_args(args), planned=planned)
     finally:
         if progress is not None:
             progress.close()
@@ -251,10 +262,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         _note(f"--set {path} has no effect in rows {', '.join(map(repr, labels))}, which set it themselves")
     trials = args.trials if args.trials is not None else sc.campaign.trials
     seed = args.seed if args.seed is not None else sc.campaign.seed
-    total = trials * max(1, len(sc.rows))
-    progress = None
-    if not args.no_progress and (_isatty(sys.stderr) or total > PROGRESS_MIN_TRIALS):
-        progress = Progress(sys.stderr, _isatty(sys.stderr))
+    progress = _progress(args, trials * max(1, len(sc.rows)))
     try:
         result = run_campaign(sc, trials=trials, seed=seed, progress=progress, **_pool_args(args))
     finally:

@@ -22,9 +22,15 @@ class UnknownName(TwinError, KeyError):
 
     kind = "not-found"
 
+    #: the most valid names listed, and the most characters of the unknown name echoed
+    LISTED, ECHOED = 50, 80
+
     def __init__(self, what: str, name: object, valid: list[str] | tuple[str, ...]):
-        self.what, self.name, self.valid = what, name, list(valid)
-        super().__init__(f"unknown {what} {name!r}; valid: {', '.join(map(str, valid))}")
+        valid = list(valid)
+        self.what, self.name, self.valid = what, name, valid[:self.LISTED]
+        shown = repr(name) if len(repr(name)) <= self.ECHOED else repr(name)[:self.ECHOED - 3] + "..."
+        more = f" (and {len(valid) - self.LISTED} more)" if len(valid) > self.LISTED else ""
+        super().__init__(f"unknown {what} {shown}; valid: {', '.join(map(str, self.valid))}{more}")
 
     def __str__(self) -> str:  # KeyError quotes its message otherwise
         return self.args[0]

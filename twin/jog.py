@@ -8,10 +8,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import motion
-from .scenario import MotionCfg
+from .scenario import MIN_SPEED_MM_S, MotionCfg
 
-#: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it
-MIN_JOG_SPEED_MM_S = 0.01
+#: the slowest jog (mm/s): below it a jog is a way to hold the cell, not to move it (a scenario's
+#: speeds have the same floor)
+MIN_JOG_SPEED_MM_S = MIN_SPEED_MM_S
 
 Leg = tuple[str, object]  # ("xy", (1, 2) target) or ("z", target z)
 

@@ -44,6 +44,8 @@ from typing import Any
 from .errors import Stopped, TwinError
 
 EXECUTORS = ("process", "dask")
+#: the most processes one pool (or LocalCluster) starts
+MAX_WORKERS = 256
 
 
 #: a worker's stop flag (None in any other process), set by its owner: see `_in_worker`

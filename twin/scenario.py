@@ -28,6 +28,8 @@ Real = Annotated[float, Field(allow_inf_nan=False)]
 
 #: the search spiral's polyline may have at most this many vertices (it sizes the search's arrays)
 MAX_SPIRAL_VERTICES = 50_000
+#: the most trials a campaign runs per row (a sweep per point)
+MAX_TRIALS = 10_000_000
 Guess = Literal["rough", "nominal"]
 GUESS_HELP = ("the controller's initial guess of each {what}, in the cross-beam frame: 'rough' = the true "
               "position plus guess_error_mm; 'nominal' = the drawing's (no knowledge of the displacement)")
@@ -83,19 +85,25 @@ class ModulesCfg(Strict):
     sniffer: ModuleCfg = ModuleCfg(home_mm=[650.0, 1050.0])
 
 
+#: the slowest speed a scenario may set, mm/s (a live jog's least too, twin.jog): slower, a cycle runs
+#: for years (1e-9 mm/s: 2,500 of them), which is a typing slip, not an experiment
+MIN_SPEED_MM_S = 0.01
+Speed = Annotated[float, Field(ge=MIN_SPEED_MM_S, allow_inf_nan=False)]
+
+
 class MotionCfg(Strict):
-    xy_speed_mm_s: Pos = 300.0
+    xy_speed_mm_s: Speed = 300.0
     xy_accel_mm_s2: Pos = 2000.0
-    z_speed_mm_s: Pos = 50.0
+    z_speed_mm_s: Speed = 50.0
     z_accel_mm_s2: Pos = 500.0
     settle_s: NonNeg = 0.1
     gripper_s: NonNeg = Field(0.3, description="gripper open or close")
-    pass_speed_mm_s: Pos = 100.0
-    peg_pass_speed_mm_s: Pos | None = Field(
+    pass_speed_mm_s: Speed = 100.0
+    peg_pass_speed_mm_s: Speed | None = Field(
         None, description="the peg's pass speed if not pass_speed_mm_s: its latency bias then no "
                           "longer cancels against the sniffer's")
-    sniff_speed_mm_s: Pos = 10.0
-    search_speed_mm_s: Pos = Field(10.0, description="spiral search speed (paper: not given)")
+    sniff_speed_mm_s: Speed = 10.0
+    search_speed_mm_s: Speed = Field(10.0, description="spiral search speed (paper: not given)")
 
     @model_validator(mode="after")
     def _limits(self) -> MotionCfg:
@@ -343,7 +351,7 @@ class FaultsCfg(Strict):
 
 
 class CampaignCfg(Strict):
-    trials: Annotated[int, Field(ge=1, le=10_000_000)] = 100
+    trials: Annotated[int, Field(ge=1, le=MAX_TRIALS)] = 100
     seed: Annotated[int, Field(ge=0)] = 1993
     trials_per_cell: Annotated[int, Field(ge=1, le=100_000)] = Field(
         1, description="insertions on each drawn cell (calibrated and its sniffer localized once); "
@@ -366,7 +374,7 @@ class SweepCfg(Strict):
     dotted parameter path, each value "START:STOP:N" or a list of values."""
 
     vary: dict[str, str | list[Any]] = Field(default_factory=dict)
-    trials: Annotated[int, Field(ge=1, le=10_000_000)] | None = Field(
+    trials: Annotated[int, Field(ge=1, le=MAX_TRIALS)] | None = Field(
         None, description="trials per point (default: campaign.trials)")
 
 
@@ -438,13 +446,17 @@ class Scenario(Strict):
         return self
 
 
-def _format_error(err: ValidationError, prefix: str = "") -> str:
+def _format_error(err: ValidationError, prefix: str = "", overrides: dict[str, Any] | None = None) -> str:
+    """Every error as `path: what is wrong`; a path an override set says so, with
+    its value (the file did not say it)."""
     lines = []
     for e in err.errors():
         path = ".".join(str(p) for p in e["loc"]) or "(top level)"
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
+        if overrides and path in overrides:
+            path = f"{path} (set to {overrides[path]!r})"
         lines.append(f"{prefix}{path}: {msg}")
     return "; ".join(lines)
 
@@ -491,11 +503,13 @@ def apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str
     return out
 
 
-def validate(data: dict[str, Any], source: str = "scenario") -> Scenario:
+def validate(data: dict[str, Any], source: str = "scenario", overrides: dict[str, Any] | None = None) -> Scenario:
+    """data as a Scenario, or a ScenarioError naming `source` and each bad path (and
+    which of them `overrides` set)."""
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:
-        raise ScenarioError(f"{source}: {_format_error(err)}") from None
+        raise ScenarioError(f"{source}: {_format_error(err, overrides=overrides)}") from None
 
 
 def load(path: str | Path, overrides: dict[str, Any] | None = None, source: str | None = None) -> Scenario:
@@ -512,13 +526,13 @@ def load(path: str | Path, overrides: dict[str, Any] | None = None, source: str 
         raise ScenarioError(f"cannot read scenario file {name!r}: {getattr(err, 'strerror', None) or err}") from None
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{name}: not valid TOML: {err}") from None
-    return validate(apply_overrides(data, overrides or {}), source=name)
+    return validate(apply_overrides(data, overrides or {}), source=name, overrides=overrides)
 
 
 def row_scenario(base: Scenario, row: RowCfg) -> Scenario:
     """The scenario one table row runs: the base with the row's overrides."""
     data = base.model_dump(exclude={"rows"})
-    return validate(apply_overrides(data, row.set), source=f"rows[{row.label}]")
+    return validate(apply_overrides(data, row.set), source=f"rows[{row.label}]", overrides=row.set)
 
 
 def json_schema() -> str:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,27 +34,32 @@ from .scenario import Scenario, apply_overrides, parse_value, validate
 
 MAX_POINTS = 10_000
 MAX_AXIS_VALUES = 1000
+FORMS = "give KEY=START:STOP:N (N values from START to STOP) or KEY=V1,V2,..."
 
 
 def parse_axis(text: str) -> tuple[str, list[Any]]:
-    """`KEY=START:STOP:N` or `KEY=V1,V2,...` -> (key, values)."""
+    """`KEY=START:STOP:N` or `KEY=V1,V2,...` -> (key, values). (Its errors say `vary`:
+    the command line's --vary and the API's field.)"""
     key, sep, spec = text.partition("=")
     key, spec = key.strip(), spec.strip()
     if not sep or not key or not spec:
-        raise ScenarioError(f"--vary {text!r}: give KEY=START:STOP:N or KEY=V1,V2,...")
+        raise ScenarioError(f"vary {text!r}: {FORMS}")
     if spec.count(":") == 2:
         a, b, n = spec.split(":")
         try:
             lo, hi, k = float(a), float(b), int(n)
         except ValueError:
-            raise ScenarioError(f"--vary {text!r}: START:STOP:N needs two numbers and a count") from None
+            raise ScenarioError(f"vary {text!r}: START:STOP:N needs two numbers and a count") from None
         if not 1 <= k <= MAX_AXIS_VALUES:
-            raise ScenarioError(f"--vary {text!r}: N must be in 1..{MAX_AXIS_VALUES}")
+            raise ScenarioError(f"vary {text!r}: N must be in 1..{MAX_AXIS_VALUES}")
         values: list[Any] = [round(float(v), 12) for v in np.linspace(lo, hi, k)]
     else:
-        values = [parse_value(v.strip()) for v in spec.split(",") if v.strip()]
+        try:
+            values = [parse_value(v.strip()) for v in spec.split(",") if v.strip()]
+        except ScenarioError as err:
+            raise ScenarioError(f"vary {text!r}: {err}; {FORMS}") from None
         if not values or len(values) > MAX_AXIS_VALUES:
-            raise ScenarioError(f"--vary {text!r}: give 1..{MAX_AXIS_VALUES} values")
+            raise ScenarioError(f"vary {text!r}: give 1..{MAX_AXIS_VALUES} values")
     return key, values
 
 
@@ -61,7 +67,7 @@ def grid(axes: list[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
     """Every point of the product of the axes (the first axis varies slowest)."""
     keys = [k for k, _ in axes]
     if len(set(keys)) != len(keys):
-        raise ScenarioError("--vary: each key once")
+        raise ScenarioError("vary: each key once")
     n = int(np.prod([len(v) for _, v in axes])) if axes else 0
     if not 1 <= n <= MAX_POINTS:
         raise ScenarioError(f"a sweep needs 1..{MAX_POINTS} points; this grid has {n}")
@@ -77,15 +83,25 @@ def axes_of(sc: Scenario, vary: list[str]) -> list[tuple[str, list[Any]]]:
     return [parse_axis(f"{k}={v}") if isinstance(v, str) else (k, list(v)) for k, v in sc.sweep.vary.items()]
 
 
+Plan = tuple[list[dict[str, Any]], list[Scenario]]
+
+
+def plan(sc: Scenario, axes: list[tuple[str, list[Any]]]) -> Plan:
+    """The grid's points and each one's scenario, every one checked before any runs
+    (a ScenarioError names the first point that is not a valid scenario)."""
+    points = grid(axes)
+    base = sc.model_dump(exclude={"rows", "sweep"})
+    return points, [validate(apply_overrides(base, p), source=f"sweep point {p}") for p in points]
+
+
 def run_sweep(sc: Scenario, axes: list[tuple[str, list[Any]]], trials: int, seed: int,
               progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
               workers: int = 1, executor: str = "process", scheduler: str | None = None,
-              run_here: bool = True) -> dict:
+              run_here: bool = True, planned: Plan | None = None) -> dict:
     """Every point of the grid: its settings and its campaign's one row (the
-    chunks of all the points in one pool: `run_campaigns`)."""
-    points = grid(axes)
-    base = sc.model_dump(exclude={"rows", "sweep"})
-    scenarios = [validate(apply_overrides(base, p), source=f"sweep point {p}") for p in points]  # all checked first
+    chunks of all the points in one pool: `run_campaigns`). `planned`: the
+    grid's `plan`, if the caller has checked it already."""
+    points, scenarios = planned or plan(sc, axes)
     results = run_campaigns(scenarios, trials, seed, progress, should_stop, workers, executor, scheduler, run_here)
     out = []
     for i, (p, res) in enumerate(zip(points, results)):
@@ -105,9 +121,23 @@ def _stat(p: dict, what: str, key: str) -> Any:
     return None if s is None else s[key]
 
 
+def prepare(out: Path) -> Path:
+    """Make folder `out` for a sweep's files now, before its trials run: a folder
+    that cannot be made or written is a ScenarioError, not a traceback after them."""
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(f"the sweep's folder {str(out)!r} is a file")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ScenarioError(f"cannot make the sweep's folder {str(out)!r}: {err.strerror or err}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ScenarioError(f"cannot write into the sweep's folder {str(out)!r}: permission denied")
+    return out
+
+
 def write(result: dict, out: Path) -> dict[str, Path]:
-    """sweep.json, sweep.csv and sweep.png into folder `out`; their paths."""
-    out.mkdir(parents=True, exist_ok=True)
+    """sweep.json, sweep.csv and sweep.png into folder `out` (made if need be); their paths."""
+    prepare(out)
     paths = {"json": out / "sweep.json", "csv": out / "sweep.csv", "png": out / "sweep.png"}
     paths["json"].write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
     keys = [a["key"] for a in result["axes"]]

@@ -267,22 +267,23 @@ class JobRunner:
         self._pool.submit(self._run_campaign, job, scenario)
         return job
 
-    def submit_sweep(self, scenario: Scenario, axes: list, params: dict[str, Any], caller: dict[str, Any],
-                     out: Path) -> Job:
-        """A sweep (twin.sweep) as a job; its files go to `out`/<job id>/."""
+    def submit_sweep(self, scenario: Scenario, axes: list, planned: tuple, params: dict[str, Any],
+                     caller: dict[str, Any], out: Path) -> Job:
+        """A sweep (twin.sweep; `planned`, its checked grid: twin.sweep.plan) as a job;
+        its files go to `out`/<job id>/."""
         job = Job("sweep", "sweep", params, caller)
         job.progress = {"done_trials": 0, "total_trials": None, "fraction": 0.0}
         self._add(job)
-        self._pool.submit(self._run_campaign, job, scenario, lambda progress: self._sweep(job, scenario, axes,
-                                                                                          progress, out))
+        self._pool.submit(self._run_campaign, job, scenario,
+                          lambda progress: self._sweep(job, scenario, axes, planned, progress, out))
         return job
 
-    def _sweep(self, job: Job, sc: Scenario, axes: list, progress, out: Path) -> dict:
+    def _sweep(self, job: Job, sc: Scenario, axes: list, planned: tuple, progress, out: Path) -> dict:
         from twin.sweep import run_sweep, write
 
         p = job.params
         result = run_sweep(sc, axes, p["trials"], p["seed"], progress, should_stop=job.cancel.is_set,
-                           workers=self.processes, run_here=False)
+                           workers=self.processes, run_here=False, planned=planned)
         paths = write(result, out / job.id)
         return {**result, "files": {k: f"/api/sweeps/{job.id}/{v.name}" for k, v in paths.items()}}
 
@@ -312,7 +313,7 @@ class JobRunner:
                                                should_stop=job.cancel.is_set, workers=self.processes,
                                                run_here=False))
         except (_Stop, Stopped):
-            err = problem_for(Cancelled(f"campaign cancelled after {job.progress.get('done_trials')} trials"))
+            err = problem_for(Cancelled(f"{job.kind} cancelled after {job.progress.get('done_trials')} trials"))
             self._finish(job, "cancelled", error=err)
         except Exception as exc:
             log.exception("campaign job %s failed", job.id)

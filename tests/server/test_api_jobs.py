@@ -114,6 +114,15 @@ async def test_cancel_a_running_insertion(app_with, problem, job_done):
 async def test_job_not_found(client, problem):
     problem(await client.get("/api/jobs/nope"), 404, "not-found")
     problem(await client.delete("/api/jobs/nope"), 404, "not-found")
+    body = problem(await client.get("/api/jobs/" + "x" * 5000), 404, "not-found")  # not echoed back whole
+    assert "'xxx" in body["detail"] and len(body["detail"]) < 200
+
+
+def test_an_unknown_name_lists_so_many_valid_ones():
+    from twin.errors import UnknownName
+
+    err = UnknownName("session", "nope", [f"s{i}" for i in range(120)])
+    assert len(err.valid) == UnknownName.LISTED and str(err).endswith("s49 (and 70 more)")
 
 
 def cli_json(*args: str) -> dict:
@@ -219,3 +228,10 @@ async def test_a_sweep_job_writes_its_files(client, job_done):
 async def test_a_sweep_with_a_bad_axis_is_refused_at_the_door(client, problem):
     problem(await client.post("/api/sweeps", json={"scenario": "paper-1993", "vary": ["hole.clearance_um"]}), 422)
     problem(await client.post("/api/sweeps", json={"scenario": "paper-1993", "vary": []}), 422)
+    # every point is checked before the job is queued (as a campaign's `set` is): 422, not a failed job
+    for vary, says in ((["hole.nosuch=1,2"], "unknown parameter 'hole.nosuch'"),
+                       (["hole.clearance_um=-1,2"], "greater than 0")):
+        r = await client.post("/api/sweeps", json={"scenario": "paper-1993", "vary": vary})
+        assert says in problem(r, 422)["detail"]
+    jobs = (await client.get("/api/jobs")).json()
+    assert not [j for j in (jobs["jobs"] if isinstance(jobs, dict) else jobs) if j["kind"] == "sweep"]

@@ -77,3 +77,22 @@ def test_serve_refuses_an_unknown_scenario(capsys):
     assert serve(Settings(scenario="no-such-scenario", viewer=False)) == 2
     err = capsys.readouterr().err
     assert "unknown scenario 'no-such-scenario'" in err and "paper-1993" in err
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--port", "99999"], "--port: Input should be less than or equal to 65535 (given: 99999)"),
+    (["--seed", "-1"], "--seed: Input should be greater than or equal to 0 (given: -1)")])
+def test_a_setting_out_of_range_is_one_line(capsys, monkeypatch, args, says):
+    monkeypatch.delenv("WORKCELL_TOKEN", raising=False)
+    assert main([*args, "--no-viewer"]) == 2
+    assert capsys.readouterr().err == f"workcell serve: error: {says}\n"
+
+
+def test_serve_refuses_a_data_folder_it_cannot_record_into(capsys, tmp_path):
+    """The server records every session: a --data-dir that is a file is refused
+    at start, not logged beside a server that then records nothing."""
+    (tmp_path / "a-file").write_text("x")
+    assert serve(Settings(data_dir=tmp_path / "a-file", viewer=False)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("workcell serve: error: --data-dir") and "cannot make recordings/" in err
+    assert err.count("\n") == 1

@@ -52,6 +52,24 @@ def test_wrong_type_is_refused_naming_its_path():
     assert "hole.clearance_um" in msg
 
 
+@pytest.mark.parametrize("key", ["pass_speed_mm_s", "sniff_speed_mm_s", "search_speed_mm_s", "xy_speed_mm_s",
+                                 "z_speed_mm_s", "peg_pass_speed_mm_s"])
+def test_a_speed_below_the_floor_is_refused(key):
+    """1e-9 mm/s ran, and reported cycles of 2,500 years: a slip, refused like a jog's."""
+    msg = refused({"motion": {key: 1e-9}})
+    assert f"motion.{key}" in msg and "0.01" in msg
+    slowest = {k: scn.MIN_SPEED_MM_S for k in ("pass_speed_mm_s", "sniff_speed_mm_s", "search_speed_mm_s",
+                                               "xy_speed_mm_s", "z_speed_mm_s", "peg_pass_speed_mm_s")}
+    assert scn.validate({"motion": slowest}).motion.model_dump()[key] == 0.01  # (none beyond xy_speed_mm_s)
+
+
+def test_a_bad_value_an_override_set_says_so():
+    """The file did not say it: the message names the override's value."""
+    with pytest.raises(ScenarioError, match=r"paper-1993.toml: hole.clearance_um \(set to -5\): Input should be "
+                                            r"greater than 0"):
+        scn.load(REPO / "scenarios/paper-1993.toml", {"hole.clearance_um": -5})
+
+
 def test_wrong_type_for_a_table():
     msg = refused({"hole": 25.0})
     assert "hole" in msg

@@ -23,9 +23,11 @@ def test_axes_and_grid():
     assert parse_axis("crossbeam.n.angle_deg=30, 40")[1] == [30, 40]
     pts = grid([("a", [1, 2]), ("b", ["x", "y", "z"])])
     assert pts[:4] == [{"a": 1, "b": "x"}, {"a": 1, "b": "y"}, {"a": 1, "b": "z"}, {"a": 2, "b": "x"}]
-    for bad in ("nokey", "k=", "k=1:2", "k=a:b:3", "k=1:2:0"):
-        with pytest.raises(ScenarioError):
+    for bad in ("nokey", "k=", "k=1:2", "k=a:b:3", "k=1:2:0", "k=1:2:3:4"):
+        with pytest.raises(ScenarioError, match=f"^vary '{bad}'"):
             parse_axis(bad)
+    with pytest.raises(ScenarioError, match="KEY=START:STOP:N"):  # a value that is no TOML: the forms named
+        parse_axis("k=1:2")
     with pytest.raises(ScenarioError, match="each key once"):
         grid([("a", [1]), ("a", [2])])
 
@@ -64,3 +66,23 @@ def test_workcell_sweep_runs_a_scenario_sweep_table(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "workcell", "sweep", "paper-1993", "--vary", "no.such_key=1,2",
                           "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=tmp_path)
     assert bad.returncode == 2 and "unknown parameter 'no.such_key'" in bad.stderr
+
+
+def test_workcell_sweep_refuses_a_folder_it_cannot_write_before_it_runs(tmp_path):
+    """--out a file: one line, status 2, at once (10,000,000 trials a point would
+    take hours: the folder is checked before them), and nothing written."""
+    (tmp_path / "a-file").write_text("x")
+    proc = subprocess.run([sys.executable, "-m", "workcell", "sweep", "paper-1993", "--vary", "hole.clearance_um=20,30",
+                           "--trials", "10000000", "--out", str(tmp_path / "a-file")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.strip() == \
+        f"workcell: error: the sweep's folder '{tmp_path / 'a-file'}' is a file", proc.stderr
+    assert (tmp_path / "a-file").read_text() == "x"
+
+
+def test_a_small_sweep_off_a_terminal_prints_no_progress(tmp_path):
+    """The rule `workcell run` follows: progress on a terminal, or beyond 5000 trials."""
+    proc = subprocess.run([sys.executable, "-m", "workcell", "sweep", "paper-1993", "--vary", "hole.clearance_um=20,30",
+                           "--trials", "50", "--out", str(tmp_path / "s"), "--workers", "1"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr

@@ -14,7 +14,7 @@ from server.api.problems import responses
 from server.api.results import SweepJob
 from server.api.schemas import LOCATION, SweepRequest
 from twin.errors import UnknownName
-from twin.sweep import axes_of, grid
+from twin.sweep import axes_of, plan
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png": "image/png"}
@@ -25,20 +25,21 @@ MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png":
              summary="Run a sweep: a campaign at every point of a grid of parameter values")
 async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: RunnerDep, settings: SettingsDep,
                 caller: Caller):
-    """The scenario, its overrides and the grid are checked now (404, 422); the job's
+    """The scenario, its overrides and every point of the grid are checked now (404, 422); the job's
     trials run in the server's campaign worker processes (`--campaign-processes`),
     and it writes sweep.json, sweep.csv and sweep.png, which its result lists.
     Answers 202 with `Location: /api/jobs/{id}`."""
     sc = await run_in_threadpool(host.scenarios.load, body.scenario, body.set)
     axes = axes_of(sc, body.vary)
-    points = len(grid(axes))
+    planned = await run_in_threadpool(plan, sc, axes)  # every point checked now: 422, not a failed job
+    points = len(planned[0])
     trials = body.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
     if trials * points > settings.max_campaign_trials:
         raise ValueError(f"{points} points x {trials} trials is more than this server runs in one sweep "
                          f"({settings.max_campaign_trials} trials)")
     params = {"scenario": body.scenario, "set": body.set, "vary": body.vary, "trials": trials,
               "seed": body.seed if body.seed is not None else sc.campaign.seed}
-    job = runner.submit_sweep(sc, axes, params, caller, settings.data_dir / "sweeps")
+    job = runner.submit_sweep(sc, axes, planned, params, caller, settings.data_dir / "sweeps")
     response.headers["Location"] = f"/api/jobs/{job.id}"
     return job.public()
 
