@@ -9,7 +9,6 @@ import argparse
 import contextlib
 import gc
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -79,16 +78,10 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
 def check_data_dir(data_dir: Path) -> None:
     """The server records every session into data_dir/recordings (and sweeps into
     data_dir/sweeps): made now, or a TwinError saying why it cannot be."""
-    from twin.errors import TwinError
+    from twin.folders import writable_folder
 
     for sub in ("recordings", "sweeps"):
-        folder = data_dir / sub
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise TwinError(f"--data-dir {str(data_dir)!r}: cannot make {sub}/ there: {err.strerror or err}") from None
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise TwinError(f"--data-dir {str(data_dir)!r}: cannot write into {folder}")
+        writable_folder(data_dir / sub, f"--data-dir's {sub}/ folder")
 
 
 def serve(settings: Settings, log_level: str = "info") -> int:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ import numpy as np
 
 from .campaign import Progress, run_campaigns
 from .errors import ScenarioError
+from .folders import writable_folder
 from .scenario import Scenario, apply_overrides, parse_value, validate
 
 MAX_POINTS = 10_000
@@ -122,17 +122,8 @@ def _stat(p: dict, what: str, key: str) -> Any:
 
 
 def prepare(out: Path) -> Path:
-    """Make folder `out` for a sweep's files now, before its trials run: a folder
-    that cannot be made or written is a ScenarioError, not a traceback after them."""
-    if out.exists() and not out.is_dir():
-        raise ScenarioError(f"the sweep's folder {str(out)!r} is a file")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ScenarioError(f"cannot make the sweep's folder {str(out)!r}: {err.strerror or err}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise ScenarioError(f"cannot write into the sweep's folder {str(out)!r}: permission denied")
-    return out
+    """Make folder `out` for a sweep's files now, before its trials run."""
+    return writable_folder(out, "the sweep's folder")
 
 
 def write(result: dict, out: Path) -> dict[str, Path]:
