@@ -172,13 +172,39 @@ class JobRunner:
     def _finish(self, job: Job, status: str, result: Any = None, error: dict | None = None,
                 expect: str | None = None) -> bool:
         with self._lock:
-            if job.status in TERMINAL or (expect is not None and job.status != expect):
+            if not self._mark(job, status, result, error, expect):
                 return False
-            job.status, job.result, job.error = status, result, error
-            job.finished_at = time.time()
-        self._event(job, **({"error": error} if error else {}))
-        job.done.set()
+        self._announce(job)
         return True
+
+    @staticmethod
+    def _mark(job: Job, status: str, result: Any = None, error: dict | None = None,
+              expect: str | None = None) -> bool:
+        """End `job` (under the lock) unless it has ended, or is not `expect`."""
+        if job.status in TERMINAL or (expect is not None and job.status != expect):
+            return False
+        job.status, job.result, job.error = status, result, error
+        job.finished_at = time.time()
+        return True
+
+    def _announce(self, job: Job) -> None:
+        """Tell the bus, and the job's waiters, that it ended (outside the lock)."""
+        self._event(job, **({"error": job.error} if job.error else {}))
+        job.done.set()
+
+    def _cancel_waiting(self, reason: str, cell_only: bool) -> list[str]:
+        """Cancel every job still queued (cell jobs alone, if `cell_only`) in one
+        step under the lock: the cell's worker, which starts a job under the same
+        lock, cannot start one of them while the others are being cancelled."""
+        err = problem_for(Cancelled(f"{reason} before it started"))
+        with self._lock:
+            waiting = [j for j in self._jobs.values() if j.uses_cell or not cell_only]
+            gone = [j for j in waiting if self._mark(j, "cancelled", error=err, expect="queued")]
+            for job in gone:
+                job.cancel.set()
+        for job in gone:
+            self._announce(job)
+        return [j.id for j in gone]
 
     # ---- cell commands -----------------------------------------------------------
     def call(self, name: str, params: dict[str, Any], caller: dict[str, Any]) -> Future:
@@ -239,7 +265,13 @@ class JobRunner:
         with self._lock:
             if job.status != "queued":
                 return None
-            job.status, job.started_at = "running", time.time()
+            if self.host.estop_engaged:  # (engaged just before `estop` cancelled the waiting jobs)
+                self._mark(job, "cancelled", error=problem_for(Cancelled("e-stop engaged before it started")))
+                job.cancel.set()
+            else:
+                job.status, job.started_at = "running", time.time()
+        if job.status == "cancelled":
+            return lambda: self._announce(job)
         self._event(job)
         counts = {"events": 0}
 
@@ -340,8 +372,10 @@ class JobRunner:
         return job
 
     def cancel_all(self, reason: str = "cancelled by DELETE /api/jobs") -> list[str]:
-        """Cancel every job still queued or running; their ids."""
-        out = []
+        """Cancel every job still queued or running; their ids. The waiting ones go
+        first, all at once: cutting the running one first would free the cell for
+        the next in line to start moving it."""
+        out = self._cancel_waiting(reason, cell_only=False)
         for job in self.list():
             if job.status not in TERMINAL:
                 with contextlib.suppress(JobFinished):  # it may end meanwhile
@@ -350,10 +384,6 @@ class JobRunner:
         return out
 
     def estop(self) -> list[str]:
-        """The e-stop cancels every cell job still waiting; the running one stops on its own."""
-        out = []
-        for job in self.list():
-            err = problem_for(Cancelled("e-stop engaged before it started"))
-            if job.uses_cell and self._finish(job, "cancelled", error=err, expect="queued"):
-                out.append(job.id)
-        return out
+        """The e-stop cancels every cell job still waiting (all at once); the running
+        one stops on its own."""
+        return self._cancel_waiting("e-stop engaged", cell_only=True)

@@ -90,6 +90,33 @@ async def test_estop_in_the_middle_of_an_insertion(app_with, problem, job_done):
         assert (await c.post("/api/calibration/beams")).status_code == 200
 
 
+@pytest.mark.parametrize("stop", ["estop", "cancel_all"])
+async def test_no_queued_job_starts_once_the_estop_or_cancel_all_is_in(app_with, job_done, stop):
+    """Eleven insertions wait behind a running one. The e-stop, or DELETE /api/jobs,
+    cancels every one of them, and none starts: cutting the running job frees the
+    cell, and the next in line used to start before it was reached (6 of 7 started
+    under the e-stop and failed on it; under DELETE one began to move the cell),
+    as soon as publishing an event gave the cell's worker a moment."""
+    async with app_with(time_scale=SLOW) as c:
+        assert (await c.post("/api/calibration/beams")).status_code == 200
+        first = (await c.post("/api/insertions", json={"hole": 1})).headers["location"]
+        waiting = [(await c.post("/api/insertions", json={"hole": 2})).json()["job_id"] for _ in range(11)]
+        await job_done(c, first, until=lambda j: j["progress"].get("last_event") == "motion")
+        # a consumer slow to take each event (a recorder on a slow disk): the cell's worker runs meanwhile
+        c.app.state.bus.subscribe(lambda ev: time.sleep(0.02) if ev["type"] in ("command", "job", "estop") else None)
+        r = await (c.post("/api/estop") if stop == "estop" else c.delete("/api/jobs"))
+        said = r.json()["cancelled_jobs"] if stop == "estop" else [j["job_id"] for j in r.json()["jobs"]]
+        assert set(waiting) <= set(said)
+        await job_done(c, first, timeout_s=5.0)
+        for job_id in waiting:
+            job = (await c.get(f"/api/jobs/{job_id}")).json()
+            assert job["status"] == "cancelled" and job["started_at"] is None, job
+            assert "before it started" in job["error"]["detail"]
+        hist = (await c.get("/api/events/history", params={"limit": 100000})).json()["events"]
+        assert not [e for e in hist if e.get("job_id") in waiting and e["type"] in ("command", "motion")]
+        await c.post("/api/estop/release")
+
+
 async def test_estop_during_a_paced_jog(app_with, problem):
     async with app_with(time_scale=1.0) as c:
         import asyncio
