@@ -152,15 +152,19 @@ def configure_export(p: argparse.ArgumentParser) -> None:
 def cmd_export(args: argparse.Namespace) -> int:
     from server.sessions import export
     from server.sessions.format import read
+    from twin.errors import TwinError
 
     rec = read(resolve(args.recording))
     out = args.output or Path(f"{rec.id}{FORMATS[args.format]}")
     if args.fps is not None and not 0.5 <= args.fps <= 120:
-        from twin.errors import TwinError
-
         raise TwinError(f"--fps {args.fps} is outside 0.5 to 120")
+    if not out.parent.is_dir():  # said before the export's work, not after it
+        raise TwinError(f"-o {str(out)!r}: no folder {str(out.parent)!r}")
     with contextlib.redirect_stdout(sys.stderr):  # viser's banner is not the command's output
         data, info = export.export(rec, args.format, fps=args.fps)
-    out.write_bytes(data)
+    try:
+        out.write_bytes(data)
+    except OSError as err:
+        raise TwinError(f"-o {str(out)!r}: cannot write: {err.strerror or err}") from None
     sys.stdout.write(f"wrote {out} ({len(data)} bytes, {args.format}: {info})\n")
     return 0

@@ -228,8 +228,9 @@ def verify(path: str | Path) -> Verdict:
             return Verdict(False, j, rec, i, e, None, ["the re-run ended before this event"])
         a, b = _strip(normalize(e)), _strip(normalize(got[j]))
         if j == 0 and _starts_with_reset_command([e]):
-            a.pop("t_s", None)  # the time of the cell before the session, not of this one
-            b.pop("t_s", None)
+            for k in ("t_s", "prev_cell_t_s"):  # the time of the cell before the session, not of this one
+                a.pop(k, None)
+                b.pop(k, None)
         diffs = differences(a, b)
         if diffs:
             return Verdict(False, j, rec, i, e, got[j], diffs)

@@ -71,6 +71,8 @@ def test_a_cut_recording_verifies_up_to_the_cut(tmp_path):
     (["replay", "--verify", "no-such-session-id"], "no recording"),
     (["replay", "--speed", "20", "x.jsonl"], "outside 1/8 to 8"),
     (["export", str(GOLDEN / "insert.jsonl"), "--format", "zip"], "invalid choice"),
+    (["export", str(GOLDEN / "insert.jsonl"), "--format", "mcap", "-o", "/no/such/folder/s.mcap"], "no folder"),
+    (["export", str(GOLDEN / "insert.jsonl"), "--format", "mcap", "-o", "/"], "cannot write"),
 ])
 def test_bad_input_exits_2_with_one_line(args, needle, tmp_path):
     proc = workcell(*args, env={"WORKCELL_DATA_DIR": str(tmp_path)})

@@ -61,6 +61,22 @@ def test_a_job_cancelled_before_it_started_is_re_run_the_same(tmp_path):
     assert verify(path).ok
 
 
+def test_a_session_begun_by_a_reset_after_time_has_passed_verifies(tmp_path):
+    """Every session but the server's first begins with a reset, its command stamped
+    with the old cell's time (`prev_cell_t_s`): the re-run's old cell is a fresh
+    one, at 0, and that is not a difference (it failed every such session)."""
+    host, rec = offline(tmp_path)
+    run(host, "jog", module="gripper", delta_mm=[0.0, 50.0, 0.0], target_mm=None, speed_mm_s=None)
+    first = rec.current_path
+    run(host, "reset", scenario="paper-1993", seed=4)
+    run(host, "jog", module="gripper", delta_mm=[0.0, 5.0, 0.0], target_mm=None, speed_mm_s=None)
+    path = rec.current_path
+    rec.close()
+    assert path != first and read(path).events[0]["prev_cell_t_s"] > 0
+    v = verify(path)
+    assert v.ok, (v.diffs, v.recorded, v.replayed)
+
+
 def test_a_missing_event_is_found(session, tmp_path):
     path = session(("jog", {"module": "sniffer", "delta_mm": [5.0, 0.0, 0.0], "target_mm": None,
                             "speed_mm_s": None}))
