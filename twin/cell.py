@@ -25,7 +25,7 @@ from .calibration import calibrate
 from .crossings import localize_sniffer
 from .cycle import insertion_cycle, setup
 from .errors import EstopEngaged, InterlockError, StrategyError, UnknownName
-from .events import CellEvent, Estimate, Event, InsertionResult, Listener, Pacer, Reset, to_dict
+from .events import CellEvent, Estimate, EstopStop, Event, InsertionResult, Listener, Pacer, Reset, to_dict
 from .executor import Executor
 from .gripper import open_fingers
 from .listeners import Listeners
@@ -63,6 +63,8 @@ class Cell:
 
     def _emit(self, event: CellEvent) -> None:
         """Serialise once (`twin.events.to_dict`), then hand the dict to every listener."""
+        if isinstance(event, EstopStop):
+            self.note_stop()  # (an e-stop or a cancel cut a motion)
         self._listeners(to_dict(event))
 
     def reset(self, scenario: Scenario | None = None, seed: int | None = None) -> dict:
@@ -75,6 +77,7 @@ class Cell:
         self.state = initial_state(self.model, self.truth, self.rng)
         self.ex = Executor(self.model, self.truth, self.state, self.rng, sink=self._emit, pacer=self.pacer)
         self.last, self.insertions = {}, []
+        self.stopped_part_way = False
         self._emit(Reset(0.0, self.scenario.scenario.name, self.seed))
         return self.snapshot()
 
@@ -342,16 +345,27 @@ class Cell:
             for m in (SNIFFER, GRIPPER):
                 run(home_op(self.ex, m, "recover"))
             did.append("homed both modules")
+        self.stopped_part_way = False
         return {"did": did or ["nothing: the cell was clear"], **{MODULES[m]: self.module_pose(m)
                                                                   for m in (GRIPPER, SNIFFER)}}
 
+    def note_stop(self) -> None:
+        """The e-stop was engaged: whatever ran may be left part way (`left_mid_cycle`)."""
+        self.stopped_part_way = True
+
     def left_mid_cycle(self) -> dict[str, Any]:
         """What a stopped cycle leaves for `recover`: the tools below the safe
-        height, and the part the gripper (the controller believes it) holds."""
+        height, the part the gripper (the controller believes it) holds, whether
+        any (`needed`), and whether a stop (the e-stop engaged, a cancel that cut a
+        motion) came since the last reset or recover (`stopped`: a tool lowered by a
+        jog is not a cycle left part way; once nothing is left, the stop is behind
+        the cell and `stopped` clears)."""
         safe = self.scenario.modules.safe_z_mm - 1e-9
         lowered = [MODULES[m] for m in (GRIPPER, SNIFFER) if self.state.r[0, m, 2] < safe]
         held = HELD_NAMES[int(self.state.gripped[0])]
-        return {"lowered": lowered, "holding": held, "needed": bool(lowered) or held != "none"}
+        needed = bool(lowered) or held != "none"
+        self.stopped_part_way = self.stopped_part_way and needed
+        return {"lowered": lowered, "holding": held, "needed": needed, "stopped": self.stopped_part_way}
 
     def _need_calibration(self) -> None:
         if "calibration" not in self.state.estimates:

@@ -173,6 +173,7 @@
     T("holes-state").textContent = c.holes.map((h) => `${h.hole} ${h.filled ? "filled" : "empty"}`).join(" · ");
     T("calibrated").textContent = c.calibration ? `yes (${c.calibration.module})` : "no";
     S.recovery = c.recovery || null;
+    if (S.recovery && S.recovery.stopped) S.stoppedMidCycle = true; // (so a reload offers Recover again)
     setEstop(c.estop && c.estop.engaged);
     if (!c.busy) S.moving = null;
     showBusy(c.busy);
@@ -705,7 +706,7 @@
   function campaignTotal() {
     const rows = S.scenarioRows[T("campaign-scenario").value] || 1;
     const n = Number(T("campaign-trials").value) || 0;
-    T("campaign-total").textContent = rows > 1 ? `× ${rows} rows = ${(rows * n).toLocaleString()} trials` : "";
+    T("campaign-total").textContent = rows > 1 && n > 0 ? `× ${rows} rows = ${(rows * n).toLocaleString()} trials` : "";
   }
 
   // what to do next, from the cell's state
@@ -713,7 +714,9 @@
     const empty = c.holes.filter((h) => !h.filled);
     let text;
     if (S.estop) text = "The e-stop is engaged: press Release, then Recover if a cycle was left part way.";
-    else if (!c.calibration) text = "Start here: Calibrate beams (the gripper carries its pin through the cross-beam).";
+    else if (S.stoppedMidCycle && c.recovery && c.recovery.needed) {
+      text = "A cycle was left part way: press Recover (or Abort and home) above before the next insertion.";
+    } else if (!c.calibration) text = "Start here: Calibrate beams (the gripper carries its pin through the cross-beam).";
     else if (!empty.length) text = "Every hole is filled: Reset cell for a new one, or run a campaign.";
     else if (c.parts.pegs_left === 0) text = "The bin is empty: Reset cell, or run a campaign.";
     else text = `Next: pick an empty hole (${empty.map((h) => h.hole).join(", ")}) and press Insert; ` +

@@ -247,7 +247,8 @@ class CellState(Open):
     holes: list[dict[str, Any]]
     estimates: dict[str, Any]
     recovery: dict[str, Any] = Field(description="what POST /api/cell/recover would clear: tools below the safe "
-                                     "height (`lowered`), the part held (`holding`), and whether any (`needed`)")
+                                     "height (`lowered`), the part held (`holding`), whether any (`needed`), and "
+                                     "whether a stop (the e-stop, a cancel) cut a motion and left them (`stopped`)")
     estop: EstopState
     busy: str | None
     viewer_url: str | None

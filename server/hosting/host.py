@@ -134,6 +134,7 @@ class CellHost:
     def engage_estop(self) -> None:
         self._estop.set()
         self.pacer.stop("e-stop")
+        self.cell.note_stop()
 
     def release_estop(self) -> None:
         self._estop.clear()

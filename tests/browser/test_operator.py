@@ -80,10 +80,17 @@ def test_after_a_stop_the_console_says_what_was_left_and_recovers_it(page: Page,
     expect(alarm).to_have_attribute("data-state", "recover")
     expect(page.locator(tid("estop-alarm-title"))).to_have_text("Released: a cycle was left part way")
     page.screenshot(path=str(ARTIFACTS / "recovery_offered.png"))
+    # a reload (or another tab) offers it again: the server says the cell was stopped part way
+    assert instant_server.cell()["recovery"]["stopped"] is True
+    open_console(page, instant_server)
+    expect(alarm).to_have_attribute("data-state", "recover")
+    expect(page.locator(tid("recover"))).to_be_visible()
+    expect(page.locator(tid("next-step"))).to_contain_text("press Recover")
     page.click(tid("recover"))
     expect(alarm).to_be_hidden()
     assert instant_server.cell()["modules"]["gripper"]["reported_mm"]["z"] == pytest.approx(80.0)
     expect(page.locator(tid("message")).filter(has_text="Recover: done").first).to_contain_text("raised the gripper")
+    assert instant_server.cell()["recovery"] == {"lowered": [], "holding": "none", "needed": False, "stopped": False}
 
 
 # ---- history from the server --------------------------------------------------------------------
