@@ -85,12 +85,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     rec = read(path)
     tl = Timeline(rec)
+    if not 0 <= args.start <= tl.duration_s + 1e-9:
+        from twin.errors import TwinError
+
+        raise TwinError(f"--start {args.start:g} is outside the recording (0 to {tl.duration_s:.3f} s)")
     out = sys.stdout
     if not args.json:
         out.write(f"recording {rec.id}: scenario {rec.scenario_name}, seed {rec.seed}, {len(rec.events)} events, "
                   f"{tl.duration_s:.3f} s simulated{' (CUT: ' + _cut_text(rec) + ')' if rec.cut else ''}\n")
         out.flush()
-    wall0, t0 = time.monotonic(), max(0.0, args.start)
+    wall0, t0 = time.monotonic(), args.start
     for i, ev in enumerate(tl.events):
         if ev.get("type") in RECORDER_TYPES or tl.times[i] < t0 - 1e-9:
             continue

@@ -122,8 +122,16 @@ class Timeline:
         self.keys = keys
         self.order = sorted(range(n), key=lambda i: (self.times[i], i))
         self.sorted_times = [self.times[i] for i in self.order]
-        # when each event's motion (or dwell) ends on the playback clock
+        # when each event's motion (or dwell) ends on the playback clock; one an e-stop cut
+        # (an `estop_stop` of its module after it) ends at the stop, not where it was planned to
         self.ends = [t + _end_time(e) - _f(e.get("t_s")) for t, e in zip(self.times, self.events)]
+        running: dict[str, int] = {}  # each module's last motion or dwell so far
+        for i, e in enumerate(self.events):
+            if e.get("type") in ("motion", "dwell", "path"):
+                running[e.get("module")] = i
+            elif e.get("type") == "estop_stop" and e.get("module") in running:
+                j = running[e.get("module")]
+                self.ends[j] = max(self.times[j], min(self.ends[j], self.times[i]))
         self.duration_s = max([0.0] + self.ends)
         self.cell = Cell(scenario_of(rec.header), rec.seed)  # the recorded start: home poses, the hidden truth
         snap = self.cell.snapshot()

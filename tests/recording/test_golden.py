@@ -72,6 +72,8 @@ def test_a_cut_recording_verifies_up_to_the_cut(tmp_path):
     (["replay", "--speed", "20", "x.jsonl"], "outside 1/8 to 8"),
     (["export", str(GOLDEN / "insert.jsonl"), "--format", "zip"], "invalid choice"),
     (["export", str(GOLDEN / "insert.jsonl"), "--format", "mcap", "-o", "/no/such/folder/s.mcap"], "no folder"),
+    (["replay", "--instant", "--start", "100000", str(GOLDEN / "insert.jsonl")], "outside the recording"),
+    (["replay", "--instant", "--start", "-1", str(GOLDEN / "insert.jsonl")], "outside the recording"),
     (["export", str(GOLDEN / "insert.jsonl"), "--format", "mcap", "-o", "/"], "cannot write"),
 ])
 def test_bad_input_exits_2_with_one_line(args, needle, tmp_path):

@@ -230,3 +230,24 @@ def test_a_square_peg_recording_plays_back_true_to_shape(session):
         assert scene.view.nodes.holes[1].peg.visible == tl.state_at(tl.duration_s)["insertions"][0]["inserted"]
     finally:
         scene.close()
+
+
+def test_a_motion_the_estop_cut_ends_the_timeline_at_the_stop(tmp_path):
+    """A 5 s jog cut by the e-stop 0.5 s in: playback (and so its scrubber, the MCAP
+    and the viser export) ends where the session did, not 4.5 s later where the
+    jog was planned to end (the review found 71.8 s against the session's 68.4)."""
+    from .conftest import offline, run
+    from .test_verify import StopAt
+
+    host, rec = offline(tmp_path)
+    host.pacer = StopAt(host, None)
+    run(host, "reset", scenario="paper-1993", seed=4)  # the new cell takes the pacer
+    host.pacer.t_stop = 0.5
+    run(host, "jog", module="gripper", delta_mm=[0.0, 200.0, 0.0], target_mm=None, speed_mm_s=40.0)
+    path = rec.current_path
+    rec.close()
+    r = read(path)
+    jog = next(e for e in r.events if e["type"] == "motion")
+    assert jog["duration_s"] > 4.0 and any(e["type"] == "estop_stop" for e in r.events)
+    tl = Timeline(r)
+    assert tl.duration_s == pytest.approx(r.duration_s) and tl.duration_s < jog["t_s"] + 1.0
