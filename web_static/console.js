@@ -26,7 +26,7 @@
     clearance: 25, margin: 12.5,
     step: { gripper: 1, sniffer: 1 },
     refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
-    jobNames: {}, jobCounts: {}, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
+    jobNames: {}, jobCounts: {}, following: new Set(), estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
     resetArmed: null, resetArmedAt: 0, scenarioRows: {}, closeupKey: null, closeupHoles: null,
   };
 
@@ -80,6 +80,12 @@
 
   // poll a job at its Location until it ends; its result goes to onDone
   async function follow(label, j, onProgress, onDone, near) {
+    if (S.following.has(j.job_id)) return "followed"; // (a reload's or a reconnect's second look)
+    S.following.add(j.job_id);
+    try { return await followLoop(label, j, onProgress, onDone, near); } finally { S.following.delete(j.job_id); }
+  }
+
+  async function followLoop(label, j, onProgress, onDone, near) {
     const loc = j.location || `/api/jobs/${j.job_id}`;
     for (;;) {
       let cur;
@@ -519,8 +525,12 @@
     }
     try {
       const { data } = await api("GET", "/api/jobs");
+      // every job named in the server's order, so that each tab (and a reload) names it alike
+      for (const j of data.jobs) { S.jobKind[j.job_id] = j.kind; jobName(j); }
       const campaigns = data.jobs.filter((j) => j.kind === "campaign");
-      campaigns.forEach(jobName);
+      // a cell job running when the page loaded: its progress shown, its result taken, as if pressed here
+      const cellJob = data.jobs.find((j) => j.kind === "insertion" && !TERMINAL.includes(j.status));
+      if (cellJob) follow(jobName(cellJob), cellJob, () => {}, (res) => res && addInsertion(res));
       const done = campaigns.filter((j) => j.status === "succeeded").pop();
       if (done) { window.WorkcellTable1.render(ctxOf(), done.result); campaignStatus(done); }
       const running = campaigns.find((j) => !TERMINAL.includes(j.status));

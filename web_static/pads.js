@@ -25,7 +25,7 @@
         `</div>` +
         `<div class="opts"><span class="steps" role="group" aria-label="step">${STEPS.map((s) =>
           `<button data-testid="jog-${m}-step-${s}" data-step="${s}" aria-pressed="${s === S.step[m]}">${s}</button>`).join("")}</span>` +
-        `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.1" step="any" placeholder="max"> mm/s</label></div>` +
+        `<label>mm · speed <input type="number" data-testid="jog-${m}-speed" min="0.01" step="any" placeholder="max"> mm/s</label></div>` +
         `<div class="goto"><label>go to</label>${["x", "y", "z"].map((k) =>
           `<input type="number" step="any" data-testid="jog-${m}-goto-${k}" placeholder="${k} mm">`).join("")}` +
         `<button data-motion data-testid="jog-${m}-go">Go</button></div>` +

@@ -93,6 +93,37 @@ def test_after_a_stop_the_console_says_what_was_left_and_recovers_it(page: Page,
     assert instant_server.cell()["recovery"] == {"lowered": [], "holding": "none", "needed": False, "stopped": False}
 
 
+def test_a_page_loaded_mid_insertion_follows_it_and_names_it_as_every_tab_does(browser: Browser,
+                                                                                 paced_server: LiveServer):
+    """An insertion started elsewhere (or before a reload): the page that loads
+    meanwhile shows its status and progress to its end, under the same name as
+    another tab gives it (job names come from the server's order of jobs)."""
+    import re
+
+    paced_server.reset()
+    paced_server.api.post("/api/calibration/beams", json={"points_per_beam": 2}).raise_for_status()
+    r = paced_server.api.post("/api/insertions", json={"hole": 1})
+    assert r.status_code == 202
+    pages = [browser.new_page(), browser.new_page()]
+    try:
+        for page in pages:
+            open_console(page, paced_server)
+        running = re.compile(r"^insertion \d+: running")
+        for page in pages:
+            expect(page.locator(tid("job-status"))).to_have_text(running, timeout=15_000)
+            expect(page.locator(tid("job-progress"))).to_be_visible()
+        name = pages[0].locator(tid("job-status")).inner_text().split(":")[0]
+        assert pages[1].locator(tid("job-status")).inner_text().split(":")[0] == name
+        paced_server.api.post("/api/estop").raise_for_status()  # its end: failed on the e-stop
+        for page in pages:
+            expect(page.locator(tid("job-status"))).to_have_text(re.compile(f"^{name}: failed"), timeout=15_000)
+            expect(page.locator(tid("job-progress"))).to_be_hidden()
+    finally:
+        for page in pages:
+            page.close()
+        paced_server.api.post("/api/estop/release")
+
+
 # ---- history from the server --------------------------------------------------------------------
 def panels(page: Page) -> dict:
     return {name: page.locator(tid(name)).inner_text() for name in
