@@ -8,8 +8,8 @@
     workcell export RECORDING --format html -o session.html      a self-contained viser page (offline)
     workcell export RECORDING --format viser -o session.viser    viser's scene recording file
 
-RECORDING is a file, or the id of a session in the data folder
-($WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin; recordings/ inside it).
+RECORDING is a file, or the id of a session in the data folder (--data-dir,
+else $WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin; recordings/ inside it).
 Bad input (no such file, not a recording) exits 2 with one `workcell: error:` line.
 Nothing heavy is imported until a command runs (the `workcell` parser is built
 for every subcommand).
@@ -41,29 +41,37 @@ def speed(text: str) -> float:
     return v
 
 
-def recordings_dir() -> Path:
+def recordings_dir(data_dir: Path | None = None) -> Path:
+    """The recordings of `data_dir` (--data-dir), else of $WORKCELL_DATA_DIR, else of
+    the user's data folder: where `workcell serve` records them."""
     from server.settings import user_data_dir
 
     base = os.environ.get("WORKCELL_DATA_DIR", "").strip()
-    return (Path(base) if base else user_data_dir()) / "recordings"
+    return (data_dir or (Path(base) if base else user_data_dir())) / "recordings"
 
 
-def resolve(arg: str) -> Path:
-    """A recording's file from a path or a session id."""
+def resolve(arg: str, data_dir: Path | None = None) -> Path:
+    """A recording's file from a path or a session id (in `data_dir`'s recordings)."""
     from server.sessions.format import ID_RE, RecordingError, SessionStore
 
     p = Path(arg)
     if p.exists() or not ID_RE.fullmatch(arg):
         return p
-    store = SessionStore(recordings_dir())
+    store = SessionStore(recordings_dir(data_dir))
     if arg in store.ids():
         return store.path(arg)
     raise RecordingError(f"no recording {arg!r}: not a file, nor a session in {store.folder}/")
 
 
 # ---- replay ------------------------------------------------------------------------------------------
-def configure_replay(p: argparse.ArgumentParser) -> None:
+def _configure_recording(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", metavar="RECORDING", help="a recording file (.jsonl) or a session id")
+    p.add_argument("--data-dir", type=Path, metavar="DIR", help="where a session id is looked up, as the server's "
+                   "--data-dir (default: $WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin)")
+
+
+def configure_replay(p: argparse.ArgumentParser) -> None:
+    _configure_recording(p)
     p.add_argument("--verify", action="store_true",
                    help="re-execute the recorded commands on a fresh cell (recorded scenario and seed) and report "
                         "whether every event matches; exit 0 on a match, 1 on a mismatch")
@@ -78,7 +86,7 @@ def configure_replay(p: argparse.ArgumentParser) -> None:
 def cmd_replay(args: argparse.Namespace) -> int:
     from server.sessions.format import RECORDER_TYPES, read
 
-    path = resolve(args.recording)
+    path = resolve(args.recording, args.data_dir)
     if args.verify:
         return _verify(path)
     from server.sessions.playstate import Timeline, describe
@@ -145,7 +153,7 @@ def _verify(path: Path) -> int:
 
 # ---- export --------------------------------------------------------------------------------------------
 def configure_export(p: argparse.ArgumentParser) -> None:
-    p.add_argument("recording", metavar="RECORDING", help="a recording file (.jsonl) or a session id")
+    _configure_recording(p)
     p.add_argument("--format", choices=sorted(FORMATS), default="mcap",
                    help="mcap (Foxglove), html (a self-contained viser page, offline) or viser (.viser file)")
     p.add_argument("-o", "--output", type=Path, metavar="FILE", help="where to write (default: ID.EXT here)")
@@ -158,7 +166,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from server.sessions.format import read
     from twin.errors import TwinError
 
-    rec = read(resolve(args.recording))
+    rec = read(resolve(args.recording, args.data_dir))
     out = args.output or Path(f"{rec.id}{FORMATS[args.format]}")
     if args.fps is not None and not 0.5 <= args.fps <= 120:
         raise TwinError(f"--fps {args.fps} is outside 0.5 to 120")

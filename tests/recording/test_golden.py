@@ -66,6 +66,20 @@ def test_a_cut_recording_verifies_up_to_the_cut(tmp_path):
     assert "the recording was cut" in proc.stdout
 
 
+def test_a_session_id_is_looked_up_in_the_data_dir_given(tmp_path):
+    """As the server's --data-dir: `replay` and `export` find a session id there."""
+    sid = "20260101-000000.000-abcdef"
+    (tmp_path / "recordings").mkdir()
+    (tmp_path / "recordings" / f"{sid}.jsonl").write_bytes((GOLDEN / "insert.jsonl").read_bytes())
+    elsewhere = {"WORKCELL_DATA_DIR": str(tmp_path / "elsewhere")}
+    assert workcell("replay", "--instant", sid, env=elsewhere).returncode == 2
+    proc = workcell("replay", "--instant", "--data-dir", str(tmp_path), sid, env=elsewhere)
+    assert proc.returncode == 0 and proc.stdout.startswith(f"recording {sid}: scenario paper-1993"), proc.stderr
+    out = tmp_path / "s.mcap"
+    proc = workcell("export", sid, "--data-dir", str(tmp_path), "-o", str(out), env=elsewhere)
+    assert proc.returncode == 0 and out.stat().st_size > 0, proc.stderr
+
+
 @pytest.mark.parametrize("args, needle", [
     (["replay", "--verify", "/no/such/file.jsonl"], "no recording"),
     (["replay", "--verify", "no-such-session-id"], "no recording"),
