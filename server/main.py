@@ -81,7 +81,7 @@ def check_data_dir(data_dir: Path) -> None:
     from twin.folders import writable_folder
 
     for sub in ("recordings", "sweeps"):
-        writable_folder(data_dir / sub, f"--data-dir's {sub}/ folder")
+        writable_folder(data_dir / sub, f"the data folder's {sub}/")
 
 
 def serve(settings: Settings, log_level: str = "info") -> int:

@@ -350,22 +350,27 @@ class Cell:
                                                                   for m in (GRIPPER, SNIFFER)}}
 
     def note_stop(self) -> None:
-        """The e-stop was engaged: whatever ran may be left part way (`left_mid_cycle`)."""
-        self.stopped_part_way = True
+        """A stop (the e-stop engaged; an e-stop or a cancel cutting a motion): what it
+        leaves, if anything, is a cycle left part way (`left_mid_cycle`'s `stopped`),
+        decided now, from the cell as the stop leaves it."""
+        self.stopped_part_way = self.left_mid_cycle()["needed"]
+
+    def settle_stop(self) -> None:
+        """After a command: once nothing is left to recover, a stop before it is
+        behind the cell (a tool a later jog lowers is no cycle left part way)."""
+        if not self.left_mid_cycle()["needed"]:
+            self.stopped_part_way = False
 
     def left_mid_cycle(self) -> dict[str, Any]:
         """What a stopped cycle leaves for `recover`: the tools below the safe
         height, the part the gripper (the controller believes it) holds, whether
-        any (`needed`), and whether a stop (the e-stop engaged, a cancel that cut a
-        motion) came since the last reset or recover (`stopped`: a tool lowered by a
-        jog is not a cycle left part way; once nothing is left, the stop is behind
-        the cell and `stopped` clears)."""
+        any (`needed`), and whether a stop left them (`stopped`: see `note_stop`;
+        cleared by a reset, a recover, or a command that leaves nothing)."""
         safe = self.scenario.modules.safe_z_mm - 1e-9
         lowered = [MODULES[m] for m in (GRIPPER, SNIFFER) if self.state.r[0, m, 2] < safe]
         held = HELD_NAMES[int(self.state.gripped[0])]
         needed = bool(lowered) or held != "none"
-        self.stopped_part_way = self.stopped_part_way and needed
-        return {"lowered": lowered, "holding": held, "needed": needed, "stopped": self.stopped_part_way}
+        return {"lowered": lowered, "holding": held, "needed": needed, "stopped": self.stopped_part_way and needed}
 
     def _need_calibration(self) -> None:
         if "calibration" not in self.state.estimates:

@@ -27,8 +27,10 @@ class UnknownName(TwinError, KeyError):
 
     def __init__(self, what: str, name: object, valid: list[str] | tuple[str, ...]):
         valid = list(valid)
+        if isinstance(name, str) and len(name) > self.ECHOED:  # (the name itself is in a problem body too)
+            name = name[:self.ECHOED - 3] + "..."
         self.what, self.name, self.valid = what, name, valid[:self.LISTED]
-        shown = repr(name) if len(repr(name)) <= self.ECHOED else repr(name)[:self.ECHOED - 3] + "..."
+        shown = repr(name)
         more = f" (and {len(valid) - self.LISTED} more)" if len(valid) > self.LISTED else ""
         super().__init__(f"unknown {what} {shown}; valid: {', '.join(map(str, self.valid))}{more}")
 

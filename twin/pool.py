@@ -224,12 +224,15 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
         return results
     with _ctrl_c_noted(executor) as ctrl_c:
         try:
-            return _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results,
-                           lambda: asked() or ctrl_c())
+            out = _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results,
+                          lambda: asked() or ctrl_c())
         except Stopped:
             if ctrl_c():
                 raise KeyboardInterrupt from None
             raise
+        if ctrl_c():  # pressed after the last check (as the pool shut down): an interrupt all the same
+            raise KeyboardInterrupt
+    return out
 
 
 def _check(asked: Callable[[], bool]) -> None:

@@ -26,7 +26,7 @@
     clearance: 25, margin: 12.5,
     step: { gripper: 1, sniffer: 1 },
     refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
-    jobNames: {}, jobCounts: {}, following: new Set(), estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
+    jobNames: {}, following: new Set(), serverStopped: false, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
     resetArmed: null, resetArmedAt: 0, scenarioRows: {}, closeupKey: null, closeupHoles: null,
   };
 
@@ -112,14 +112,12 @@
   }
 
   // a job's name for people: "insertion 3", "campaign 1" (its id stays in the event log's tooltips)
+  // (the server numbers each kind's jobs, so every tab gives a job the same name)
   function jobName(j) {
     const kind = j.kind || S.jobKind[j.job_id];
-    if (!kind) return "a job"; // its kind not heard yet: named (and counted) once it is
-    if (!S.jobNames[j.job_id]) {
-      S.jobCounts[kind] = (S.jobCounts[kind] || 0) + 1;
-      S.jobNames[j.job_id] = `${kind} ${S.jobCounts[kind]}`;
-    }
-    return S.jobNames[j.job_id];
+    if (!kind) return "a job"; // its kind not heard yet: named once it is
+    if (!S.jobNames[j.job_id] && j.number) S.jobNames[j.job_id] = `${kind} ${j.number}`;
+    return S.jobNames[j.job_id] || kind;
   }
 
   function showJob(j) {
@@ -179,7 +177,11 @@
     T("holes-state").textContent = c.holes.map((h) => `${h.hole} ${h.filled ? "filled" : "empty"}`).join(" · ");
     T("calibrated").textContent = c.calibration ? `yes (${c.calibration.module})` : "no";
     S.recovery = c.recovery || null;
-    if (S.recovery && S.recovery.stopped) S.stoppedMidCycle = true; // (so a reload offers Recover again)
+    // the server's word that a stop left the cell part way: taken as it rises (so a reload offers
+    // Recover again), not at every refresh after (so "Leave as is" stays dismissed)
+    const stopped = Boolean(S.recovery && S.recovery.stopped);
+    if (stopped && !S.serverStopped) S.stoppedMidCycle = true;
+    S.serverStopped = stopped;
     setEstop(c.estop && c.estop.engaged);
     if (!c.busy) S.moving = null;
     showBusy(c.busy);
@@ -525,7 +527,6 @@
     }
     try {
       const { data } = await api("GET", "/api/jobs");
-      // every job named in the server's order, so that each tab (and a reload) names it alike
       for (const j of data.jobs) { S.jobKind[j.job_id] = j.kind; jobName(j); }
       const campaigns = data.jobs.filter((j) => j.kind === "campaign");
       // a cell job running when the page loaded: its progress shown, its result taken, as if pressed here

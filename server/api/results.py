@@ -180,6 +180,8 @@ class SweepResult(Open):
 
 class JobBase(Open):
     job_id: str
+    number: int = Field(0, description="its place among this server's jobs of its kind, from 1: "
+                                       "'insertion 3' in every console tab")
     status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     params: dict[str, Any]
     progress: dict[str, Any]

@@ -165,6 +165,7 @@ class CellHost:
                 raise
             finally:
                 self.current, self._observer = None, None
+                self.cell.settle_stop()
             self.bus.publish({"type": "command_result", "t_s": self.cell.t_s, **base, "result": result})
             return result
 

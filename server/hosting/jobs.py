@@ -52,6 +52,7 @@ class Job:
     params: dict[str, Any]
     caller: dict[str, Any]
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:16])
+    number: int = 0  # its place among the server's jobs of its kind, from 1 (set as it is added)
     status: str = "queued"
     progress: dict[str, Any] = field(default_factory=dict)
     result: Any = None
@@ -69,7 +70,8 @@ class Job:
 
     def public(self) -> dict[str, Any]:
         end = self.finished_at or time.time()
-        return {"job_id": self.id, "kind": self.kind, "status": self.status, "params": self.params,
+        return {"job_id": self.id, "number": self.number, "kind": self.kind, "status": self.status,
+                "params": self.params,
                 "progress": dict(self.progress), "result": self.result, "error": self.error,
                 "created_at": _iso(self.created_at), "started_at": _iso(self.started_at),
                 "finished_at": _iso(self.finished_at),
@@ -92,6 +94,8 @@ class JobRunner:
         self._queue: queue.Queue = queue.Queue()
         self._pending = 0  # cell items queued, not started
         self._busy: str | None = None  # what the worker is doing
+        self._estop_cancelled: list[str] = []  # cell jobs the worker cancelled under an engaged e-stop
+        self._numbers: dict[str, int] = {}  # jobs of each kind so far (`Job.number`)
         self._worker = threading.Thread(target=self._work, name="workcell-cell", daemon=True)
         self._pool = ThreadPoolExecutor(max_workers=campaign_workers, thread_name_prefix="workcell-campaign")
         self._stopping = False
@@ -103,6 +107,8 @@ class JobRunner:
     def stop(self, timeout: float = 5.0) -> None:
         with self._lock:
             self._stopping = True
+        self._cancel_waiting("the server is shutting down", cell_only=False)  # first: none starts behind
+        with self._lock:
             jobs = list(self._jobs.values())
         for job in jobs:
             if job.status not in TERMINAL:
@@ -157,6 +163,7 @@ class JobRunner:
             if live >= self.max_queued:
                 raise TooManyJobs(f"{live} jobs are queued or running, the most this server takes "
                                   f"({self.max_queued}); wait for some to end, or cancel them (DELETE /api/jobs)")
+            self._numbers[job.kind] = job.number = self._numbers.get(job.kind, 0) + 1
             self._jobs[job.id] = job
             while len(self._jobs) > self.max_jobs:
                 old = next((k for k, j in self._jobs.items() if j.status in TERMINAL), None)
@@ -166,8 +173,8 @@ class JobRunner:
         self._event(job)
 
     def _event(self, job: Job, **extra) -> None:
-        self.bus.publish({"type": "job", "t_s": self.host.cell.t_s, "job_id": job.id, "kind": job.kind,
-                          "status": job.status, "progress": dict(job.progress), **extra})
+        self.bus.publish({"type": "job", "t_s": self.host.cell.t_s, "job_id": job.id, "number": job.number,
+                          "kind": job.kind, "status": job.status, "progress": dict(job.progress), **extra})
 
     def _finish(self, job: Job, status: str, result: Any = None, error: dict | None = None,
                 expect: str | None = None) -> bool:
@@ -268,6 +275,7 @@ class JobRunner:
             if self.host.estop_engaged:  # (engaged just before `estop` cancelled the waiting jobs)
                 self._mark(job, "cancelled", error=problem_for(Cancelled("e-stop engaged before it started")))
                 job.cancel.set()
+                self._estop_cancelled.append(job.id)  # `estop` lists it with the others
             else:
                 job.status, job.started_at = "running", time.time()
         if job.status == "cancelled":
@@ -385,5 +393,9 @@ class JobRunner:
 
     def estop(self) -> list[str]:
         """The e-stop cancels every cell job still waiting (all at once); the running
-        one stops on its own."""
-        return self._cancel_waiting("e-stop engaged", cell_only=True)
+        one stops on its own. Their ids, with any the worker found waiting under the
+        engaged e-stop and cancelled itself meanwhile."""
+        gone = self._cancel_waiting("e-stop engaged", cell_only=True)
+        with self._lock:
+            early, self._estop_cancelled = self._estop_cancelled, []
+        return early + gone

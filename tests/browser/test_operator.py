@@ -86,6 +86,14 @@ def test_after_a_stop_the_console_says_what_was_left_and_recovers_it(page: Page,
     expect(alarm).to_have_attribute("data-state", "recover")
     expect(page.locator(tid("recover"))).to_be_visible()
     expect(page.locator(tid("next-step"))).to_contain_text("press Recover")
+    # "Leave as is" stays dismissed through the refreshes that follow (a jog here), not only until the next
+    page.click(tid("recovery-dismiss"))
+    expect(alarm).to_be_hidden()
+    instant_server.api.post("/api/modules/sniffer/jog", json={"dx_mm": 1}).raise_for_status()
+    expect(page.locator(tid("sniffer-reported-x"))).to_contain_text("651")
+    expect(alarm).to_be_hidden()
+    open_console(page, instant_server)  # a fresh page offers it again: the cell is still part way
+    expect(alarm).to_have_attribute("data-state", "recover")
     page.click(tid("recover"))
     expect(alarm).to_be_hidden()
     assert instant_server.cell()["modules"]["gripper"]["reported_mm"]["z"] == pytest.approx(80.0)

@@ -113,7 +113,11 @@ async def test_no_queued_job_starts_once_the_estop_or_cancel_all_is_in(app_with,
             assert job["status"] == "cancelled" and job["started_at"] is None, job
             assert "before it started" in job["error"]["detail"]
         hist = (await c.get("/api/events/history", params={"limit": 100000})).json()["events"]
-        assert not [e for e in hist if e.get("job_id") in waiting and e["type"] in ("command", "motion")]
+        assert not [e for e in hist if e["type"] == "command" and e.get("job_id") in waiting]
+        ran = first.rsplit("/", 1)[1]  # the running job's end: after it, nothing moved
+        first_end = next(e["seq"] for e in hist if e["type"] == "job" and e["job_id"] == ran
+                         and e["status"] in ("failed", "cancelled"))
+        assert not [e for e in hist if e["type"] == "motion" and e["seq"] > first_end]
         await c.post("/api/estop/release")
 
 
@@ -157,3 +161,24 @@ async def test_a_sweep_is_not_a_cell_job_the_estop_or_its_cancel_touch_the_cell(
         assert r.status_code == 200, r.text
         assert r.json()["reported_mm"]["y"] == pytest.approx(330.0)
         assert (await c.delete(queued)).status_code == 200
+
+
+async def test_recovery_stopped_is_decided_at_the_stop_not_by_who_reads_it(client):
+    """`recovery.stopped` says a stop left the cell part way. An e-stop on an idle
+    cell with both tools up leaves nothing: a jog that lowers a tool afterwards is
+    no cycle left part way, whether or not anyone read the cell in between. A stop
+    with a tool down does leave one, until a command leaves nothing."""
+    async def recovery():
+        return (await client.get("/api/cell")).json()["recovery"]
+
+    await client.post("/api/estop")  # idle, tools up: nothing left (and nobody reads the cell)
+    await client.post("/api/estop/release")
+    assert (await client.post("/api/modules/gripper/jog", json={"dz_mm": -40})).status_code == 200
+    assert (await recovery()) == {"lowered": ["gripper"], "holding": "none", "needed": True, "stopped": False}
+    await client.post("/api/estop")  # now with the gripper down: that is left part way
+    await client.post("/api/estop/release")
+    assert (await recovery())["stopped"] is True
+    assert (await client.post("/api/modules/gripper/jog", json={"dz_mm": 40})).status_code == 200
+    assert (await recovery())["stopped"] is False  # nothing left: the stop is behind the cell
+    assert (await client.post("/api/modules/gripper/jog", json={"dz_mm": -40})).status_code == 200
+    assert (await recovery())["stopped"] is False

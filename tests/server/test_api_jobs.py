@@ -111,11 +111,22 @@ async def test_cancel_a_running_insertion(app_with, problem, job_done):
         assert (await c.post("/api/modules/sniffer/jog", json={"dz_mm": 0})).status_code == 200
 
 
+async def test_jobs_are_numbered_by_kind_for_every_tab_to_name_alike(client, job_done):
+    first = (await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 5})).json()
+    second = (await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 5})).json()
+    assert (first["number"], second["number"]) == (1, 2)
+    await job_done(client, second["location"])
+    listed = {j["job_id"]: j["number"] for j in (await client.get("/api/jobs")).json()["jobs"]}
+    assert listed[first["job_id"]] == 1 and listed[second["job_id"]] == 2
+    hist = (await client.get("/api/events/history", params={"limit": 100000})).json()["events"]
+    assert {e["number"] for e in hist if e["type"] == "job" and e["job_id"] == second["job_id"]} == {2}
+
+
 async def test_job_not_found(client, problem):
     problem(await client.get("/api/jobs/nope"), 404, "not-found")
     problem(await client.delete("/api/jobs/nope"), 404, "not-found")
     body = problem(await client.get("/api/jobs/" + "x" * 5000), 404, "not-found")  # not echoed back whole
-    assert "'xxx" in body["detail"] and len(body["detail"]) < 200
+    assert "'xxx" in body["detail"] and len(body["detail"]) < 200 and len(body["name"]) == 80
 
 
 def test_an_unknown_name_lists_so_many_valid_ones():

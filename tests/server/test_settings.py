@@ -94,5 +94,5 @@ def test_serve_refuses_a_data_folder_it_cannot_record_into(capsys, tmp_path):
     (tmp_path / "a-file").write_text("x")
     assert serve(Settings(data_dir=tmp_path / "a-file", viewer=False)) == 2
     err = capsys.readouterr().err
-    assert err.startswith("workcell serve: error: cannot make --data-dir's recordings/ folder")
+    assert err.startswith("workcell serve: error: cannot make the data folder's recordings/")
     assert err.count("\n") == 1

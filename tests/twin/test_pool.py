@@ -99,3 +99,32 @@ def test_workers_fork_from_a_lone_thread_and_from_the_fork_server_beside_other_t
     finally:
         release.set()
         other.join()
+
+
+def _slow_square(i: int, should_stop=None) -> int:
+    time.sleep(0.05)
+    return i * i
+
+
+def test_a_ctrl_c_as_the_pool_shuts_down_is_an_interrupt_all_the_same(monkeypatch):
+    """A Ctrl-C noted after the last chunk's check (here: as the finished pool shuts
+    down) still ends the call as a KeyboardInterrupt, not with its results; and
+    Python's own SIGINT handler is back afterwards. (Found by review: it returned
+    the results, the press lost.)"""
+    import os
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    real = ProcessPoolExecutor.shutdown
+
+    def pressed_meanwhile(self, *args, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)  # (the handler runs)
+        return real(self, *args, **kw)
+
+    monkeypatch.setattr(ProcessPoolExecutor, "shutdown", pressed_meanwhile)
+    with pytest.raises(KeyboardInterrupt):
+        pool.run_chunks(_slow_square, [(i,) for i in range(4)], [1] * 4, workers=2, run_here=False)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert not multiprocessing.active_children()

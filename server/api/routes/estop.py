@@ -26,9 +26,9 @@ async def engage(host: HostDep, runner: RunnerDep, bus: BusDep, caller: AnyCalle
     where it is, the running job fails with the reason, queued cell jobs are
     cancelled. Campaigns do not move the cell and go on."""
     host.engage_estop()
+    cancelled = runner.estop()  # before any event is published: no waiting job starts meanwhile
     bus.publish({"type": "command", "t_s": host.cell.t_s, "command": "estop", "command_id": None,
                  "job_id": None, "params": {}, "caller": caller})
-    cancelled = runner.estop()
     bus.publish({"type": "estop", "t_s": host.cell.t_s, "engaged": True, "cancelled_jobs": cancelled})
     return {"engaged": True, "cancelled_jobs": cancelled}
 

@@ -14,7 +14,7 @@ from server.api.problems import responses
 from server.api.results import SweepJob
 from server.api.schemas import LOCATION, SweepRequest
 from twin.errors import UnknownName
-from twin.sweep import axes_of, plan
+from twin.sweep import axes_of, grid, plan
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png": "image/png"}
@@ -31,12 +31,12 @@ async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: R
     Answers 202 with `Location: /api/jobs/{id}`."""
     sc = await run_in_threadpool(host.scenarios.load, body.scenario, body.set)
     axes = axes_of(sc, body.vary)
-    planned = await run_in_threadpool(plan, sc, axes)  # every point checked now: 422, not a failed job
-    points = len(planned[0])
+    points = len(grid(axes))
     trials = body.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
     if trials * points > settings.max_campaign_trials:
         raise ValueError(f"{points} points x {trials} trials is more than this server runs in one sweep "
                          f"({settings.max_campaign_trials} trials)")
+    planned = await run_in_threadpool(plan, sc, axes)  # every point checked now: 422, not a failed job
     params = {"scenario": body.scenario, "set": body.set, "vary": body.vary, "trials": trials,
               "seed": body.seed if body.seed is not None else sc.campaign.seed}
     job = runner.submit_sweep(sc, axes, planned, params, caller, settings.data_dir / "sweeps")
