@@ -26,7 +26,7 @@
     clearance: 25, margin: 12.5,
     step: { gripper: 1, sniffer: 1 },
     refreshing: false, refreshAgain: false, lastRefresh: 0, moving: null, jobKind: {}, cmdGen: 0,
-    jobNames: {}, following: new Set(), serverStopped: false, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null,
+    jobNames: {}, following: new Set(), serverStopped: false, estop: false, stoppedMidCycle: false, recovery: null, campaignJob: null, sweepJob: null,
     resetArmed: null, resetArmedAt: 0, scenarioRows: {}, closeupKey: null, closeupHoles: null,
   };
 
@@ -632,12 +632,7 @@
     T("campaign-run").onclick = () => {
       let set;
       try { set = window.WorkcellTable1.parseSet(T("campaign-set").value); } catch (err) { say("error", "Campaign overrides", err.message, T("campaign-set")); return; }
-      const body = { scenario: T("campaign-scenario").value, set };
-      if (T("campaign-trials").value !== "") body.trials = Number(T("campaign-trials").value);
-      if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
-      T("campaign-progress").value = 0;
-      T("campaign-status").textContent = "starting…";
-      T("campaign-run").disabled = true; // one campaign at a time from this form
+      const body = trialsRequest("campaign", { scenario: T("campaign-scenario").value, set });
       let mine = null;
       job(`Campaign ${body.scenario}`, "/api/campaigns", body, campaignStatus, campaignDone, T("campaign-run"),
         (j) => { mine = j; S.campaignJob = j; T("campaign-cancel").disabled = false; })
@@ -646,10 +641,13 @@
           if (status === null) T("campaign-status").textContent = "refused (see the note above)";
         });
     };
-    T("campaign-cancel").onclick = async () => {
-      const j = S.campaignJob;
-      if (j) await command(`Cancel ${jobName(j)}`, "DELETE", `/api/jobs/${j.job_id}`, undefined, T("campaign-cancel"));
-    };
+    for (const form of ["campaign", "sweep"]) {
+      T(`${form}-cancel`).onclick = async () => {
+        const j = S[`${form}Job`];
+        if (j) await command(`Cancel ${jobName(j)}`, "DELETE", `/api/jobs/${j.job_id}`, undefined, T(`${form}-cancel`));
+      };
+    }
+    T("sweep-run").onclick = runSweep;
     for (const id of ["campaign-trials", "campaign-scenario"]) T(id).addEventListener("input", campaignTotal);
     // a reset loses the cell (its truth, calibration, insertions): the first press arms it, the second confirms
     T("reset").onclick = async () => {
@@ -686,12 +684,50 @@
     T("reset").classList.remove("armed");
   }
 
-  function campaignStatus(j) {
+  // a campaign's or a sweep's progress in its form ("campaign-…" or "sweep-…")
+  function trialsStatus(form, j) {
     const p = j.progress || {};
-    if (p.fraction != null) T("campaign-progress").value = p.fraction;
+    if (p.fraction != null) T(`${form}-progress`).value = p.fraction;
     const done = p.done_trials ?? (j.status === "succeeded" ? p.total_trials : 0);
-    T("campaign-status").textContent = `${jobName(j)} ${j.status}: ${done ?? 0} / ${p.total_trials ?? "?"} trials in all` +
+    T(`${form}-status`).textContent = `${jobName(j)} ${j.status}: ${done ?? 0} / ${p.total_trials ?? "?"} trials in all` +
       (j.elapsed_s != null ? ` · ${f2(j.elapsed_s)} s` : "");
+  }
+
+  function campaignStatus(j) { trialsStatus("campaign", j); }
+
+  // a campaign's or a sweep's request from its form (the campaign form's seed for both); its
+  // progress reset, and its Run greyed: one job at a time from each form
+  function trialsRequest(form, body) {
+    if (T(`${form}-trials`).value !== "") body.trials = Number(T(`${form}-trials`).value);
+    if (T("campaign-seed").value !== "") body.seed = Number(T("campaign-seed").value);
+    T(`${form}-progress`).value = 0;
+    T(`${form}-status`).textContent = "starting…";
+    T(`${form}-run`).disabled = true;
+    return body;
+  }
+
+  // a sweep's plot shown, and its three files linked (GET /api/sweeps/{id}/sweep.png, …)
+  function sweepDone(res) {
+    const f = res.files || {};
+    T("sweep-plot").src = f.png;
+    T("sweep-plot").hidden = !f.png;
+    T("sweep-files").innerHTML = ["png", "json", "csv"].filter((k) => f[k])
+      .map((k) => `<a href="${esc(f[k])}" data-testid="sweep-file-${k}" download>sweep.${k}</a>`).join(" · ");
+    T("sweep-files").hidden = false;
+    say("ok", "Sweep done", `${(res.points || []).length} points`);
+  }
+
+  function runSweep() {
+    const vary = T("sweep-vary").value.split(";").map((v) => v.trim()).filter(Boolean);
+    const body = trialsRequest("sweep", { scenario: T("campaign-scenario").value, vary });
+    job(`Sweep ${body.scenario}`, "/api/sweeps", body, (j) => trialsStatus("sweep", j), sweepDone, T("sweep-vary"),
+      (j) => { S.sweepJob = j; T("sweep-cancel").disabled = false; })
+      .then((status) => {
+        S.sweepJob = null;
+        T("sweep-cancel").disabled = true;
+        T("sweep-run").disabled = false;
+        if (status === null) T("sweep-status").textContent = "refused (see the note beside the axes)";
+      });
   }
 
   function campaignDone(res) {

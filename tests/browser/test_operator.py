@@ -288,6 +288,33 @@ def test_the_campaign_form_says_what_it_will_run_and_can_cancel(page: Page, inst
     expect(page.locator(tid("job-status"))).to_contain_text("campaign")
 
 
+def test_the_sweep_form_runs_a_grid_and_shows_its_plot_and_files(page: Page, instant_server: LiveServer):
+    """The console's sweep (POST /api/sweeps): a bad axis is refused beside the
+    axes field; a good grid runs, and its plot and its three files are shown."""
+    instant_server.reset()
+    open_console(page, instant_server)
+    page.select_option(tid("campaign-scenario"), "paper-1993")
+    page.fill(tid("sweep-vary"), "hole.nosuch=1,2")
+    page.click(tid("sweep-run"))
+    note = page.locator(tid("sweep-run")).locator("xpath=..").locator(tid("field-note"))
+    expect(note).to_contain_text("unknown parameter 'hole.nosuch'")
+    expect(page.locator(tid("sweep-run"))).to_be_enabled()
+    page.fill(tid("sweep-vary"), "hole.clearance_um=20,30; strategy.hole_pattern=paper,two_diameters")
+    page.fill(tid("sweep-trials"), "20")
+    page.click(tid("sweep-run"))
+    expect(page.locator(tid("sweep-status"))).to_contain_text("succeeded: 80 / 80 trials", timeout=60_000)
+    plot = page.locator(tid("sweep-plot"))
+    expect(plot).to_be_visible()
+    page.wait_for_function("() => document.querySelector('[data-testid=sweep-plot]').naturalWidth > 300")
+    job = instant_server.api.get("/api/jobs").json()["jobs"][-1]
+    assert job["kind"] == "sweep" and job["status"] == "succeeded" and len(job["result"]["points"]) == 4
+    for k in ("png", "json", "csv"):
+        href = page.locator(tid(f"sweep-file-{k}")).get_attribute("href")
+        assert href == job["result"]["files"][k]
+        assert instant_server.api.get(href).status_code == 200
+    page.screenshot(path=str(ARTIFACTS / "sweep_form.png"), full_page=True)
+
+
 # ---- playback: a recording after a reset -------------------------------------------------------------
 def test_a_recording_made_after_a_reset_starts_at_its_own_first_event(page: Page, instant_server: LiveServer):
     instant_server.reset()
