@@ -212,26 +212,22 @@ def run_chunks(fn: Callable[..., Any], jobs: Sequence[tuple], sizes: Sequence[in
         if progress is not None:
             progress(done, total)
 
-    def check() -> None:
-        _check(asked)
-
     here = executor == "process" and run_here  # this process is one of the workers
     spawned = min(workers - 1, len(jobs) - 1) if here else min(workers, len(jobs))
     if spawned < 1 and here:
         for i, job in enumerate(jobs):
             finished(i, fn(*job, should_stop))
-            check()
+            _check(asked)
         return results
     with _ctrl_c_noted(executor) as ctrl_c:
         try:
             out = _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results,
                           lambda: asked() or ctrl_c())
         except Stopped:
-            if ctrl_c():
-                raise KeyboardInterrupt from None
-            raise
-        if ctrl_c():  # pressed after the last check (as the pool shut down): an interrupt all the same
-            raise KeyboardInterrupt
+            if not ctrl_c():
+                raise
+        if ctrl_c():  # (also one pressed after the last check, as the pool shut down)
+            raise KeyboardInterrupt from None
     return out
 
 
@@ -242,9 +238,6 @@ def _check(asked: Callable[[], bool]) -> None:
 
 def _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results, asked) -> list[Any]:
     """run_chunks' pool: `spawned` workers, this process running chunks too where `here`."""
-    def check() -> None:
-        _check(asked)
-
     with chunk_runner(executor, spawned, scheduler) as (submit, completed):
         flying: dict[Any, int] = {}
         try:
@@ -252,7 +245,7 @@ def _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results, ask
                 flying = {submit(fn, *job): i for i, job in enumerate(jobs)}
                 for fut in completed(list(flying)):
                     finished(flying.pop(fut), fut.result())
-                    check()
+                    _check(asked)
                 return results
             todo = deque(range(len(jobs)))
 
@@ -276,7 +269,7 @@ def _pooled(fn, jobs, executor, scheduler, spawned, here, finished, results, ask
                 else:
                     wait(list(flying), timeout=STOP_POLL_S, return_when=FIRST_COMPLETED)
                 top_up()
-                check()
+                _check(asked)
         except BaseException:
             for fut in flying:
                 fut.cancel()

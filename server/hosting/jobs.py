@@ -39,6 +39,7 @@ from twin.scenario import Scenario
 
 log = logging.getLogger("workcell.server")
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
+ESTOP_REASON = "e-stop engaged"  # (a waiting job it cancels: "... before it started")
 
 
 def _iso(t: float | None) -> str | None:
@@ -194,6 +195,13 @@ class JobRunner:
         job.finished_at = time.time()
         return True
 
+    def _unstarted(self, job: Job, error: dict) -> bool:
+        """Cancel `job` if it is still queued (under the lock): whether it was."""
+        if not self._mark(job, "cancelled", error=error, expect="queued"):
+            return False
+        job.cancel.set()
+        return True
+
     def _announce(self, job: Job) -> None:
         """Tell the bus, and the job's waiters, that it ended (outside the lock)."""
         self._event(job, **({"error": job.error} if job.error else {}))
@@ -205,10 +213,7 @@ class JobRunner:
         lock, cannot start one of them while the others are being cancelled."""
         err = problem_for(Cancelled(f"{reason} before it started"))
         with self._lock:
-            waiting = [j for j in self._jobs.values() if j.uses_cell or not cell_only]
-            gone = [j for j in waiting if self._mark(j, "cancelled", error=err, expect="queued")]
-            for job in gone:
-                job.cancel.set()
+            gone = [j for j in self._jobs.values() if (j.uses_cell or not cell_only) and self._unstarted(j, err)]
         for job in gone:
             self._announce(job)
         return [j.id for j in gone]
@@ -273,8 +278,7 @@ class JobRunner:
             if job.status != "queued":
                 return None
             if self.host.estop_engaged:  # (engaged just before `estop` cancelled the waiting jobs)
-                self._mark(job, "cancelled", error=problem_for(Cancelled("e-stop engaged before it started")))
-                job.cancel.set()
+                self._unstarted(job, problem_for(Cancelled(f"{ESTOP_REASON} before it started")))
                 self._estop_cancelled.append(job.id)  # `estop` lists it with the others
             else:
                 job.status, job.started_at = "running", time.time()
@@ -395,7 +399,7 @@ class JobRunner:
         """The e-stop cancels every cell job still waiting (all at once); the running
         one stops on its own. Their ids, with any the worker found waiting under the
         engaged e-stop and cancelled itself meanwhile."""
-        gone = self._cancel_waiting("e-stop engaged", cell_only=True)
+        gone = self._cancel_waiting(ESTOP_REASON, cell_only=True)
         with self._lock:
             early, self._estop_cancelled = self._estop_cancelled, []
         return early + gone
