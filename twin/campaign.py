@@ -17,6 +17,7 @@ from .calibration import calibrate
 from .cycle import insertion_cycle, setup
 from .errors import TwinError
 from .executor import Executor
+from .heap import keep_freed_memory
 from .model import GRIPPER, compile_model
 from .pool import run_chunks
 from .scenario import RowCfg, Scenario, row_scenario
@@ -44,6 +45,7 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
                 should_stop: Callable[[], bool] | None = None) -> dict[str, np.ndarray]:
     """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s).
     `should_stop` is asked at every motion: True stops the batch (`twin.errors.Stopped`)."""
+    keep_freed_memory()  # a chunk's temporaries reuse the last one's pages (twin.heap)
     model = compile_model(sc)
     per_cell = sc.campaign.trials_per_cell
     cells = -(-n // per_cell)

@@ -12,18 +12,21 @@ evaluated exactly at every step, with its slope, so Newton converges
 quadratically even on a pass that grazes a beam: a step costs two sines and two
 cosines, not eight sines.
 
-Each switch is one short loop of scalar steps (anchor, then NEWTON_STEPS
-Newton steps: `_newton`), so the kernels run per switch, compiled by numba:
-numpy would make a dozen temporaries of every batch per step. The beams' and
-the round holes' kernels (`refine_line_switches`, `refine_circle_switches`:
-one loop, `_refine_switches`, compiled for each) find their switches in the
-event mask and gather each one's chord and target themselves; the polygon walls' are gathered by
-the caller (chords.refine_line). They do the arithmetic numpy
-did, in its order, with the same libm sines: the switch points are the same to
-the last bit. A campaign and the interactive cell (a batch of one) call the
-same kernels; numba caches them on disk (`cache=True`), so only the first run
-on a machine compiles them (a few seconds; `python -m twin.warm` does it in
-the install step, see twin/warm.py).
+The switches of a call are gathered into rows (`_newton_all`) and stepped
+together: the field's anchor for every switch, then each Newton step's tooth,
+with every step's sines and cosines as one vectorized loop (twin.sincos), so the
+kernels run compiled by numba and numpy makes none of its dozen temporaries of
+every batch per step. The beams' and the round holes' kernels
+(`refine_line_switches`, `refine_circle_switches`: one gather,
+`_refine_switches`, compiled for each) find their switches in the event mask and
+gather each one's chord and target themselves; the polygon walls' are gathered
+by the caller (chords.refine_line). They do numpy's arithmetic in its order;
+the sines are twin.sincos's, within an ulp of libm's (the same bits on about 97%
+of arguments), so a switch point moves by at most a few ulps of a mm, far below
+what any report rounds to. A campaign and the interactive cell (a batch of one)
+call the same kernels; numba caches them on disk (`cache=True`), so only the
+first run on a machine compiles them (a few seconds; `python -m twin.warm` does
+it in the install step, see twin/warm.py).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from .compiled import nclip, nmax
+from .sincos import sincos_into
 from .truth import TWO_PI, CellTruth, platen_linear
 
 #: the field's linearization error allowed before a point is evaluated afresh, mm
@@ -55,48 +59,88 @@ def path_args(truth: CellTruth, module: int) -> tuple:
             float(reach))
 
 
-@njit(cache=True, inline="always")
-def _field(b, a, qx, qy, dqx, dqy, amp, k, ph):
-    """The field of trial b, axis a at q: its value and its slope along the line
-    (dq/ds = dq), the terms summed first to last."""
-    v, w = 0.0, 0.0
-    for t in range(amp.shape[2]):
-        arg = k[b, a, t, 0] * qx + k[b, a, t, 1] * qy + ph[b, a, t]
-        x = amp[b, a, t] * math.sin(arg)
-        y = amp[b, a, t] * math.cos(arg) * (k[b, a, t, 0] * dqx + k[b, a, t, 1] * dqy)
-        if t == 0:
-            v, w = x, y
-        else:
-            v += x
-            w += y
-    return v, w
+#: the columns of a gathered switch's geometry (`_newton_all`'s `geo`, one row a switch)
+R0X, R0Y, UX, UY, LENGTH, OX, OY, N0, N1, QX, QY, TARGET, SLOPE = range(13)
+GEO_COLUMNS = 13
 
 
-@njit(cache=True, inline="always")
-def _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s):
-    """The field of trial b at s on the line r0 + u s: (s, field x, its slope, field y, its slope)."""
-    ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
-    qx, qy = ms1x * (r0x + ux * s) + bm[b, 0], ms1y * (r0y + uy * s) + bm[b, 1]
-    fx, fxs = _field(b, 0, qx, qy, ms1x * ux, ms1y * uy, amp, k, ph)
-    fy, fys = _field(b, 1, qx, qy, ms1x * ux, ms1y * uy, amp, k, ph)
-    return s, fx, fxs, fy, fys
+@njit(cache=True)
+def _anchor(sel, rows, r0, u, s, ms, bm, amp, k, ph, a0, f):
+    """For the points sel of lines r0 + u s (point j of trial rows[j]), the field at
+    its s: a0[j] = s[j] and f[j] = (field x, its slope along the line, field y, its
+    slope), the terms summed first to last. The 2 T sines and cosines in one
+    vectorized loop (twin.sincos)."""
+    m, nt = sel.shape[0], amp.shape[2]
+    arg = np.empty(m * 2 * nt)
+    for h in range(m):
+        j = sel[h]
+        b = rows[j]
+        qx = (1.0 + ms[b, 0]) * (r0[j, 0] + u[j, 0] * s[j]) + bm[b, 0]
+        qy = (1.0 + ms[b, 1]) * (r0[j, 1] + u[j, 1] * s[j]) + bm[b, 1]
+        for a in range(2):
+            for t in range(nt):
+                arg[(h * 2 + a) * nt + t] = k[b, a, t, 0] * qx + k[b, a, t, 1] * qy + ph[b, a, t]
+    sn, cs = np.empty(arg.shape[0]), np.empty(arg.shape[0])
+    sincos_into(arg, sn, cs)
+    for h in range(m):
+        j = sel[h]
+        b = rows[j]
+        a0[j] = s[j]
+        dqx, dqy = (1.0 + ms[b, 0]) * u[j, 0], (1.0 + ms[b, 1]) * u[j, 1]
+        for a in range(2):
+            v, w = 0.0, 0.0
+            for t in range(nt):
+                o = (h * 2 + a) * nt + t
+                x = amp[b, a, t] * sn[o]
+                y = amp[b, a, t] * cs[o] * (k[b, a, t, 0] * dqx + k[b, a, t, 1] * dqy)
+                if t == 0:
+                    v, w = x, y
+                else:
+                    v += x
+                    w += y
+            f[j, 2 * a], f[j, 2 * a + 1] = v, w
 
 
-@njit(cache=True, inline="always")
-def _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, s0, fx, fxs, fy, fys):
-    """The path of trial b along r0 + u s at s, (px, py, dpx, dpy), with the field
-    linear about its anchor at s0 (value fx, fy; slope fxs, fys)."""
-    ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
-    dqx, dqy = ms1x * ux, ms1y * uy
-    rx, ry = r0x + ux * s, r0y + uy * s
-    ax, ay = tw * rx + tph[b, 0], tw * ry + tph[b, 1]
-    qx, qy = ms1x * rx + bm[b, 0], ms1y * ry + bm[b, 1]
-    ds = s - s0
-    px = gc[b] * qx - gs[b] * qy + fx + fxs * ds + ta * math.sin(ax)
-    py = gs[b] * qx + gc[b] * qy + fy + fys * ds + ta * math.sin(ay)
-    dpx = (gc[b] * dqx - gs[b] * dqy) + fxs + ta * tw * math.cos(ax) * ux
-    dpy = (gs[b] * dqx + gc[b] * dqy) + fys + ta * tw * math.cos(ay) * uy
-    return px, py, dpx, dpy
+@njit(cache=True)
+def _reanchor(rows, r0, u, s, ms, bm, amp, k, ph, reach, a0, f):
+    """Anchor afresh the points that travelled beyond the field's reach of their anchor."""
+    far = np.empty(s.shape[0], np.int64)
+    m = 0
+    for j in range(s.shape[0]):
+        if not (abs(s[j] - a0[j]) <= reach):
+            far[m] = j
+            m += 1
+    if m:
+        _anchor(far[:m], rows, r0, u, s, ms, bm, amp, k, ph, a0, f)
+
+
+@njit(cache=True)
+def _paths(rows, r0, u, s, ms, bm, gc, gs, tph, ta, tw, a0, f):
+    """(N, 4) the path at s of each line r0 + u s, (px, py, dpx, dpy), with the
+    field linear about its anchor (a0, f); the tooth's sines and cosines in one
+    vectorized loop."""
+    n = rows.shape[0]
+    arg = np.empty(2 * n)
+    for j in range(n):
+        b = rows[j]
+        arg[2 * j] = tw * (r0[j, 0] + u[j, 0] * s[j]) + tph[b, 0]
+        arg[2 * j + 1] = tw * (r0[j, 1] + u[j, 1] * s[j]) + tph[b, 1]
+    sn, cs = np.empty(2 * n), np.empty(2 * n)
+    sincos_into(arg, sn, cs)
+    out = np.empty((n, 4))
+    for j in range(n):
+        b = rows[j]
+        ux, uy = u[j, 0], u[j, 1]
+        ms1x, ms1y = 1.0 + ms[b, 0], 1.0 + ms[b, 1]
+        dqx, dqy = ms1x * ux, ms1y * uy
+        rx, ry = r0[j, 0] + ux * s[j], r0[j, 1] + uy * s[j]
+        qx, qy = ms1x * rx + bm[b, 0], ms1y * ry + bm[b, 1]
+        ds = s[j] - a0[j]
+        out[j, 0] = gc[b] * qx - gs[b] * qy + f[j, 0] + f[j, 1] * ds + ta * sn[2 * j]
+        out[j, 1] = gs[b] * qx + gc[b] * qy + f[j, 2] + f[j, 3] * ds + ta * sn[2 * j + 1]
+        out[j, 2] = (gc[b] * dqx - gs[b] * dqy) + f[j, 1] + ta * tw * cs[2 * j] * ux
+        out[j, 3] = (gs[b] * dqx + gc[b] * dqy) + f[j, 3] + ta * tw * cs[2 * j + 1] * uy
+    return out
 
 
 @njit(cache=True)
@@ -104,15 +148,47 @@ def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
     """(N, 2) true positions and (N, 2) slopes at s (N,) of the N points on lines
     r0 + u s (N, 2) of trial rows (N,), anchored at s0 (N,) first."""
     n = rows.shape[0]
-    p, dp = np.empty((n, 2)), np.empty((n, 2))
-    for i in range(n):
-        b, r0x, r0y, ux, uy = rows[i], r0[i, 0], r0[i, 1], u[i, 0], u[i, 1]
-        a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s0[i])
-        if not (abs(s[i] - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
-            a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s[i])
-        p[i, 0], p[i, 1], dp[i, 0], dp[i, 1] = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s[i],
-                                                   a0, fx, fxs, fy, fys)
-    return p, dp
+    a0, f = np.empty(n), np.empty((n, 4))
+    _anchor(np.arange(n), rows, r0, u, s0, ms, bm, amp, k, ph, a0, f)
+    _reanchor(rows, r0, u, s, ms, bm, amp, k, ph, reach, a0, f)
+    pd = _paths(rows, r0, u, s, ms, bm, gc, gs, tph, ta, tw, a0, f)
+    return pd[:, :2].copy(), pd[:, 2:].copy()
+
+
+@njit(cache=True)
+def _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, geo, s, steps):
+    """N switches, switch j of trial rows[j] on the line r0 + u s: `steps` Newton steps
+    from s on the exact path, all switches a step at a time (so each step's sines run
+    as one vectorized loop), the tool at (OX, OY) from the axis, against a circle
+    (centre QX, QY, radius TARGET) or a line (normal N0, N1 through QX, QY, signed
+    distance TARGET; the chord's SLOPE is the step where the path's vanishes); s
+    stays in [0, LENGTH]. Returns the refined s (N,)."""
+    n = rows.shape[0]
+    s = s.copy()
+    a0, f = np.empty(n), np.empty((n, 4))
+    _anchor(np.arange(n), rows, r0, u, s, ms, bm, amp, k, ph, a0, f)
+    for _ in range(steps):
+        _reanchor(rows, r0, u, s, ms, bm, amp, k, ph, reach, a0, f)
+        pd = _paths(rows, r0, u, s, ms, bm, gc, gs, tph, ta, tw, a0, f)
+        for j in range(n):
+            px, py, dpx, dpy = pd[j, 0], pd[j, 1], pd[j, 2], pd[j, 3]
+            dx, dy = px + geo[j, OX] - geo[j, QX], py + geo[j, OY] - geo[j, QY]
+            length, target = geo[j, LENGTH], geo[j, TARGET]
+            if circle:
+                dist = math.sqrt(dx * dx + dy * dy)
+                fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
+                if abs(fp) > 1e-6:
+                    s[j] = s[j] - (dist - target) / fp
+                s[j] = nclip(s[j], 0.0, length)
+            else:
+                n0, n1 = geo[j, N0], geo[j, N1]
+                d = n0 * dpx + n1 * dpy
+                if not abs(d) > 1e-12:
+                    slope = geo[j, SLOPE]
+                    d = slope if abs(slope) > 1e-12 else 1.0
+                g = n0 * dx + n1 * dy
+                s[j] = nclip(s[j] - (g - target) / d, 0.0, length)
+    return s
 
 
 @njit(cache=True)
@@ -122,12 +198,13 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
     chords.refine_line): the tool's signed distance nn . (p_true(s) + off - qq)
     equals `target`, from the chord's solution sv; `slope` (the chord's) is the
     step where the path's vanishes."""
-    out = np.empty(rows.shape[0])
-    for i in range(rows.shape[0]):
-        out[i] = _newton(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[i], r0[i, 0], r0[i, 1],
-                         u[i, 0], u[i, 1], length[i], off[i, 0], off[i, 1], nn[i, 0], nn[i, 1], qq[i, 0], qq[i, 1],
-                         target[i], slope[i], sv[i], steps)
-    return out
+    n = rows.shape[0]
+    geo = np.empty((n, GEO_COLUMNS))
+    for j in range(n):
+        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[j], off[j, 0], off[j, 1]
+        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = nn[j, 0], nn[j, 1], qq[j, 0], qq[j, 1]
+        geo[j, TARGET], geo[j, SLOPE] = target[j], slope[j]
+    return _newton_all(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, geo, sv, steps)
 
 
 @njit(cache=True)
@@ -153,46 +230,36 @@ def _refine_switches(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0,
     (b, c) (r0, u, length, w: chords.Chord's), the tool at `off` (B, 2) from the
     axis, against target g (B, G, 2 each): a line (normal n, through q; the signed
     distance target (B, K, G, 2)) or, `circle`, a round hole (centre q, radius
-    target; n unused). The gathers are done here, not as numpy temporaries."""
-    out = s.copy()
+    target; n unused). The switches are gathered here (`_newton_all`'s rows), not
+    as numpy temporaries, and scattered back."""
+    m = 0
     for b in range(s.shape[0]):
         for c in range(s.shape[1]):
             for g in range(s.shape[2]):
                 for e in range(s.shape[3]):
                     if mask[b, c, g, e]:
+                        m += 1
+    where = np.empty((m, 4), np.int64)
+    rows = np.empty(m, np.int64)
+    lr0, lu, geo, sv = np.empty((m, 2)), np.empty((m, 2)), np.empty((m, GEO_COLUMNS)), np.empty(m)
+    j = 0
+    for b in range(s.shape[0]):
+        for c in range(s.shape[1]):
+            for g in range(s.shape[2]):
+                for e in range(s.shape[3]):
+                    if mask[b, c, g, e]:
+                        where[j, 0], where[j, 1], where[j, 2], where[j, 3] = b, c, g, e
+                        rows[j] = b
+                        lr0[j, 0], lr0[j, 1], lu[j, 0], lu[j, 1] = r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1]
                         n0, n1 = n[b, g, 0], n[b, g, 1]
-                        slope = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
-                        out[b, c, g, e] = _newton(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b,
-                                                  r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1], length[b, c],
-                                                  off[b, 0], off[b, 1], n0, n1, q[b, g, 0], q[b, g, 1],
-                                                  target[b, c, g, e], slope, s[b, c, g, e], steps)
+                        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[b, c], off[b, 0], off[b, 1]
+                        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = n0, n1, q[b, g, 0], q[b, g, 1]
+                        geo[j, TARGET] = target[b, c, g, e]
+                        geo[j, SLOPE] = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
+                        sv[j] = s[b, c, g, e]
+                        j += 1
+    done = _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, lr0, lu, geo, sv, steps)
+    out = s.copy()
+    for j in range(m):
+        out[where[j, 0], where[j, 1], where[j, 2], where[j, 3]] = done[j]
     return out
-
-
-@njit(cache=True, inline="always")
-def _newton(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, b, r0x, r0y, ux, uy, length, ox, oy, n0, n1,
-            qx, qy, target, slope, s, steps):
-    """One switch of trial b on the line r0 + u s: `steps` Newton steps from s on the
-    exact path, the tool at (ox, oy) from the axis, against a circle (centre q,
-    radius target) or a line (normal n through q, signed distance target; the
-    chord's `slope` is the step where the path's vanishes); s stays in [0, length]."""
-    sl = slope if abs(slope) > 1e-12 else 1.0
-    a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-    for _ in range(steps):
-        if not (abs(s - a0) <= reach):  # travelled beyond the field's reach: anchored afresh
-            a0, fx, fxs, fy, fys = _anchor(ms, bm, amp, k, ph, b, r0x, r0y, ux, uy, s)
-        px, py, dpx, dpy = _at(ms, bm, gc, gs, tph, ta, tw, b, r0x, r0y, ux, uy, s, a0, fx, fxs, fy, fys)
-        dx, dy = px + ox - qx, py + oy - qy
-        if circle:
-            dist = math.sqrt(dx * dx + dy * dy)
-            fp = (dpx * dx + dpy * dy) / nmax(dist, 1e-12)
-            if abs(fp) > 1e-6:
-                s = s - (dist - target) / fp
-            s = nclip(s, 0.0, length)
-        else:
-            d = n0 * dpx + n1 * dpy
-            if not abs(d) > 1e-12:
-                d = sl
-            g = n0 * dx + n1 * dy
-            s = nclip(s - (g - target) / d, 0.0, length)
-    return s

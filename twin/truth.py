@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from .model import UM, CellModel
+from .sincos import sin_into
 
 TWO_PI = 2.0 * np.pi
 
@@ -165,36 +166,61 @@ def true_xy(truth: CellTruth, module: int, r: np.ndarray) -> np.ndarray:
 
 
 def _map_args(truth: CellTruth, module: int) -> tuple:
-    """The truth's arrays for module `module`'s map, as `_map_point` takes them."""
+    """The truth's arrays for module `module`'s map, as `_map_points` takes them."""
     gc, gs = platen_linear(truth)
     return (truth.mod_scale[:, module], truth.b[:, module], gc, gs, truth.field_amp, truth.field_k,
             truth.field_phase, truth.tooth_phase[:, module], float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
 
 
-@njit(cache=True, inline="always")
-def _map_point(i, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w):
-    """The map of trial i at reported (rx, ry), numpy's arithmetic in numpy's order
-    (so the same bits), without its temporaries."""
-    qx = (1.0 + ms[i, 0]) * rx + b[i, 0]
-    qy = (1.0 + ms[i, 1]) * ry + b[i, 1]
-    px = gc[i] * qx - gs[i] * qy
-    py = gs[i] * qx + gc[i] * qy
-    # smooth platen field, per axis: sum_t A sin(k . q + phase)
-    for t in range(amp.shape[2]):
-        px = px + amp[i, 0, t] * math.sin(k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t])
-        py = py + amp[i, 1, t] * math.sin(k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t])
-    # the module's own microstepping error on its own reported coordinate
-    return px + ta * math.sin(w * rx + tph[i, 0]), py + ta * math.sin(w * ry + tph[i, 1])
+@njit(cache=True)
+def _map_points(rows, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w):
+    """The map at N reported points (rx, ry), point j of trial rows[j]: (N, 2).
+    numpy's arithmetic in numpy's order, without its temporaries: the sines'
+    arguments first (the field's T terms per axis, then the tooth's), then their
+    sines in one vectorized loop (twin.sincos), then the sums."""
+    n, nt = rows.shape[0], amp.shape[2]
+    per = 2 * nt + 2  # arguments per point: field terms (axis x, axis y), then the tooth x, y
+    arg = np.empty(n * per)
+    q = np.empty((n, 2))
+    for j in range(n):
+        i = rows[j]
+        qx = (1.0 + ms[i, 0]) * rx[j] + b[i, 0]
+        qy = (1.0 + ms[i, 1]) * ry[j] + b[i, 1]
+        q[j, 0], q[j, 1] = qx, qy
+        o = j * per
+        for t in range(nt):
+            arg[o + 2 * t] = k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t]
+            arg[o + 2 * t + 1] = k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t]
+        arg[o + 2 * nt] = w * rx[j] + tph[i, 0]
+        arg[o + 2 * nt + 1] = w * ry[j] + tph[i, 1]
+    sin = np.empty(n * per)
+    sin_into(arg, sin)
+    out = np.empty((n, 2))
+    for j in range(n):
+        i, o = rows[j], j * per
+        qx, qy = q[j, 0], q[j, 1]
+        px = gc[i] * qx - gs[i] * qy
+        py = gs[i] * qx + gc[i] * qy
+        # smooth platen field, per axis: sum_t A sin(k . q + phase)
+        for t in range(nt):
+            px = px + amp[i, 0, t] * sin[o + 2 * t]
+            py = py + amp[i, 1, t] * sin[o + 2 * t + 1]
+        # the module's own microstepping error on its own reported coordinate
+        out[j, 0] = px + ta * sin[o + 2 * nt]
+        out[j, 1] = py + ta * sin[o + 2 * nt + 1]
+    return out
 
 
 @njit(cache=True)
 def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
-    """`_map_point` at every point of r (B, M, 2): a campaign calls it at every move's end."""
-    out = np.empty(r.shape)
-    for i in range(r.shape[0]):
-        for j in range(r.shape[1]):
-            out[i, j, 0], out[i, j, 1] = _map_point(i, r[i, j, 0], r[i, j, 1], ms, b, gc, gs, amp, k, ph, tph, ta, w)
-    return out
+    """`_map_points` at every point of r (B, M, 2): a campaign calls it at every move's end."""
+    nb, m = r.shape[0], r.shape[1]
+    rows = np.empty(nb * m, np.int64)
+    for i in range(nb):
+        rows[i * m:(i + 1) * m] = i
+    flat = r.reshape(nb * m, 2)
+    return _map_points(rows, flat[:, 0].copy(), flat[:, 1].copy(), ms, b, gc, gs, amp, k, ph, tph, ta,
+                       w).reshape(r.shape)
 
 
 def _inverse_linear(gc: np.ndarray, gs: np.ndarray, mod_scale: np.ndarray) -> np.ndarray:
@@ -222,16 +248,21 @@ INVERSE_STEPS = 4
 @njit(cache=True)
 def _reported_for_true(inv, p, offset, ms, b, gc, gs, amp, k, ph, tph, ta, w):
     """Per trial: r = inv (p - offset) - b, then INVERSE_STEPS times r -= inv (map(r) +
-    offset - p), numpy's arithmetic in its order (einsum's sum is a0 f0 + a1 f1)."""
-    out = np.empty(p.shape)
-    for i in range(p.shape[0]):
+    offset - p), numpy's arithmetic in its order (einsum's sum is a0 f0 + a1 f1); each
+    step maps every trial's point at once (`_map_points`)."""
+    n = p.shape[0]
+    rows = np.arange(n)
+    rx, ry = np.empty(n), np.empty(n)
+    for i in range(n):
         t0, t1 = p[i, 0] - offset[i, 0], p[i, 1] - offset[i, 1]
-        rx = (inv[i, 0, 0] * t0 + inv[i, 0, 1] * t1) - b[i, 0]
-        ry = (inv[i, 1, 0] * t0 + inv[i, 1, 1] * t1) - b[i, 1]
-        for _ in range(INVERSE_STEPS):
-            x, y = _map_point(i, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w)
-            f0, f1 = (x + offset[i, 0]) - p[i, 0], (y + offset[i, 1]) - p[i, 1]
-            rx = rx - (inv[i, 0, 0] * f0 + inv[i, 0, 1] * f1)
-            ry = ry - (inv[i, 1, 0] * f0 + inv[i, 1, 1] * f1)
-        out[i, 0], out[i, 1] = rx, ry
+        rx[i] = (inv[i, 0, 0] * t0 + inv[i, 0, 1] * t1) - b[i, 0]
+        ry[i] = (inv[i, 1, 0] * t0 + inv[i, 1, 1] * t1) - b[i, 1]
+    for _ in range(INVERSE_STEPS):
+        xy = _map_points(rows, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w)
+        for i in range(n):
+            f0, f1 = (xy[i, 0] + offset[i, 0]) - p[i, 0], (xy[i, 1] + offset[i, 1]) - p[i, 1]
+            rx[i] = rx[i] - (inv[i, 0, 0] * f0 + inv[i, 0, 1] * f1)
+            ry[i] = ry[i] - (inv[i, 1, 0] * f0 + inv[i, 1, 1] * f1)
+    out = np.empty(p.shape)
+    out[:, 0], out[:, 1] = rx, ry
     return out
