@@ -63,6 +63,9 @@ def path_args(truth: CellTruth, module: int) -> tuple:
 R0X, R0Y, UX, UY, LENGTH, OX, OY, N0, N1, QX, QY, TARGET, SLOPE = range(13)
 GEO_COLUMNS = 13
 
+#: switches refined together: their anchors', paths' and sines' arrays (~100 KB) stay in the cache
+BLOCK = 512
+
 
 @njit(cache=True)
 def _anchor(sel, rows, r0, u, s, ms, bm, amp, k, ph, a0, f):
@@ -158,11 +161,24 @@ def path_at(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, s0, s):
 @njit(cache=True)
 def _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, geo, s, steps):
     """N switches, switch j of trial rows[j] on the line r0 + u s: `steps` Newton steps
-    from s on the exact path, all switches a step at a time (so each step's sines run
-    as one vectorized loop), the tool at (OX, OY) from the axis, against a circle
+    from s on the exact path, the tool at (OX, OY) from the axis, against a circle
     (centre QX, QY, radius TARGET) or a line (normal N0, N1 through QX, QY, signed
     distance TARGET; the chord's SLOPE is the step where the path's vanishes); s
-    stays in [0, LENGTH]. Returns the refined s (N,)."""
+    stays in [0, LENGTH]. Returns the refined s (N,). The switches go BLOCK at a
+    time (`_newton_block`), so a block's work stays in the cache through its steps."""
+    n = rows.shape[0]
+    out = np.empty(n)
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        out[lo:hi] = _newton_block(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows[lo:hi], r0[lo:hi],
+                                   u[lo:hi], geo[lo:hi], s[lo:hi], steps)
+    return out
+
+
+@njit(cache=True)
+def _newton_block(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, geo, s, steps):
+    """`_newton_all` of a block of switches, a step at a time for all of them, so
+    each step's sines run as one vectorized loop."""
     n = rows.shape[0]
     s = s.copy()
     a0, f = np.empty(n), np.empty((n, 4))

@@ -172,42 +172,47 @@ def _map_args(truth: CellTruth, module: int) -> tuple:
             truth.field_phase, truth.tooth_phase[:, module], float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
 
 
+#: points mapped together: their sines' arguments (~40 KB) stay in the cache
+BLOCK = 512
+
+
 @njit(cache=True)
 def _map_points(rows, rx, ry, ms, b, gc, gs, amp, k, ph, tph, ta, w):
     """The map at N reported points (rx, ry), point j of trial rows[j]: (N, 2).
-    numpy's arithmetic in numpy's order, without its temporaries: the sines'
-    arguments first (the field's T terms per axis, then the tooth's), then their
-    sines in one vectorized loop (twin.sincos), then the sums."""
+    numpy's arithmetic in numpy's order, without its temporaries. BLOCK points at
+    a time: their sines' arguments first (the field's T terms per axis, then the
+    tooth's), then their sines in one vectorized loop (twin.sincos), then the sums."""
     n, nt = rows.shape[0], amp.shape[2]
     per = 2 * nt + 2  # arguments per point: field terms (axis x, axis y), then the tooth x, y
-    arg = np.empty(n * per)
-    q = np.empty((n, 2))
-    for j in range(n):
-        i = rows[j]
-        qx = (1.0 + ms[i, 0]) * rx[j] + b[i, 0]
-        qy = (1.0 + ms[i, 1]) * ry[j] + b[i, 1]
-        q[j, 0], q[j, 1] = qx, qy
-        o = j * per
-        for t in range(nt):
-            arg[o + 2 * t] = k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t]
-            arg[o + 2 * t + 1] = k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t]
-        arg[o + 2 * nt] = w * rx[j] + tph[i, 0]
-        arg[o + 2 * nt + 1] = w * ry[j] + tph[i, 1]
-    sin = np.empty(n * per)
-    sin_into(arg, sin)
+    arg, sin = np.empty(BLOCK * per), np.empty(BLOCK * per)
+    q = np.empty((BLOCK, 2))
     out = np.empty((n, 2))
-    for j in range(n):
-        i, o = rows[j], j * per
-        qx, qy = q[j, 0], q[j, 1]
-        px = gc[i] * qx - gs[i] * qy
-        py = gs[i] * qx + gc[i] * qy
-        # smooth platen field, per axis: sum_t A sin(k . q + phase)
-        for t in range(nt):
-            px = px + amp[i, 0, t] * sin[o + 2 * t]
-            py = py + amp[i, 1, t] * sin[o + 2 * t + 1]
-        # the module's own microstepping error on its own reported coordinate
-        out[j, 0] = px + ta * sin[o + 2 * nt]
-        out[j, 1] = py + ta * sin[o + 2 * nt + 1]
+    for lo in range(0, n, BLOCK):
+        m = min(BLOCK, n - lo)
+        for h in range(m):
+            j, i = lo + h, rows[lo + h]
+            qx = (1.0 + ms[i, 0]) * rx[j] + b[i, 0]
+            qy = (1.0 + ms[i, 1]) * ry[j] + b[i, 1]
+            q[h, 0], q[h, 1] = qx, qy
+            o = h * per
+            for t in range(nt):
+                arg[o + 2 * t] = k[i, 0, t, 0] * qx + k[i, 0, t, 1] * qy + ph[i, 0, t]
+                arg[o + 2 * t + 1] = k[i, 1, t, 0] * qx + k[i, 1, t, 1] * qy + ph[i, 1, t]
+            arg[o + 2 * nt] = w * rx[j] + tph[i, 0]
+            arg[o + 2 * nt + 1] = w * ry[j] + tph[i, 1]
+        sin_into(arg[:m * per], sin[:m * per])
+        for h in range(m):
+            j, i, o = lo + h, rows[lo + h], h * per
+            qx, qy = q[h, 0], q[h, 1]
+            px = gc[i] * qx - gs[i] * qy
+            py = gs[i] * qx + gc[i] * qy
+            # smooth platen field, per axis: sum_t A sin(k . q + phase)
+            for t in range(nt):
+                px = px + amp[i, 0, t] * sin[o + 2 * t]
+                py = py + amp[i, 1, t] * sin[o + 2 * t + 1]
+            # the module's own microstepping error on its own reported coordinate
+            out[j, 0] = px + ta * sin[o + 2 * nt]
+            out[j, 1] = py + ta * sin[o + 2 * nt + 1]
     return out
 
 
@@ -225,9 +230,13 @@ def _true_xy(r, ms, b, gc, gs, amp, k, ph, tph, ta, w):
 
 def _inverse_linear(gc: np.ndarray, gs: np.ndarray, mod_scale: np.ndarray) -> np.ndarray:
     """(B, 2, 2) the inverse of a module's linear map: the platen's linear part
-    (`platen_linear`) times the module's own scale (mod_scale (B, 2))."""
-    g = np.stack([np.stack([gc, -gs], -1), np.stack([gs, gc], -1)], -2)
-    return np.linalg.inv(g * (1.0 + mod_scale)[:, None, :])
+    (`platen_linear`) times the module's own scale (mod_scale (B, 2)), in closed
+    form (the adjugate over the determinant, cheaper than LAPACK's batched inverse
+    for 2 x 2; it only steers the fixed point of `reported_for_true`, which is the same)."""
+    s = 1.0 + mod_scale
+    a, b, c, d = gc * s[:, 0], -gs * s[:, 1], gs * s[:, 0], gc * s[:, 1]  # [[a, b], [c, d]]
+    det = a * d - b * c
+    return np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[:, None, None]
 
 
 def reported_for_true(truth: CellTruth, module: int, p: np.ndarray, offset: np.ndarray) -> np.ndarray:
