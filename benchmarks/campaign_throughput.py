@@ -12,7 +12,8 @@ rates, their ratio, and whether the two results are byte-identical.
     python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100] [--workers-trials 160000]
 
 Prints trials/s for each size; numbers are wall-clock on this machine, with
-numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import).
+numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import),
+after a small batch of each case has loaded the kernels (steady state).
 Exits non-zero if the worker counts' results differ.
 """
 
@@ -76,6 +77,9 @@ def main() -> int:
     for per_cell, what, target in cases:
         s = sc.model_copy(deep=True)
         s.campaign.trials_per_cell = per_cell
+        # the kernels loaded from numba's cache (and the heap grown) before the clock starts:
+        # a cold process's first chunk spends ~0.3 s on that, which is not throughput
+        trial_batch(s, np.random.default_rng(0), 2 * per_cell)
         for n in args.trials:
             rate, succ = measure(s, n, args.seed)
             print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s  (success {succ:.4f})")

@@ -356,10 +356,12 @@ class Executor:
         # forcer, and its eps, where they were; in motion the forcer has none (jitter instead)
         moved_xy = ((seg.u[:, 0] != 0) | (seg.u[:, 1] != 0)) & (s_cut > 0)
         if stopped or interrupted:
-            fresh = self.rng.standard_normal((st.batch, 2)) * self.sc.modules.repeatability_um * 1e-3
-            st.eps[:, module] = np.where(moved_xy[:, None], fresh, st.eps[:, module])
+            fresh = self.rng.standard_normal((st.batch, 2))
+            fresh *= self.sc.modules.repeatability_um
+            fresh *= 1e-3
+            np.copyto(st.eps[:, module], fresh, where=moved_xy[:, None])
         else:
-            st.eps[:, module] = np.where(moved_xy[:, None], 0.0, st.eps[:, module])
+            np.copyto(st.eps[:, module], 0.0, where=moved_xy[:, None])
         mine = tools_on(self.model, module)
         other = np.zeros((st.batch, 3), dtype=bool)
         for t in range(2):
