@@ -1,16 +1,16 @@
 """Keep the C heap's freed memory for reuse, in a process that runs campaigns.
 
 A campaign chunk makes thousands of numpy temporaries of its 8,000 trials
-(64 KB to a few MB each). glibc's malloc serves the larger of them with a
-fresh mmap and gives each back to the kernel when it is freed (and trims the
-heap's top as soon as 128 KB of it is free), so every temporary's pages fault
-in afresh on first touch: about 1 ns an element, measured on this project's
-machines, a fifth of a fresh-cell trial's time. Raising the mmap threshold to
-its maximum and the trim threshold well above a chunk's working set keeps those
-pages in the heap, where the next chunk's temporaries reuse them: the heap
-stays at the process's peak (a few hundred MB for a chunk) instead of
-shrinking between temporaries. Results are not touched: only where the bytes
-live.
+(64 KB to a few MB each). glibc's malloc maps a block over its mmap threshold
+afresh (the threshold adapts up to the largest block freed so far), and gives
+the heap's top back to the kernel once more than its trim threshold (twice
+that) is free there: a motion's temporaries, freed together, go back, and the
+next motion's fault their pages in afresh, about 1 ns an element on this
+project's machines, a fifth of a fresh-cell trial's time. Raising the mmap
+threshold to 32 MB and the trim threshold to 1 GB keeps those pages in the
+heap, where the next temporaries reuse them: the heap stays at the process's
+peak (about 200 MB for a chunk) instead of shrinking between motions. Results
+are not touched: only where the bytes live.
 
 `keep_freed_memory()` sets this once per process (glibc's mallopt; on another
 C library it does nothing and says so by returning False).
@@ -23,7 +23,7 @@ import ctypes.util
 from functools import cache
 
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
-#: glibc's largest mmap threshold on 64-bit (DEFAULT_MMAP_THRESHOLD_MAX): blocks above it are still mapped
+#: blocks above this are still mapped afresh (glibc's largest dynamic threshold on 64-bit)
 MMAP_THRESHOLD = 32 * 1024 * 1024
 #: free memory at the heap's top kept before it is given back
 TRIM_THRESHOLD = 1024 * 1024 * 1024
