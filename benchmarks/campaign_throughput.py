@@ -11,9 +11,11 @@ rates, their ratio, and whether the two results are byte-identical.
 
     python benchmarks/campaign_throughput.py [--trials 1000 100000] [--per-cell 100] [--workers-trials 160000]
 
-Prints trials/s for each size; numbers are wall-clock on this machine, with
-numpy pinned to one thread (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import),
-after a small batch of each case has loaded the kernels (steady state).
+Prints trials/s for each size, wall-clock and per CPU second of this process
+(one core's speed: on a shared host the wall clock also counts the time the
+host gave the core to someone else), with numpy pinned to one thread
+(OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import), after a small batch of each
+case has loaded the kernels (steady state).
 Exits non-zero if the worker counts' results differ.
 """
 
@@ -42,10 +44,11 @@ from twin.scenario import load, row_scenario  # noqa: E402
 TARGET_CALIBRATED, TARGET_FRESH = 50_000, 20_000
 
 
-def measure(sc, n: int, seed: int) -> tuple[float, float]:
-    """(trials per second, success rate) for n trials in CHUNK-sized batches."""
+def measure(sc, n: int, seed: int) -> tuple[float, float, float]:
+    """(trials per wall-clock second, trials per CPU second of this process, success
+    rate) for n trials in CHUNK-sized batches."""
     done, ok = 0, 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     chunk = 0
     while done < n:
         m = min(CHUNK, n - done)
@@ -53,8 +56,8 @@ def measure(sc, n: int, seed: int) -> tuple[float, float]:
         ok += int(out["inserted"].sum())
         done += m
         chunk += 1
-    dt = time.perf_counter() - t0
-    return n / dt, ok / n
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return n / dt, n / dc, ok / n
 
 
 def main() -> int:
@@ -81,9 +84,12 @@ def main() -> int:
         # a cold process's first chunk spends ~0.3 s on that, which is not throughput
         trial_batch(s, np.random.default_rng(0), 2 * per_cell)
         for n in args.trials:
-            rate, succ = measure(s, n, args.seed)
-            print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s  (success {succ:.4f})")
-        print(f"{'':<62} target >= {target:,} trials/s (the scale issue): {'met' if rate >= target else 'NOT met'}")
+            rate, cpu, succ = measure(s, n, args.seed)
+            print(f"{what:<62} {n:>7} trials: {rate:>9.0f} trials/s wall-clock, {cpu:>7.0f} per CPU second "
+                  f"(success {succ:.4f})")
+        verdict = {True: "met", False: "NOT met"}
+        print(f"{'':<62} target >= {target:,} trials/s on one core (the scale issue): "
+              f"wall-clock {verdict[rate >= target]}, per CPU second {verdict[cpu >= target]}")
     if args.workers_trials == 0:
         return 0
     print("every core, in the same run:")
