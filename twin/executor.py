@@ -23,7 +23,7 @@ from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
 from .prism import beam_reach, is_prism, vertical_switch
-from .sensors import BeamHits, beam_events, sniff_events, spot_reading
+from .sensors import BeamHits, beam_events, level_noise, sniff_events, spot_reading
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
@@ -293,7 +293,7 @@ class Executor:
         p = self.st.p_true[:, module] + self.st.eps[:, module] + off
         n = beam_normals(self.truth)
         # each switch draws the next level's noise afresh (a make's level is drawn at the break)
-        fresh = self.rng.standard_normal((st.batch, 3, 2)) * self.sig_beam
+        fresh = level_noise(self.rng, (st.batch, 3, 2), self.sig_beam)
         pend = st.beam_noise[:, tool]
         rad, cham = tool_section(m, st, tool)
         prism = is_prism(m, st, tool)
@@ -396,7 +396,7 @@ class Executor:
         p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
         shape = self.hole_shape()
         d = shape.distance(p, self.truth.holes)
-        fresh = self.rng.standard_normal(d.shape) * self.sig_sniff  # a switch draws the next level
+        fresh = level_noise(self.rng, d.shape, self.sig_sniff)  # a switch draws the next level
         st.sniff, st.sniff_noise = spot_reading(d, st.sniff, st.sniff_noise, ok, float(shape.r_eff),
                                                 m.sniff_half_hyst_mm, fresh)
 

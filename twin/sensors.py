@@ -40,11 +40,13 @@ from .truth import CellTruth, beam_normals
 TOUCH = 1e-9
 
 
-def _level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
+def level_noise(rng: np.random.Generator, shape, sigma: float) -> np.ndarray:
     """Switching-level noise: the sensor's edge noise and the module's jitter
     projected on the switching normal (an isotropic Gaussian projects to one of
     the same sigma), added in quadrature into `sigma`."""
-    return rng.standard_normal(shape) * sigma
+    x = rng.standard_normal(shape)
+    x *= sigma  # in place: the same products, without a second array
+    return x
 
 
 class _Solved:
@@ -108,7 +110,7 @@ def beam_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, ra
         rad = np.broadcast_to(rad[:, None, None], (b, 3, 2))
     else:
         reach = rad[..., 0] > 0
-    fresh = _level_noise(rng, (b, k, 3, 2), sigma)
+    fresh = level_noise(rng, (b, k, 3, 2), sigma)
     out_s, out_v, target, ends, noise_end = _beam_switches(
         n, truth.beam_point, ch.p0, ch.w, ch.length, np.ascontiguousarray(rad, dtype=float),
         np.ascontiguousarray(reach), blocked0, noise0, fresh, half_hyst)
@@ -229,7 +231,7 @@ def first_entry(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r_
     mask &= sfull > 0
     if mask.any():
         sfull = shape.refine(truth, module, offset, ch, holes, sfull, rho, mask)
-    after = _level_noise(rng, b, sigma)  # the leave level, drawn afresh at the enter
+    after = level_noise(rng, b, sigma)  # the leave level, drawn afresh at the enter
     return found, kk, hh, sfull[rows, kk, hh, 0], after
 
 
@@ -272,7 +274,7 @@ def sniff_events(truth: CellTruth, module: int, offset: np.ndarray, ch: Chord, r
     b, k = ch.length.shape
     holes = truth.holes[:, None]  # (B, 1, H, 2)
     shape = _shape(r_eff)
-    fresh = _level_noise(rng, (b, k, holes.shape[2], 2), sigma)  # the pending noise each switch leaves behind
+    fresh = level_noise(rng, (b, k, holes.shape[2], 2), sigma)  # the pending noise each switch leaves behind
     out_s, out_v, rho, turned, ends, noise_end = shape.switches(ch, holes, hole0, noise0, in_range, half_hyst, fresh)
     s = np.where(out_v, out_s, 0.0)
     refine = out_v & (s > 0)

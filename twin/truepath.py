@@ -248,34 +248,20 @@ def _refine_switches(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0,
     distance target (B, K, G, 2)) or, `circle`, a round hole (centre q, radius
     target; n unused). The switches are gathered here (`_newton_all`'s rows), not
     as numpy temporaries, and scattered back."""
-    m = 0
-    for b in range(s.shape[0]):
-        for c in range(s.shape[1]):
-            for g in range(s.shape[2]):
-                for e in range(s.shape[3]):
-                    if mask[b, c, g, e]:
-                        m += 1
-    where = np.empty((m, 4), np.int64)
-    rows = np.empty(m, np.int64)
+    bb, cc, gg, ee = np.nonzero(mask)  # in C order, as the batch runs
+    m = bb.shape[0]
     lr0, lu, geo, sv = np.empty((m, 2)), np.empty((m, 2)), np.empty((m, GEO_COLUMNS)), np.empty(m)
-    j = 0
-    for b in range(s.shape[0]):
-        for c in range(s.shape[1]):
-            for g in range(s.shape[2]):
-                for e in range(s.shape[3]):
-                    if mask[b, c, g, e]:
-                        where[j, 0], where[j, 1], where[j, 2], where[j, 3] = b, c, g, e
-                        rows[j] = b
-                        lr0[j, 0], lr0[j, 1], lu[j, 0], lu[j, 1] = r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1]
-                        n0, n1 = n[b, g, 0], n[b, g, 1]
-                        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[b, c], off[b, 0], off[b, 1]
-                        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = n0, n1, q[b, g, 0], q[b, g, 1]
-                        geo[j, TARGET] = target[b, c, g, e]
-                        geo[j, SLOPE] = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
-                        sv[j] = s[b, c, g, e]
-                        j += 1
-    done = _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, lr0, lu, geo, sv, steps)
+    for j in range(m):
+        b, c, g, e = bb[j], cc[j], gg[j], ee[j]
+        lr0[j, 0], lr0[j, 1], lu[j, 0], lu[j, 1] = r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1]
+        n0, n1 = n[b, g, 0], n[b, g, 1]
+        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[b, c], off[b, 0], off[b, 1]
+        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = n0, n1, q[b, g, 0], q[b, g, 1]
+        geo[j, TARGET] = target[b, c, g, e]
+        geo[j, SLOPE] = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
+        sv[j] = s[b, c, g, e]
+    done = _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, bb, lr0, lu, geo, sv, steps)
     out = s.copy()
     for j in range(m):
-        out[where[j, 0], where[j, 1], where[j, 2], where[j, 3]] = done[j]
+        out[bb[j], cc[j], gg[j], ee[j]] = done[j]
     return out
