@@ -45,7 +45,6 @@ def trial_batch(sc: Scenario, rng: np.random.Generator, n: int,
                 should_stop: Callable[[], bool] | None = None) -> dict[str, np.ndarray]:
     """n independent trials of one scenario; per-trial outcomes, errors (mm), times (s).
     `should_stop` is asked at every motion: True stops the batch (`twin.errors.Stopped`)."""
-    keep_freed_memory()  # a chunk's temporaries reuse the last one's pages (twin.heap)
     model = compile_model(sc)
     per_cell = sc.campaign.trials_per_cell
     cells = -(-n // per_cell)
@@ -281,6 +280,8 @@ def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: P
     """`run_campaign` of each scenario (a sweep's points), `trials` per row and the
     same seed: their chunks share one pool (or cluster), started once. Each
     result is the very one `run_campaign` gives for its scenario alone."""
+    if run_here and executor != "dask":
+        keep_freed_memory()  # this process runs chunks too: they reuse each other's pages (twin.heap)
     tables = [(sc, list(sc.rows) or [None]) for sc in scenarios]
     rows = [(t, i, row) for t, (_, rs) in enumerate(tables) for i, row in enumerate(rs)]
     grand = trials * len(rows)

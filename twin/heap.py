@@ -13,7 +13,13 @@ peak (about 200 MB for a chunk) instead of shrinking between motions. Results
 are not touched: only where the bytes live.
 
 `keep_freed_memory()` sets this once per process (glibc's mallopt; on another
-C library it does nothing and says so by returning False).
+C library it does nothing and says so by returning False), and only where the
+process is there to run chunks: the process pool's workers (`twin.pool`) and a
+campaign run in the caller's own process (`run_campaigns` with `run_here`:
+`workcell run` and `sweep`, the benchmarks). Not in the server's process,
+which runs no trial, and not on dask's workers, whose memory dask manages
+itself (it sets MALLOC_TRIM_THRESHOLD_ low on purpose, to give memory back).
+It is process-wide and stays: call it only in a process of that kind.
 """
 
 from __future__ import annotations

@@ -22,11 +22,13 @@ every batch per step. The beams' and the round holes' kernels
 gather each one's chord and target themselves; the polygon walls' are gathered
 by the caller (chords.refine_line). They do numpy's arithmetic in its order;
 the sines are twin.sincos's, within an ulp of libm's (the same bits on about 97%
-of arguments), so a switch point moves by at most a few ulps of a mm, far below
-what any report rounds to. A campaign and the interactive cell (a batch of one)
-call the same kernels; numba caches them on disk (`cache=True`), so only the
-first run on a machine compiles them (a few seconds; `python -m twin.warm` does
-it in the install step, see twin/warm.py).
+of arguments). Against libm's sines, about 2 switches in 10,000 move, by at most
+1.4e-13 mm (measured on 3,000-trial batches), far below what any report rounds
+to. A campaign and the interactive cell (a batch of one) call the same kernels;
+numba caches them on disk (`cache=True`), so only the first run on a machine
+compiles them (40-50 s on a 2-core machine; `python -m twin.warm` does it in the
+install step, see twin/warm.py; twin.kernel_cache drops them when a helper they
+inline changes).
 """
 
 from __future__ import annotations

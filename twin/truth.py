@@ -232,7 +232,8 @@ def _inverse_linear(gc: np.ndarray, gs: np.ndarray, mod_scale: np.ndarray) -> np
     """(B, 2, 2) the inverse of a module's linear map: the platen's linear part
     (`platen_linear`) times the module's own scale (mod_scale (B, 2)), in closed
     form (the adjugate over the determinant, cheaper than LAPACK's batched inverse
-    for 2 x 2; it only steers the fixed point of `reported_for_true`, which is the same)."""
+    for 2 x 2). It only steers the fixed point of `reported_for_true`: against
+    LAPACK's, about 2.5% of that function's outputs move, by at most 2.3e-13 mm."""
     s = 1.0 + mod_scale
     a, b, c, d = gc * s[:, 0], -gs * s[:, 1], gs * s[:, 0], gc * s[:, 1]  # [[a, b], [c, d]]
     det = a * d - b * c

@@ -4,7 +4,7 @@
 
 numba compiles a kernel at its first call and caches it on disk (beside its
 module, in __pycache__), so only the first run on a machine (or after a kernel's
-source changes) pays: about 6 s. scripts/serve and scripts/test run this first,
+source changes) pays: 40-50 s on a 2-core machine. scripts/serve and scripts/test run this first,
 so that pause falls in the install step and not in an operator's first command
 or a timed test; with the cache warm it takes about a second. It runs what uses
 the kernels in the shapes they are called with: the interactive cell (a batch

@@ -1,8 +1,8 @@
 """The truth's sine and cosine (twin.sincos): within one ulp of the true value
-(judged against numpy's long double, 64-bit mantissa), at random arguments over
-the truth's range and at the hardest ones, next to multiples of pi/2 where the
-reduction cancels; the vectorized loops give a scalar call's very bits; signed
-zero, NaN and infinities as libm gives them."""
+(judged against numpy's long double, 64-bit mantissa) at random arguments over
+its range and at the hardest ones, the doubles nearest multiples of pi/2, where
+the reduction cancels the most; odd and even to the bit; the vectorized loops
+give a scalar call's very bits; beyond its range, infinities and NaN, libm's."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from twin.sincos import MAX_ARG, sin_into, sincos, sincos_into
+from twin.sincos import _PIO2_1, _PIO2_2, _PIO2_3, _PIO2_3T, MAX_ARG, sin_into, sincos, sincos_into
 
-pytestmark = pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="needs an 80-bit long double reference")
+long_double = pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="needs an 80-bit long double reference")
 
 
 def ulps(ours: np.ndarray, x: np.ndarray, fn) -> np.ndarray:
@@ -28,6 +28,13 @@ def both(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return s, c
 
 
+def nearest_multiples(n: np.ndarray) -> np.ndarray:
+    """The doubles nearest n pi/2: n times pi/2 in four parts, summed smallest first
+    (n pi/2 rounded once; n * np.pi / 2 would drift off by n ulps of pi/2)."""
+    return n * _PIO2_1 + (n * _PIO2_2 + (n * _PIO2_3 + n * _PIO2_3T))
+
+
+@long_double
 @pytest.mark.parametrize("lo, hi", [(-4.0, 4.0), (-1e4, 1e4), (-MAX_ARG, MAX_ARG)])
 def test_within_one_ulp_at_random_arguments(lo, hi):
     x = np.random.default_rng(7).uniform(lo, hi, 200_000)
@@ -36,15 +43,27 @@ def test_within_one_ulp_at_random_arguments(lo, hi):
     assert ulps(c, x, np.cos).max() <= 1.0
 
 
-def test_within_one_ulp_next_to_multiples_of_half_pi():
-    """x the doubles nearest n pi/2 (and their neighbours): the result is the small
-    remainder, so any error in the reduction's pi/2 shows at full relative size."""
-    n = np.concatenate([np.arange(1, 20_000), np.geomspace(2e4, MAX_ARG / (np.pi / 2), 2_000).round()])
-    x = n * (np.pi / 2)
-    x = np.concatenate([x, -x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
+@long_double
+def test_within_one_ulp_next_to_every_multiple_of_half_pi():
+    """Every n up to 2^19, and each one's neighbouring doubles: the result is the small
+    remainder, so any error in the reduction's pi/2 shows at full relative size
+    (without the third round, cos at 413441.44719405076 is 1.06 ulp off)."""
+    x = nearest_multiples(np.arange(1, 2**19, dtype=float))
+    x = np.concatenate([x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
     s, c = both(x)
     assert ulps(s, x, np.sin).max() <= 1.0
     assert ulps(c, x, np.cos).max() <= 1.0
+    assert both(np.array([413441.44719405076]))[1][0] == -2.2756539951781544e-16
+
+
+def test_odd_and_even_to_the_bit():
+    """Including the ties of x 2 / pi half-way between integers, near odd multiples of
+    pi/4 (rounding them up, as floor(x + 0.5) does, broke the symmetry)."""
+    x = np.concatenate([np.random.default_rng(2).uniform(0, 1e4, 50_000), np.arange(1, 20_000) * (np.pi / 4)])
+    s, c = both(x)
+    sm, cm = both(-x)
+    assert sm.tobytes() == (-s).tobytes()
+    assert cm.tobytes() == c.tobytes()
 
 
 def test_vectorized_loops_give_the_scalar_bits():
@@ -68,8 +87,15 @@ def test_agrees_with_libm_almost_always():
     assert np.all(np.abs(s - libm) <= np.spacing(np.abs(libm)))
 
 
-def test_special_values():
-    s, c = both(np.array([0.0, -0.0, np.nan, np.inf, -np.inf]))
-    assert np.signbit(s[:2]).tolist() == [False, True] and s[0] == 0.0 and s[1] == 0.0
-    assert c[:2].tolist() == [1.0, 1.0]
-    assert np.isnan(s[2:]).all() and np.isnan(c[2:]).all()
+def test_beyond_the_range_and_special_values_are_libms():
+    x = np.array([MAX_ARG, -MAX_ARG * 3, 1e19, -1e300, np.inf, -np.inf, np.nan])
+    s, c = both(x)
+    only = np.empty_like(x)
+    sin_into(x, only)
+    assert s[:4].tobytes() == np.array([math.sin(v) for v in x[:4]]).tobytes()
+    assert c[:4].tobytes() == np.array([math.cos(v) for v in x[:4]]).tobytes()
+    assert np.isnan(s[4:]).all() and np.isnan(c[4:]).all()
+    np.testing.assert_array_equal(only, s)
+    assert np.all(np.abs(s[:4]) <= 1.0)
+    z, one = both(np.array([0.0, -0.0]))
+    assert np.signbit(z).tolist() == [False, True] and z.tolist() == [0.0, 0.0] and one.tolist() == [1.0, 1.0]
