@@ -38,7 +38,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from campaign_workers import WORKERS_TRIALS, report_workers  # noqa: E402
 
 from twin.campaign import CHUNK, trial_batch  # noqa: E402
-from twin.heap import keep_freed_memory  # noqa: E402
 from twin.scenario import load, row_scenario  # noqa: E402
 
 #: the scale issue's targets, one core (the last size measured is compared)
@@ -72,7 +71,6 @@ def main() -> int:
     args = ap.parse_args()
     if args.workers_trials != 0 and not 16_000 <= args.workers_trials <= 1_000_000:
         ap.error("--workers-trials: 16000 to 1000000 (two chunks per worker at least), or 0 to skip")
-    keep_freed_memory()  # as `workcell run` and the pool's workers do (twin.heap)
     base = load(args.scenario)
     sc = row_scenario(base, base.rows[0]) if base.rows else base
     print(f"scenario {sc.scenario.name} row '{base.rows[0].label if base.rows else '-'}', "
@@ -82,7 +80,7 @@ def main() -> int:
     for per_cell, what, target in cases:
         s = sc.model_copy(deep=True)
         s.campaign.trials_per_cell = per_cell
-        # the kernels loaded from numba's cache (and the heap grown) before the clock starts:
+        # the kernels loaded from numba's cache before the clock starts:
         # a cold process's first chunk spends ~0.3 s on that, which is not throughput
         trial_batch(s, np.random.default_rng(0), 2 * per_cell)
         for n in args.trials:

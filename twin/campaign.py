@@ -17,7 +17,6 @@ from .calibration import calibrate
 from .cycle import insertion_cycle, setup
 from .errors import TwinError
 from .executor import Executor
-from .heap import keep_freed_memory
 from .model import GRIPPER, compile_model
 from .pool import run_chunks
 from .scenario import RowCfg, Scenario, row_scenario
@@ -280,8 +279,6 @@ def run_campaigns(scenarios: list[Scenario], trials: int, seed: int, progress: P
     """`run_campaign` of each scenario (a sweep's points), `trials` per row and the
     same seed: their chunks share one pool (or cluster), started once. Each
     result is the very one `run_campaign` gives for its scenario alone."""
-    if run_here and executor != "dask":
-        keep_freed_memory()  # this process runs chunks too: they reuse each other's pages (twin.heap)
     tables = [(sc, list(sc.rows) or [None]) for sc in scenarios]
     rows = [(t, i, row) for t, (_, rs) in enumerate(tables) for i, row in enumerate(rs)]
     grand = trials * len(rows)

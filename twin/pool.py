@@ -42,7 +42,6 @@ from multiprocessing import forkserver
 from typing import Any
 
 from .errors import Stopped, TwinError
-from .heap import keep_freed_memory
 
 EXECUTORS = ("process", "dask")
 #: the most processes one pool (or LocalCluster) starts
@@ -57,12 +56,10 @@ def _worker_start(stop, owner: int) -> None:
     """A worker's start. Ctrl-C (SIGINT to the terminal's whole process group) is
     for the process that owns the pool, which then stops the workers itself
     (`stop`); a worker interrupted on its own would hand back an error in place
-    of a result. And the worker ends if its owner dies first (`_end_with`). It
-    runs nothing but chunks, so it keeps its heap for them (`twin.heap`)."""
+    of a result. And the worker ends if its owner dies first (`_end_with`)."""
     global _STOP
     _STOP = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    keep_freed_memory()
     _end_with(owner)
 
 
