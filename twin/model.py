@@ -5,6 +5,7 @@ seconds, radians (displays convert to um and deg)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -97,6 +98,7 @@ def _lens_area(d: float, rho: float, big_r: float) -> float:
     return float(a + b - c)
 
 
+@lru_cache(maxsize=256)  # 80 bisection steps in numpy scalars: ~1.6 ms, and every campaign chunk compiles the model
 def half_spot_radius(big_r: float, spot_diameter: float) -> float:
     """Distance from a hole's axis at which half the sniffer's spot (a disc of
     `spot_diameter`) lies over the hole (radius big_r): where the reading flips
