@@ -250,7 +250,7 @@ class Executor:
         m, st = self.model, self.st
         p0 = st.p_true[:, module]
         beams, sniff = {}, None
-        xy_move = np.any(seg.u[:, :2] != 0)
+        xy_move = bool(seg.u[:, :2].any())  # (any non-zero, as != 0: NaN counts, -0.0 does not)
         for tool in tools_on(m, module):
             off = tool_offset(m, self.truth, st, tool)
             tip0 = tool_tip_z(m, st, tool, seg.r0[:, 2])
@@ -354,7 +354,7 @@ class Executor:
         self.spent[cat] += dur + extra
         # repeatability: only a settled xy stop draws a new eps; a z-only move leaves the xy
         # forcer, and its eps, where they were; in motion the forcer has none (jitter instead)
-        moved_xy = ((seg.u[:, 0] != 0) | (seg.u[:, 1] != 0)) & (s_cut > 0)
+        moved_xy = seg.u[:, :2].any(axis=1) & (s_cut > 0)
         if stopped or interrupted:
             fresh = self.rng.standard_normal((st.batch, 2))
             fresh *= self.sc.modules.repeatability_um
