@@ -38,6 +38,10 @@ from numba import njit
 #: the argument range over which `sincos` is within one ulp (fdlibm's medium reduction)
 MAX_ARG = 2.0 ** 19 * math.pi / 2
 
+#: points (the map's) or switches (the refinements') whose sines a kernel takes as one loop: their
+#: arguments and results (~40-100 KB) stay in the cache through the kernel's steps
+BLOCK = 512
+
 _INVPIO2 = 6.36619772367581382433e-01  # 2 / pi
 _PIO2_1 = 1.57079632673412561417e+00  # the first 33 bits of pi/2
 _PIO2_2 = 6.07710050630396597660e-11  # the next 33 bits

@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from .compiled import nclip, nmax
-from .sincos import sincos_into
+from .sincos import BLOCK, sincos_into
 from .truth import TWO_PI, CellTruth, platen_linear
 
 #: the field's linearization error allowed before a point is evaluated afresh, mm
@@ -61,12 +61,18 @@ def path_args(truth: CellTruth, module: int) -> tuple:
             float(reach))
 
 
-#: the columns of a gathered switch's geometry (`_newton_all`'s `geo`, one row a switch)
-R0X, R0Y, UX, UY, LENGTH, OX, OY, N0, N1, QX, QY, TARGET, SLOPE = range(13)
-GEO_COLUMNS = 13
+#: the columns of a gathered switch's geometry (`_newton_all`'s `geo`, one row a switch; its
+#: line r0 + u s is passed beside it)
+LENGTH, OX, OY, N0, N1, QX, QY, TARGET, SLOPE = range(9)
+GEO_COLUMNS = 9
 
-#: switches refined together: their anchors', paths' and sines' arrays (~100 KB) stay in the cache
-BLOCK = 512
+
+@njit(cache=True, inline="always")
+def _set_geo(geo, j, length, ox, oy, n0, n1, qx, qy, target, slope):
+    """Row j of a gathered switches' `geo`."""
+    geo[j, LENGTH], geo[j, OX], geo[j, OY] = length, ox, oy
+    geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = n0, n1, qx, qy
+    geo[j, TARGET], geo[j, SLOPE] = target, slope
 
 
 @njit(cache=True)
@@ -219,9 +225,7 @@ def refine_lines(ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, le
     n = rows.shape[0]
     geo = np.empty((n, GEO_COLUMNS))
     for j in range(n):
-        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[j], off[j, 0], off[j, 1]
-        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = nn[j, 0], nn[j, 1], qq[j, 0], qq[j, 1]
-        geo[j, TARGET], geo[j, SLOPE] = target[j], slope[j]
+        _set_geo(geo, j, length[j], off[j, 0], off[j, 1], nn[j, 0], nn[j, 1], qq[j, 0], qq[j, 1], target[j], slope[j])
     return _newton_all(False, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, rows, r0, u, geo, sv, steps)
 
 
@@ -257,10 +261,9 @@ def _refine_switches(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, r0,
         b, c, g, e = bb[j], cc[j], gg[j], ee[j]
         lr0[j, 0], lr0[j, 1], lu[j, 0], lu[j, 1] = r0[b, c, 0], r0[b, c, 1], u[b, c, 0], u[b, c, 1]
         n0, n1 = n[b, g, 0], n[b, g, 1]
-        geo[j, LENGTH], geo[j, OX], geo[j, OY] = length[b, c], off[b, 0], off[b, 1]
-        geo[j, N0], geo[j, N1], geo[j, QX], geo[j, QY] = n0, n1, q[b, g, 0], q[b, g, 1]
-        geo[j, TARGET] = target[b, c, g, e]
-        geo[j, SLOPE] = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
+        slope = n0 * w[b, c, 0] + n1 * w[b, c, 1]  # the chord's (chords.dot2's sum)
+        _set_geo(geo, j, length[b, c], off[b, 0], off[b, 1], n0, n1, q[b, g, 0], q[b, g, 1], target[b, c, g, e],
+                 slope)
         sv[j] = s[b, c, g, e]
     done = _newton_all(circle, ms, bm, gc, gs, tph, ta, tw, amp, k, ph, reach, bb, lr0, lu, geo, sv, steps)
     out = s.copy()

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .model import UM, CellModel
-from .sincos import sin_into
+from .sincos import BLOCK, sin_into
 
 TWO_PI = 2.0 * np.pi
 
@@ -170,10 +170,6 @@ def _map_args(truth: CellTruth, module: int) -> tuple:
     gc, gs = platen_linear(truth)
     return (truth.mod_scale[:, module], truth.b[:, module], gc, gs, truth.field_amp, truth.field_k,
             truth.field_phase, truth.tooth_phase[:, module], float(truth.tooth_amp), TWO_PI / truth.tooth_pitch)
-
-
-#: points mapped together: their sines' arguments (~40 KB) stay in the cache
-BLOCK = 512
 
 
 @njit(cache=True)
