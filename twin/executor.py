@@ -1,7 +1,7 @@
 """The executor: the one imperative shell around the pure kernels. Every motion
 of every module, interactive or in a 100,000-trial campaign, goes through
 `Executor.move`, `move_until` or `spiral`: plan the profile, check the
-interlocks, compute sensor events in closed form, pace (interactive only),
+interlocks, compute sensor events in closed form (twin.sensing), pace (interactive only),
 commit the new state, emit events (batch of one only)."""
 
 from __future__ import annotations
@@ -10,33 +10,27 @@ from collections import defaultdict
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
-from functools import cache, lru_cache
+from functools import lru_cache
 
 import numpy as np
 
 from . import motion
-from .chords import at_rest, chord, reaches_box
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
-from .hits import Latched, beam_state_at, first, latch, sniff_state_at, timing
+from .hits import Latched, beam_state_at, first, sniff_state_at
+from .hits import latch as latch_hits
 from .holeshape import hole_shape
 from .interlocks import check_move
 from .model import BEAMS, MODULES, CellModel
-from .prism import beam_reach, is_prism, vertical_switch
-from .sensors import BeamHits, beam_events, level_noise, sniff_events, spot_reading
+from .sensing import Sense, retime, sense, static_sniff
 from .state import (
     TOOL_NAMES,
     TOOL_SNIFFER,
     CellState,
     level_sigmas,
-    tool_offset,
-    tool_radius_at,
-    tool_section,
-    tool_tip_z,
     tools_on,
 )
-from .truth import CellTruth, beam_normals, true_xy
-from .vertical import vertical_levels, vertical_switches
+from .truth import CellTruth, true_xy
 
 ENTER, LEAVE = 0, 1  # sniffer event kinds (same axis as break, make)
 
@@ -51,13 +45,6 @@ class Moved:
     sniff: Latched | None  # readings over the holes (G = H)
 
 
-@dataclass
-class _Sense:
-    beams: dict
-    sniff: tuple | None
-    whole: bool = True  # the hits end where the segment does (not a longer line's, retimed)
-
-
 @lru_cache(maxsize=8)
 def _NO_READING(b: int, g: int) -> Latched:
     """No switch over g sensors in b trials: one read-only set of zeros per shape,
@@ -66,20 +53,6 @@ def _NO_READING(b: int, g: int) -> Latched:
     for a in (z, r, v):
         a.flags.writeable = False
     return Latched.fixed(z, v, z, z, r)
-
-
-def _retime(sense: _Sense, seg: motion.Segment) -> _Sense:
-    """The same switches on the same line, timed by another profile (latencies kept)."""
-    def one(pair):
-        h, lat = pair
-
-        @cache
-        def solve(g=None):
-            s, t, tl, _ = (lat.s, lat.t, lat.t_latch, None) if g is None else lat.of(g)
-            return timing(seg, s, tl - t)
-        return h, Latched(lat.valid, solve)
-    return _Sense({k: one(v) for k, v in sense.beams.items()}, None if sense.sniff is None else one(sense.sniff),
-                  whole=False)
 
 
 def take(truth: CellTruth, idx: np.ndarray) -> CellTruth:
@@ -219,7 +192,9 @@ class Executor:
         self.emit(EstopStop(float(t_s), MODULES[module], mm(self.st.r[:, module])))
         raise EstopEngaged(f"e-stop: {MODULES[module]} stopped at t = {t_s:.3f} s")
 
-    def _latch(self, seg, s: Callable[[], np.ndarray], valid) -> Latched:
+    def latch(self, seg, s: Callable[[], np.ndarray], valid) -> Latched:
+        """The readings of switches s(g) (valid (B, G, 2)) latched over segment `seg`, an
+        injected dropped reading left out (`hits.latch`)."""
         p = self.sc.faults.drop_reading_p if self.inject else 0.0
         if p > 0:  # an injected fault: the switch happens, the controller never hears of it
             kept = self.rng.random(valid.shape) >= p
@@ -228,7 +203,7 @@ class Executor:
             valid = valid & kept
             if self.sc.strategy.opt("fault_checks"):
                 self._level_check(lost)
-        return latch(seg, s, valid, self.lat, self.rng)
+        return latch_hits(seg, s, valid, self.lat, self.rng)
 
     def _level_check(self, lost: np.ndarray) -> None:
         """The controller reads each sensor's level at the end of a motion and compares
@@ -244,81 +219,8 @@ class Executor:
         if self.pacer is not None:
             self.pacer.until(scalar(t_end))
 
-    # ---- sensing -------------------------------------------------------
-    def _sense(self, module: int, seg: motion.Segment, p1: np.ndarray) -> _Sense:
-        """Sensor events of a segment; p1 (B, 2) is the module axis's true end."""
-        m, st = self.model, self.st
-        p0 = st.p_true[:, module]
-        beams, sniff = {}, None
-        xy_move = bool(seg.u[:, :2].any())  # (any non-zero, as != 0: NaN counts, -0.0 does not)
-        for tool in tools_on(m, module):
-            off = tool_offset(m, self.truth, st, tool)
-            tip0 = tool_tip_z(m, st, tool, seg.r0[:, 2])
-            tip1 = tool_tip_z(m, st, tool, seg.r1[:, 2])
-            if xy_move:
-                ch = chord(p0[:, None], p1[:, None], off, seg.r0[:, None, :2], seg.r1[:, None, :2])
-                rad = beam_reach(m, self.truth, st, tool, m.beam_z_mm - tip0) if m.polygon else \
-                    tool_radius_at(m, st, tool, m.beam_z_mm - tip0)
-                widest = rad if rad.ndim == 1 else rad.max(axis=(1, 2))
-                near = (widest > 0) & self._near_beams(ch, widest)
-                if rad.ndim > 1:
-                    near = near[:, None, None]
-                if np.any(near) or np.any(st.blocked[:, tool]):
-                    h = beam_events(self.truth, module, off, ch, np.where(near, rad, 0.0), st.blocked[:, tool],
-                                    st.beam_noise[:, tool], m.beam_half_hyst_mm, self.sig_beam, self.rng)
-                    beams[tool] = (h, self._latch(seg, lambda g, h=h: h.solved(g)[:, 0], h.valid[:, 0]))
-                if tool == TOOL_SNIFFER:
-                    ok = self.in_range(seg.r0[:, 2])
-                    if np.any(ok):
-                        hs = sniff_events(self.truth, module, off, ch, self.hole_shape(), st.sniff, st.sniff_noise,
-                                          ok, m.sniff_half_hyst_mm, self.sig_sniff, self.rng)
-                        sniff = (hs, self._latch(seg, lambda g, hs=hs: hs.solved(g)[:, 0], hs.valid[:, 0]))
-            else:
-                beams[tool] = self._z_beams(module, tool, seg, off, tip0, tip1)
-        return _Sense(beams, sniff)
-
-    def _near_beams(self, ch, rad: np.ndarray) -> np.ndarray:
-        """Whether a chord's swept box (widened by the tool radius) reaches the
-        beams' span between their heads: beams are only light between emitter
-        and receiver, so nowhere else can a tool break one."""
-        cb = self.sc.crossbeam
-        cx, hx = cb.aperture_center_x_mm, cb.keepout_half_x_mm
-        ylo, yhi = cb.keepout_y_mm
-        return reaches_box(ch.p0, ch.w, ch.length, rad, cx - hx, cx + hx, ylo, yhi)
-
-    def _z_beams(self, module, tool, seg, off, tip0, tip1):
-        """A vertical move: the tool's section at beam height changes with its tip
-        height (flat tip, 45 deg chamfer); the switch height is closed form (twin.vertical)."""
-        m, st = self.model, self.st
-        p = self.st.p_true[:, module] + self.st.eps[:, module] + off
-        n = beam_normals(self.truth)
-        # each switch draws the next level's noise afresh (a make's level is drawn at the break)
-        fresh = level_noise(self.rng, (st.batch, 3, 2), self.sig_beam)
-        pend = st.beam_noise[:, tool]
-        rad, cham = tool_section(m, st, tool)
-        prism = is_prism(m, st, tool)
-        # beams are light only between their heads (as for a move in xy, `_near_beams`)
-        light = self._near_beams(at_rest(p), np.where(prism, m.peg_circumradius_mm, rad) if prism.any() else rad)
-        if not light.any() and not st.blocked[:, tool].any():
-            # nowhere near the light, and holding no beam: nothing switches (the draws above are kept)
-            none = np.zeros((st.batch, 3, 2), dtype=bool)
-            hits = BeamHits(np.zeros((st.batch, 1, 3, 2)), none[:, None], none[:, None, :, 0], pend[:, None],
-                            fresh[:, None])
-            return hits, self._latch(seg, lambda g: hits.raw[:, 0] if g is None else hits.raw[:, 0, g], none)
-        g_signed, level, h_sw, reach = vertical_levels(n, self.truth.beam_point, p, pend, m.beam_half_hyst_mm,
-                                                       rad, cham)
-        if prism.any():  # its reach on the side its axis is, vertex by vertex
-            h_p, reach_p = vertical_switch(m, self.truth, st, g_signed, cham, level)
-            h_sw = np.where(prism[:, None, None], h_p, h_sw)
-            reach = np.where(prism[:, None, None], reach_p, reach)
-        reach = reach & light[:, None, None]
-        s, valid, ends, end_noise = vertical_switches(h_sw, reach, m.beam_z_mm - tip0, m.beam_z_mm - tip1,
-                                                      st.blocked[:, tool], seg.length, fresh, pend)
-        hits = BeamHits(s[:, None], valid[:, None], ends[:, None], end_noise[:, None], fresh[:, None])
-        return hits, self._latch(seg, lambda g: s if g is None else s[:, g], valid)
-
     # ---- committing ----------------------------------------------------
-    def _finish(self, module: int, seg: motion.Segment, sense: _Sense, p1: np.ndarray, cat: str,
+    def _finish(self, module: int, seg: motion.Segment, sensed: Sense, p1: np.ndarray, cat: str,
                 s_cut: np.ndarray | None = None, settle: bool = True) -> Moved:
         if self.should_stop is not None and self.should_stop():
             raise Stopped("stopped on request")
@@ -368,37 +270,25 @@ class Executor:
             if t not in mine:
                 other |= st.blocked[:, t]
         # every switch of a whole segment happened: its switch points are not needed to say so
-        cut_at = None if ran_out and sense.whole else s_cut
+        cut_at = None if ran_out and sensed.whole else s_cut
         beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
-        for tool, (h, lat) in sense.beams.items():
+        for tool, (h, lat) in sensed.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
                 h, st.blocked[:, tool], st.beam_noise[:, tool], cut_at)
             seen = v & lat.valid & ~other[..., None]  # (lost readings; another tool holds the beam broken)
             beams[tool] = lat.seen(seen, t0)
         sniff = None
-        if sense.sniff is not None:
-            h, lat = sense.sniff
+        if sensed.sniff is not None:
+            h, lat = sensed.sniff
             v, st.sniff, st.sniff_noise = sniff_state_at(h, st.sniff, st.sniff_noise, cut_at)
             sniff = lat.seen(v & lat.valid, t0)
         elif any(t == TOOL_SNIFFER for t in tools_on(self.model, module)):
-            self._static_sniff(module)
+            static_sniff(self, module)
         if self.sink is not None:
             self._emit_switches(module, beams, sniff)
         if interrupted is not None:
             self.stopped(module, interrupted.t_s)
         return Moved(seg, t0, beams, sniff)
-
-    def _static_sniff(self, module: int) -> None:
-        """After a vertical move: what the spot reads where it now stands (out of
-        its standoff range it reads nothing, taken as SURFACE)."""
-        st, m = self.st, self.model
-        ok = self.in_range(st.r[:, module, 2])
-        p = st.p_true[:, module] + st.eps[:, module] + self.truth.sniffer_offset
-        shape = self.hole_shape()
-        d = shape.distance(p, self.truth.holes)
-        fresh = level_noise(self.rng, d.shape, self.sig_sniff)  # a switch draws the next level
-        st.sniff, st.sniff_noise = spot_reading(d, st.sniff, st.sniff_noise, ok, float(shape.r_eff),
-                                                m.sniff_half_hyst_mm, fresh)
 
     def _emit_switches(self, module, beams, sniff) -> None:
         evs = []
@@ -440,7 +330,7 @@ class Executor:
         r1 = self._hold(r0, r1, module)
         p1 = self._hold(self.st.p_true[:, module], p1, module)
         seg = motion.plan(r0, r1, vmax, a, v0, v1)
-        return self._finish(module, seg, self._sense(module, seg, p1), p1, cat, settle=settle)
+        return self._finish(module, seg, sense(self, module, seg, p1), p1, cat, settle=settle)
 
     def move_until(self, module: int, direction, max_len: float, speed: float, kind: int,
                    cat: str) -> tuple[np.ndarray, np.ndarray]:
@@ -458,11 +348,11 @@ class Executor:
         r1 = self._hold(r0, r1, module)
         p1 = self._hold(self.st.p_true[:, module], p1, module)
         seg = motion.plan(r0, r1, speed, mo.xy_accel_mm_s2)
-        sense = self._sense(module, seg, p1)
-        if sense.sniff is None:  # no spot at its standoff (e.g. every trial refused): nothing to read
+        sensed = sense(self, module, seg, p1)
+        if sensed.sniff is None:  # no spot at its standoff (e.g. every trial refused): nothing to read
             lat = _NO_READING(self.st.batch, self.model.n_holes)
         else:
-            _, lat = sense.sniff
+            _, lat = sensed.sniff
         found, idx = first(lat, kind)
         rows = np.arange(self.st.batch)
         t_stop = np.where(found, lat.t_latch[rows, idx, kind], seg.duration)
@@ -476,7 +366,7 @@ class Executor:
         r_end = motion.point_at_s(seg, s_end)
         actual = motion.plan(r0, r_end, speed, mo.xy_accel_mm_s2)
         p_end = true_xy(self.truth, module, r_end[:, :2])
-        self._finish(module, actual, _retime(sense, actual), p_end, cat)
+        self._finish(module, actual, retime(sensed, actual), p_end, cat)
         return found, reading
 
     def brake(self, module: int, here: np.ndarray, end: np.ndarray, v: np.ndarray, cat: str) -> None:
@@ -484,4 +374,4 @@ class Executor:
         a = self.sc.motion.xy_accel_mm_s2
         brake = motion.plan(here, end, np.maximum(v, 1e-9), a, v, 0.0)
         p1 = true_xy(self.truth, module, end[:, :2])
-        self._finish(module, brake, self._sense(module, brake, p1), p1, cat)
+        self._finish(module, brake, sense(self, module, brake, p1), p1, cat)
