@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import motion
+from .compiled import fill_rows, put_rows
 from .errors import EstopEngaged, Stopped
 from .events import CellEvent, Check, Dwell, EstopStop, Interrupted, Motion, Pacer, Sink, Switch, mm, scalar
 from .hits import Latched, beam_state_at, first, sniff_state_at
@@ -243,8 +244,7 @@ class Executor:
                 s_cut = np.minimum(s_cut, seg.length)
         ran_out = full and interrupted is None  # s_cut is the segment's length: nothing was cut short
         stopped = float(np.max(seg.v1)) == 0.0 and (ran_out or bool(np.all(s_cut >= seg.length - 1e-12)))
-        dur = motion.t_at(seg, s_cut)
-        st.r[:, module] = motion.point_at_s(seg, s_cut)
+        dur, st.r[:, module] = motion.end_at_s(seg, s_cut)
         cut = None if ran_out else s_cut < seg.length
         if cut is not None and np.any(cut):  # stopped short: the true position where it stopped
             p1 = np.where(cut[:, None], true_xy(self.truth, module, st.r[:, module, :2]), p1)
@@ -256,26 +256,29 @@ class Executor:
         self.spent[cat] += dur + extra
         # repeatability: only a settled xy stop draws a new eps; a z-only move leaves the xy
         # forcer, and its eps, where they were; in motion the forcer has none (jitter instead)
-        moved_xy = seg.u[:, :2].any(axis=1) & (s_cut > 0)
+        moved_xy = ((seg.u[:, 0] != 0) | (seg.u[:, 1] != 0)) & (s_cut > 0)
         if stopped or interrupted:
             fresh = self.rng.standard_normal((st.batch, 2))
             fresh *= self.sc.modules.repeatability_um
             fresh *= 1e-3
-            np.copyto(st.eps[:, module], fresh, where=moved_xy[:, None])
+            put_rows(st.eps[:, module], fresh, moved_xy)
         else:
-            np.copyto(st.eps[:, module], 0.0, where=moved_xy[:, None])
+            fill_rows(st.eps[:, module], 0.0, moved_xy)
         mine = tools_on(self.model, module)
         other = np.zeros((st.batch, 3), dtype=bool)
         for t in range(2):
             if t not in mine:
                 other |= st.blocked[:, t]
+        held_by_other = bool(other.any())
         # every switch of a whole segment happened: its switch points are not needed to say so
         cut_at = None if ran_out and sensed.whole else s_cut
         beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
         for tool, (h, lat) in sensed.beams.items():
             v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
                 h, st.blocked[:, tool], st.beam_noise[:, tool], cut_at)
-            seen = v & lat.valid & ~other[..., None]  # (lost readings; another tool holds the beam broken)
+            seen = v & lat.valid  # (lost readings)
+            if held_by_other:  # another tool holds the beam broken: it does not switch for this one
+                seen &= ~other[..., None]
             beams[tool] = lat.seen(seen, t0)
         sniff = None
         if sensed.sniff is not None:

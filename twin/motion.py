@@ -133,26 +133,46 @@ def t_at(seg: Segment, s: np.ndarray) -> np.ndarray:
     return shape(_t_at(ss, seg.v0, seg.vp, seg.a_up, seg.a_dn, seg.t1, seg.t2, seg.s1, seg.s2, seg.length))
 
 
+@njit(cache=True, inline="always")
+def _t_of(s, v0, vp, up, dn, t1, t2, s1, s2, L):
+    """Time at path coordinate s of one row's profile."""
+    ss = nclip(s, 0.0, L)
+    if ss < s1:
+        if up > 0:
+            return (np.sqrt(nmax(v0 * v0 + 2 * up * ss, 0.0)) - v0) / up
+        return ss / nmax(v0, 1e-300)
+    if ss < s2:
+        return t1 + (ss - s1) / nmax(vp, 1e-300)
+    sig = ss - s2
+    if dn > 0:
+        return t2 + (vp - np.sqrt(nmax(vp * vp - 2 * dn * sig, 0.0))) / dn
+    return t2 + sig / nmax(vp, 1e-300)
+
+
 @njit(cache=True)
 def _t_at(s, v0, vp, up, dn, t1, t2, s1, s2, L):
     out = np.empty(s.shape)
     for i in range(s.shape[0]):
         for e in range(s.shape[1]):
-            ss = nclip(s[i, e], 0.0, L[i])
-            if ss < s1[i]:
-                if up[i] > 0:
-                    out[i, e] = (np.sqrt(nmax(v0[i] * v0[i] + 2 * up[i] * ss, 0.0)) - v0[i]) / up[i]
-                else:
-                    out[i, e] = ss / nmax(v0[i], 1e-300)
-            elif ss < s2[i]:
-                out[i, e] = t1[i] + (ss - s1[i]) / nmax(vp[i], 1e-300)
-            else:
-                sig = ss - s2[i]
-                if dn[i] > 0:
-                    out[i, e] = t2[i] + (vp[i] - np.sqrt(nmax(vp[i] * vp[i] - 2 * dn[i] * sig, 0.0))) / dn[i]
-                else:
-                    out[i, e] = t2[i] + sig / nmax(vp[i], 1e-300)
+            out[i, e] = _t_of(s[i, e], v0[i], vp[i], up[i], dn[i], t1[i], t2[i], s1[i], s2[i], L[i])
     return out
+
+
+def end_at_s(seg: Segment, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(time (B,), reported position (B, 3)) at path coordinate s (B,): `t_at` and
+    `point_at_s` in one pass (where a motion ends)."""
+    return _end_at(np.ascontiguousarray(seg.r0), seg.u, np.asarray(s, dtype=float), seg.v0, seg.vp, seg.a_up,
+                   seg.a_dn, seg.t1, seg.t2, seg.s1, seg.s2, seg.length)
+
+
+@njit(cache=True)
+def _end_at(r0, u, s, v0, vp, up, dn, t1, t2, s1, s2, L):
+    t, out = np.empty(s.shape[0]), np.empty(r0.shape)
+    for i in range(s.shape[0]):
+        t[i] = _t_of(s[i], v0[i], vp[i], up[i], dn[i], t1[i], t2[i], s1[i], s2[i], L[i])
+        for c in range(r0.shape[1]):
+            out[i, c] = r0[i, c] + u[i, c] * s[i]
+    return t, out
 
 
 def speed_at_s(seg: Segment, s: np.ndarray) -> np.ndarray:

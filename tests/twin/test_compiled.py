@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from twin.compiled import nclip, nmax, nmin
+from twin.compiled import fill_rows, nclip, nmax, nmin, put_rows
 
 SPECIAL = [-0.0, 0.0, 1.0, -1.0, 2.5e-300, np.nan, np.inf, -np.inf]
 
@@ -30,3 +30,18 @@ def test_clip_is_numpys():
 def test_pythons_max_is_not_numpys():
     """What the helpers are for: the builtin differs on a signed zero."""
     assert bits(max(-0.0, 0.0)) != bits(np.maximum(-0.0, 0.0))
+
+
+def test_row_writes_are_copyto_with_a_row_mask():
+    """put_rows / fill_rows write the masked rows of a strided view (a module's column
+    of the state) as np.copyto(where=mask[:, None]) does, and no other element."""
+    rng = np.random.default_rng(3)
+    base = rng.standard_normal((7, 2, 2))
+    src = rng.standard_normal((7, 2))
+    src[0, 0] = -0.0
+    mask = np.array([True, False, True, True, False, False, True])
+    for ours, value in ((put_rows, src), (fill_rows, 0.0)):
+        want, got = base.copy(), base.copy()
+        np.copyto(want[:, 1], value, where=mask[:, None])
+        ours(got[:, 1], value, mask)
+        assert got.tobytes() == want.tobytes()

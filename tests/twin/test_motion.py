@@ -216,6 +216,11 @@ def test_batch_rows_are_independent():
     # 1-D and 2-D query shapes agree
     np.testing.assert_array_equal(motion.t_at(seg, s[:, 0]), motion.t_at(seg, s)[:, 0])
     np.testing.assert_array_equal(motion.point_at_s(seg, s[:, 2]), motion.point_at_s(seg, s)[:, 2])
+    # where a motion ends: time and position in one pass, the very bits of the two
+    for s_end in (s[:, 1], seg.length, np.zeros(b), -s[:, 0], 2 * seg.length):
+        t_end, r_end = motion.end_at_s(seg, s_end)
+        assert t_end.tobytes() == motion.t_at(seg, s_end).tobytes()
+        assert r_end.tobytes() == motion.point_at_s(seg, s_end).tobytes()
 
 
 # ---- hypothesis laws -------------------------------------------------------------------
