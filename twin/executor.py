@@ -265,19 +265,17 @@ class Executor:
         else:
             fill_rows(st.eps[:, module], 0.0, moved_xy)
         mine = tools_on(self.model, module)
-        other = np.zeros((st.batch, 3), dtype=bool)
+        other = None  # (B, 3) the beams another module's tool holds broken, if any does
         for t in range(2):
-            if t not in mine:
-                other |= st.blocked[:, t]
-        held_by_other = bool(other.any())
+            if t not in mine and st.blocked[:, t].any():
+                other = st.blocked[:, t].copy() if other is None else other | st.blocked[:, t]
         # every switch of a whole segment happened: its switch points are not needed to say so
         cut_at = None if ran_out and sensed.whole else s_cut
         beams = {t: _NO_READING(st.batch, 3) for t in mine}  # tools far from the beams saw nothing
         for tool, (h, lat) in sensed.beams.items():
-            v, st.blocked[:, tool], st.beam_noise[:, tool] = beam_state_at(
-                h, st.blocked[:, tool], st.beam_noise[:, tool], cut_at)
+            v = beam_state_at(h, st.blocked[:, tool], st.beam_noise[:, tool], cut_at)
             seen = v & lat.valid  # (lost readings)
-            if held_by_other:  # another tool holds the beam broken: it does not switch for this one
+            if other is not None:  # another tool holds the beam broken: it does not switch for this one
                 seen &= ~other[..., None]
             beams[tool] = lat.seen(seen, t0)
         sniff = None

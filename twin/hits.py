@@ -115,25 +115,25 @@ def _pending(after: np.ndarray, v: np.ndarray, noise0: np.ndarray) -> np.ndarray
 
 
 @njit(cache=True)
-def _beams_after(v, blocked0, noise0, after):
-    """(blocking state, pending level noise) (B, G) once the switches in v (B, G, 2)
-    have happened: `_pending`, and broken if it was or broke, unless it made."""
-    b, g = blocked0.shape
-    blocked, pend = np.empty((b, g), np.bool_), np.empty((b, g))
+def _beams_after(v, blocked, noise, after):
+    """The blocking state and pending level noise (B, G), in place, once the switches
+    in v (B, G, 2) have happened: `_pending`, and broken if it was or broke, unless
+    it made."""
+    b, g = blocked.shape
     for i in range(b):
         for j in range(g):
             broke, made = v[i, j, 0], v[i, j, 1]
-            blocked[i, j] = (blocked0[i, j] or broke) and not made
-            pend[i, j] = after[i, j, 1] if made else (after[i, j, 0] if broke else noise0[i, j])
-    return blocked, pend
+            blocked[i, j] = (blocked[i, j] or broke) and not made
+            noise[i, j] = after[i, j, 1] if made else (after[i, j, 0] if broke else noise[i, j])
 
 
-def beam_state_at(h: BeamHits, blocked0: np.ndarray, noise0: np.ndarray,
-                  s_cut: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(valid restricted to s <= s_cut, blocking state, pending noise there), K = 1;
-    s_cut None: the whole segment (its switch points are not needed)."""
+def beam_state_at(h: BeamHits, blocked: np.ndarray, noise: np.ndarray, s_cut: np.ndarray | None) -> np.ndarray:
+    """Valid restricted to s <= s_cut (B, 3, 2), K = 1; s_cut None: the whole segment
+    (its switch points are not needed). The tool's blocking state and pending noise
+    (B, 3) each, a view of the cell's state, are brought to where it stops, in place."""
     v = h.valid[:, 0] if s_cut is None else h.valid[:, 0] & (h.s[:, 0] <= s_cut[:, None, None])
-    return (v, *_beams_after(v, blocked0, noise0, h.after[:, 0]))
+    _beams_after(v, blocked, noise, h.after[:, 0])
+    return v
 
 
 def sniff_state_at(h: SniffHits, hole0: np.ndarray, noise0: np.ndarray,

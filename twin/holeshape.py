@@ -174,6 +174,19 @@ def _round_refine(truth, module, offset, ch, holes, s, rho, mask):
                                   s, mask, truepath.NEWTON_STEPS)
 
 
+@njit(cache=True)
+def _round_distance(p, holes):
+    """(B, H) |p - hole| of points p (B, 2) from the holes (B, H, 2): np.linalg.norm's
+    very sum (dx dx + dy dy, then the root), without its temporaries."""
+    b, nh = holes.shape[0], holes.shape[1]
+    out = np.empty((b, nh))
+    for i in range(b):
+        for j in range(nh):
+            dx, dy = p[i, 0] - holes[i, j, 0], p[i, 1] - holes[i, j, 1]
+            out[i, j] = np.sqrt(dx * dx + dy * dy)
+    return out
+
+
 class RoundHole:
     """A round hole: the spot flips at r_eff from its axis."""
 
@@ -183,8 +196,7 @@ class RoundHole:
 
     def distance(self, p: np.ndarray, holes: np.ndarray) -> np.ndarray:
         """(B, H) the spot's distance at p (B, 2) (to compare with r = r_eff + level)."""
-        d = p[:, None] - holes
-        return np.sqrt(dot2(d, d))  # np.linalg.norm's very sum, without its reduction
+        return _round_distance(np.ascontiguousarray(p, dtype=float), holes)
 
     def terms(self, ch: Chord, holes: np.ndarray):
         return _round_terms(ch, holes)

@@ -630,3 +630,40 @@ def test_the_comparators_compiled_and_numpy_forms_agree():
         went, p, now = left(ok[i], inside[i], came, s_in[i], s_out, length[i], f_in[i], f_out[i], pend[i])
         assert (came, went, p, now) == (got[2][i], got[3][i], got[6][i], got[7][i]), i
     assert got[2].any() and got[3].any() and (got[2] & got[3]).any() and (got[3] & ~got[2]).any()
+
+
+def test_round_distance_is_the_norms_sum():
+    """The spot's distance from each hole, compiled, is np.linalg.norm's sum and root
+    bit for bit (the reading at rest compares it with a level)."""
+    from twin.holeshape import RoundHole
+    rng = np.random.default_rng(8)
+    p = rng.uniform(-200, 200, (50, 2))
+    holes = rng.uniform(-200, 200, (50, 3, 2))
+    holes[0, 0] = p[0]  # on the axis: 0.0
+    d = p[:, None] - holes
+    want = np.sqrt(np.sum(d * d, axis=-1))
+    assert RoundHole(1.0).distance(p, holes).tobytes() == want.tobytes()
+
+
+def test_beam_state_after_a_motion_in_place():
+    """A beam's blocking state and pending noise, brought to the motion's end in the
+    cell state's own (strided) view: broken if it was or broke, unless it made; the
+    noise a made (else broken) switch left, else the pending one."""
+    from twin.hits import beam_state_at
+    from twin.sensors import BeamHits
+    rng = np.random.default_rng(9)
+    b = 40
+    valid = rng.random((b, 1, 3, 2)) < 0.4
+    after = rng.standard_normal((b, 1, 3, 2))
+    blocked = rng.random((b, 2, 3)) < 0.5
+    noise = rng.standard_normal((b, 2, 3))
+    h = BeamHits(np.zeros((b, 1, 3, 2)), valid, valid[..., 0], noise[:, None, 0], after)
+    was_b, was_n, other = blocked[:, 0].copy(), noise[:, 0].copy(), (blocked[:, 1].copy(), noise[:, 1].copy())
+    v = beam_state_at(h, blocked[:, 0], noise[:, 0], None)
+    broke, made = valid[:, 0, :, 0], valid[:, 0, :, 1]
+    assert v.tobytes() == valid[:, 0].tobytes()
+    np.testing.assert_array_equal(blocked[:, 0], (was_b | broke) & ~made)
+    np.testing.assert_array_equal(noise[:, 0], np.where(made, after[:, 0, :, 1],
+                                                        np.where(broke, after[:, 0, :, 0], was_n)))
+    np.testing.assert_array_equal(blocked[:, 1], other[0])  # the other tool's untouched
+    np.testing.assert_array_equal(noise[:, 1], other[1])
