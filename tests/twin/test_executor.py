@@ -13,7 +13,8 @@ from twin.model import GRIPPER, SNIFFER, compile_model
 from twin.scenario import Scenario, apply_overrides, validate
 from twin.search import spiral_vertices
 from twin.spiral import spiral
-from twin.state import HELD_PEG, TOOL_SNIFFER, initial_state
+from twin.state import HELD_PEG, TOOL_HELD, TOOL_SNIFFER, initial_state
+from twin.strategy import pass_z, pass_zone
 from twin.truth import draw, reported_for_true, true_xy
 
 NOISELESS = {
@@ -215,6 +216,23 @@ def test_a_vertical_move_beyond_the_beams_heads_breaks_nothing():
     sniffer_over(ex, truth, on_m, z=80.0)
     lat = ex.move(SNIFFER, z=model.beam_z_mm - 2.0).beams[TOOL_SNIFFER]
     assert list(lat.valid[:, 0, 0]) == [False, True] and list(st.blocked[:, TOOL_SNIFFER, 0]) == [False, True]
+
+
+def test_a_beam_another_tool_holds_broken_does_not_switch_for_this_one():
+    """While the sniffer's tip holds beam M broken (set by hand in trial 1), a peg
+    crossing the beams reads N and P alone: M's light is already cut, so it neither
+    breaks nor remakes for the peg. Trial 0, with M clear, reads all three."""
+    model, truth, st, ex = start(n=2, **NOISELESS)
+    st.held[:] = HELD_PEG
+    st.blocked[1, TOOL_SNIFFER, 0] = True
+    x_c, y0, y1 = pass_zone(ex, TOOL_HELD)
+    ex.move(GRIPPER, xy=np.tile([x_c, y0], (2, 1)))
+    ex.move(GRIPPER, z=pass_z(ex, TOOL_HELD))
+    vp = model.scenario.motion.pass_speed_mm_s
+    lat = ex.move(GRIPPER, xy=np.tile([x_c, y1], (2, 1)), speed=vp).beams[TOOL_HELD]
+    assert lat.valid[0].all()
+    assert not lat.valid[1, 0].any() and lat.valid[1, 1:].all()
+    assert st.blocked[1, TOOL_SNIFFER, 0] and not st.blocked[:, TOOL_HELD].any()  # the peg passed through
 
 
 def pass_through_beams(n: int, seed: int):
