@@ -15,7 +15,10 @@ Prints trials/s for each size, wall-clock and per CPU second of this process
 (one core's speed: on a shared host the wall clock also counts the time the
 host gave the core to someone else), with numpy pinned to one thread
 (OMP/OPENBLAS/MKL_NUM_THREADS=1 set before import), after a small batch of each
-case has loaded the kernels (steady state).
+case has loaded the kernels (steady state). Before the cases and after them it
+prints a host reference, numpy's normal draw in ns (`host_reference`): it does
+not change with the twin's code, so runs on different days can be told apart
+by the host's speed as well as the code's.
 Exits non-zero if the worker counts' results differ.
 """
 
@@ -60,6 +63,21 @@ def measure(sc, n: int, seed: int) -> tuple[float, float, float]:
     return n / dt, n / dc, ok / n
 
 
+def host_reference(draws: int = 1 << 20, repeat: int = 5) -> float:
+    """ns per draw of numpy's standard normal into a kept array, best of `repeat`, on
+    this process's core: a workload that does not change with the twin's code (a
+    campaign's own draws are ~15% of its time), to tell the host's speed at the time
+    from the code's when runs on different days are compared."""
+    out = np.empty(draws)
+    rng = np.random.default_rng(0)
+    best = np.inf
+    for _ in range(repeat):
+        t = time.process_time()
+        rng.standard_normal(out=out)
+        best = min(best, time.process_time() - t)
+    return best / draws * 1e9
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, nargs="+", default=[1000, 100_000])
@@ -75,6 +93,7 @@ def main() -> int:
     sc = row_scenario(base, base.rows[0]) if base.rows else base
     print(f"scenario {sc.scenario.name} row '{base.rows[0].label if base.rows else '-'}', "
           f"numpy {np.__version__}, one thread")
+    print(f"host reference at the start: numpy's normal draw {host_reference():.2f} ns (best of 5, CPU time)")
     cases = ((args.per_cell, f"cycle, {args.per_cell} trials per calibrated cell", TARGET_CALIBRATED),
              (1, "cycle + setup, a fresh cell (calibration, sniffer pass) per trial", TARGET_FRESH))
     for per_cell, what, target in cases:
@@ -90,6 +109,7 @@ def main() -> int:
         verdict = {True: "met", False: "NOT met"}
         print(f"{'':<62} target >= {target:,} trials/s on one core (the scale issue): "
               f"wall-clock {verdict[rate >= target]}, per CPU second {verdict[cpu >= target]}")
+    print(f"host reference at the end:   numpy's normal draw {host_reference():.2f} ns")
     if args.workers_trials == 0:
         return 0
     print("every core, in the same run:")
