@@ -20,10 +20,10 @@ Every refusal is an RFC 9457 problem body."""
 
 from __future__ import annotations
 
-from urllib.parse import urlsplit
-
 from server.errors import problem
-from server.settings import Settings, is_loopback
+from server.origin import host_allowed, own_names, same_origin
+from server.origin import hostname as _hostname  # noqa: F401 (server.api.routes.viewer_frame's)
+from server.settings import Settings
 
 from .problems import response
 
@@ -41,23 +41,14 @@ def _headers_only(send):
     return wrapped
 
 
-def _hostname(netloc: str) -> str:
-    """`host[:port]` (or `[v6]:port`) -> host, lower case."""
-    netloc = netloc.strip().lower()
-    if netloc.startswith("["):
-        return netloc[1:netloc.index("]")] if "]" in netloc else netloc
-    return netloc.rsplit(":", 1)[0] if netloc.count(":") == 1 else netloc
-
-
 class RequestGuard:
     def __init__(self, app, settings: Settings):
         self.app = app
         self.settings = settings
-        self.names = {_hostname(h) for h in (settings.host, *settings.allow_hosts)} - {"", "0.0.0.0", "::"}
+        self.names = own_names(settings.host, *settings.allow_hosts)
 
     def host_allowed(self, host: str) -> bool:
-        name = _hostname(host)
-        return bool(name) and (is_loopback(name) or name in self.names)
+        return host_allowed(host, self.names)
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -104,10 +95,7 @@ class RequestGuard:
                 f"request bodies are limited to {self.settings.max_body_bytes} bytes")
 
     def _same_origin(self, origin: str, host: str) -> bool:
-        o = urlsplit(origin)
-        if not o.netloc:
-            return False  # "null" (a sandboxed page or a file)
-        return o.netloc.lower() == host.strip().lower() or o.netloc.lower() in self.settings.allow_origins
+        return same_origin(origin, host, self.settings.allow_origins)
 
     async def _buffered(self, receive):
         """Read a body without a Content-Length whole (it may be at most
