@@ -23,6 +23,7 @@ from server.hosting.bus import EventBus
 from server.hosting.host import CellHost
 from server.hosting.jobs import JobRunner
 from server.hosting.scenarios import ScenarioRegistry
+from server.hosting.stopline import StopLine, StopPath
 from server.sessions.playback import Playback
 from server.sessions.recorder import Recorder
 from server.settings import Settings
@@ -73,12 +74,17 @@ async def lifespan(app: FastAPI):
     runner.start()
     start_fork_server()  # (in the background: a campaign's workers fork from it, warm)
     app.state.bus, app.state.host, app.state.runner = bus, host, runner
+    app.state.stop = StopPath(host, runner.estop, bus)
+    app.state.stop_line = (None if settings.estop_port is None
+                           else StopLine(app.state.stop, settings.host, settings.estop_port).start())
     app.state.view = _start_view(settings, host, bus)
     app.state.recorder = recorder
     app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host)
     try:
         yield
     finally:
+        if app.state.stop_line is not None:
+            app.state.stop_line.close()
         bus.close_streams()
         host.stop_current()
         runner.stop()

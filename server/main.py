@@ -45,6 +45,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", help=f"bind address (default {d.host}; anything but loopback needs a token)")
     p.add_argument("--port", type=int, help=f"API and console port (default {d.port})")
     p.add_argument("--viewer-port", type=int, help=f"3D viewer port (default {d.viewer_port}; 0 picks a free one)")
+    p.add_argument("--estop-port", type=int, metavar="PORT",
+                   help="the stop line's port: POST /api/estop there engages the e-stop on a listener and threads "
+                        "of its own, whatever the load on the API (default: the API's port + 1; a free port when "
+                        "--port is 0; 0 picks a free one)")
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-host", help=f"the 3D viewers' bind address (default {d.viewer_host}: the viewers have "
                                          "no token, so anything else exposes them to whoever reaches it)")
@@ -65,8 +69,17 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
 
 
+def stop_line_port(args: argparse.Namespace) -> int:
+    """--estop-port, else the API's port + 1 (a free port when the API's is picked free, or is the last)."""
+    if getattr(args, "estop_port", None) is not None:
+        return args.estop_port
+    port = args.port if args.port is not None else Settings().port
+    return port + 1 if 0 < port < 65535 else 0
+
+
 def settings_from_args(args: argparse.Namespace) -> Settings:
     return Settings.from_env(host=args.host, port=args.port, viewer_port=args.viewer_port,
+                             estop_port=stop_line_port(args),
                              viewer_host=getattr(args, "viewer_host", None),
                              viewer=False if args.no_viewer else None, scenario=args.scenario, seed=args.seed,
                              time_scale=args.time_scale, token=args.token, data_dir=args.data_dir,
@@ -84,6 +97,23 @@ def check_data_dir(data_dir: Path) -> None:
         writable_folder(data_dir / sub, f"the data folder's {sub}/")
 
 
+def check_port(host: str, port: int | None, what: str) -> None:
+    """A TwinError saying why `port` cannot be listened on (in use, not allowed), or nothing."""
+    import socket
+
+    from twin.errors import TwinError
+
+    if not port:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as err:
+            raise TwinError(f"{what} {port} on {host}: {err.strerror or err}") from None
+
+
 def serve(settings: Settings, log_level: str = "info") -> int:
     why = settings.check_exposure()
     if why:
@@ -95,12 +125,14 @@ def serve(settings: Settings, log_level: str = "info") -> int:
     try:  # a wrong scenario, or a data folder it cannot record into, is a usage error, not a failed startup
         ScenarioRegistry(settings.scenario_dir).load(settings.scenario)
         check_data_dir(settings.data_dir)
+        check_port(settings.host, settings.estop_port, "the stop line's port (--estop-port)")
     except TwinError as err:
         sys.stderr.write(f"{PROG}: error: {err}\n")
         return 2
     import uvicorn
 
     from server.app import create_app
+    from server.hosting.stopline import ESTOP_PATH
 
     app = create_app(settings)
 
@@ -116,6 +148,10 @@ def serve(settings: Settings, log_level: str = "info") -> int:
                 host = f"[{settings.host}]" if ":" in settings.host else settings.host
                 view = app.state.view
                 print(f"{PROG}: console and API at http://{host}:{port}/ (API docs: /docs)", flush=True)
+                line = getattr(app.state, "stop_line", None)
+                if line is not None:
+                    print(f"{PROG}: e-stop line at http://{host}:{line.port}{ESTOP_PATH} (POST engages; a "
+                          "listener of its own, whatever the API's load)", flush=True)
                 print(f"{PROG}: 3D viewer at {view.url}" if view is not None and getattr(view, "url", None)
                       else f"{PROG}: 3D viewer not running", flush=True)
 

@@ -53,6 +53,10 @@ class Settings(BaseModel):
     viewer_host: str = Field("127.0.0.1", description="the 3D viewers' bind address; they have no token, so "
                                                       "they stay on loopback unless this says otherwise")
     viewer_port: Port = Field(8080, description="0 picks a free port")
+    estop_port: Port | None = Field(
+        None, description="the stop line's port (server.hosting.stopline: the e-stop on a listener and threads of "
+                          "its own); 0 picks a free one; None opens none (`workcell serve` opens it on the API's "
+                          "port + 1 unless told otherwise)")
     scenario: str = "paper-1993"
     scenario_dir: Path = SCENARIO_DIR
     seed: Annotated[int, Field(ge=0)] = 0

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -63,14 +64,23 @@ def parse_axis(text: str) -> tuple[str, list[Any]]:
     return key, values
 
 
-def grid(axes: list[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
-    """Every point of the product of the axes (the first axis varies slowest)."""
+def count_points(axes: list[tuple[str, list[Any]]]) -> int:
+    """How many points the grid of `axes` has, checked against MAX_POINTS before
+    anything is built: counted in Python integers, which do not wrap (numpy's
+    int64 product of eight axes of ~800 values wraps to a small number)."""
     keys = [k for k, _ in axes]
     if len(set(keys)) != len(keys):
         raise ScenarioError("vary: each key once")
-    n = int(np.prod([len(v) for _, v in axes])) if axes else 0
+    n = math.prod(len(v) for _, v in axes) if axes else 0
     if not 1 <= n <= MAX_POINTS:
         raise ScenarioError(f"a sweep needs 1..{MAX_POINTS} points; this grid has {n}")
+    return n
+
+
+def grid(axes: list[tuple[str, list[Any]]]) -> list[dict[str, Any]]:
+    """Every point of the product of the axes (the first axis varies slowest)."""
+    count_points(axes)
+    keys = [k for k, _ in axes]
     return [dict(zip(keys, combo)) for combo in itertools.product(*[v for _, v in axes])]
 
 

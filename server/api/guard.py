@@ -11,7 +11,7 @@ does against other web pages and DNS rebinding.
 - Content-Type: a POST with a body must be `application/json` (415): a form
   that another page submits ("simple" cross-site request) cannot be one.
 - The e-stop (POST /api/estop) is the safe direction: anyone who reaches the
-  server may stop the cell, from any origin, with any or no body.
+  server may stop the cell, with any Host, from any origin, with any or no body.
 - Bodies larger than `max_body_bytes` are refused (413): by their Content-Length
   before they are read, a chunked one as soon as it passes the limit, so a huge
   upload cannot hold the server (or the e-stop) up.
@@ -68,12 +68,14 @@ class RequestGuard:
         return await self.app(scope, receive, send)
 
     def _refusal(self, headers: dict[str, str], method: str, path: str) -> tuple[int, str, str, str] | None:
+        if method == "POST" and path == ESTOP:
+            return None  # the safe direction: any Host, any Origin, any body
         host = headers.get("host", "")
         if not self.host_allowed(host):
             return (403, "host-not-allowed", "Host not allowed",
                     f"Host {host!r} is not a name this server answers to (loopback names, the --host "
                     "address, and --allow-host names)")
-        if method not in STATE_CHANGING or (method == "POST" and path == ESTOP):
+        if method not in STATE_CHANGING:
             return None
         origin = headers.get("origin")
         if origin is not None and not self._same_origin(origin, host):

@@ -226,6 +226,8 @@ class Health(Open):
     estop_engaged: bool
     busy: str | None
     viewer_url: str | None
+    estop_port: int | None = Field(None, description="the stop line's port (POST /api/estop there engages the "
+                                                     "e-stop on a listener of its own), or null if none is open")
     event_clients: int
     last_event_seq: int
     token_required: bool

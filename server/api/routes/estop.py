@@ -1,13 +1,14 @@
 """The e-stop: POST /api/estop stops every motion at once; motion is refused until
 POST /api/estop/release. Stopping is the safe direction: anyone who reaches the
-server may engage it, with or without the token and from any page; releasing
-needs the token like any motion."""
+server may engage it, with or without the token, with any Host name and from
+any page; releasing needs the token like any motion. The stop line
+(server.hosting.stopline, its own port) engages it by the same path."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
-from server.api.deps import AnyCaller, BusDep, Caller, HostDep, RunnerDep
+from server.api.deps import AnyCaller, BusDep, Caller, HostDep
 from server.api.problems import responses
 from server.api.schemas import EstopState
 
@@ -21,16 +22,12 @@ async def get_estop(host: HostDep):
 
 @router.post("", response_model=EstopState,
              summary="Engage the e-stop: stop every motion now, refuse motion until released (no token needed)")
-async def engage(host: HostDep, runner: RunnerDep, bus: BusDep, caller: AnyCaller):
+async def engage(request: Request, caller: AnyCaller):
     """Works at any moment, also in the middle of a job: the running motion is cut
     where it is, the running job fails with the reason, queued cell jobs are
-    cancelled. Campaigns do not move the cell and go on."""
-    host.engage_estop()
-    cancelled = runner.estop()  # before any event is published: no waiting job starts meanwhile
-    bus.publish({"type": "command", "t_s": host.cell.t_s, "command": "estop", "command_id": None,
-                 "job_id": None, "params": {}, "caller": caller})
-    bus.publish({"type": "estop", "t_s": host.cell.t_s, "engaged": True, "cancelled_jobs": cancelled})
-    return {"engaged": True, "cancelled_jobs": cancelled}
+    cancelled. Campaigns do not move the cell and go on. The same path as the
+    stop line's (`--estop-port`), which no load on this API can hold up."""
+    return request.app.state.stop.engage(caller)
 
 
 @router.post("/release", response_model=EstopState, responses=responses(401),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 import twin
 from server.api.deps import BusDep, HostDep, RunnerDep, SettingsDep, ViewUrl
@@ -12,9 +12,12 @@ router = APIRouter(prefix="/api/health", tags=["health"])
 
 
 @router.get("", response_model=Health, summary="Service health, the viewer's address")
-async def health(host: HostDep, runner: RunnerDep, bus: BusDep, settings: SettingsDep, viewer_url: ViewUrl):
+async def health(request: Request, host: HostDep, runner: RunnerDep, bus: BusDep, settings: SettingsDep,
+                 viewer_url: ViewUrl):
     cell = host.cell
+    line = request.app.state.stop_line
     return {"status": "ok", "version": twin.__version__, "scenario": host.scenario_name, "seed": cell.seed,
             "t_s": cell.t_s, "time_scale": settings.time_scale, "estop_engaged": host.estop_engaged,
-            "busy": runner.busy, "viewer_url": viewer_url, "event_clients": bus.clients,
+            "busy": runner.busy, "viewer_url": viewer_url, "estop_port": None if line is None else line.port,
+            "event_clients": bus.clients,
             "last_event_seq": bus.last_seq, "token_required": bool(settings.token)}

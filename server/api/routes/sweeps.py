@@ -14,7 +14,7 @@ from server.api.problems import responses
 from server.api.results import SweepJob
 from server.api.schemas import LOCATION, SweepRequest
 from twin.errors import UnknownName
-from twin.sweep import axes_of, grid, plan
+from twin.sweep import axes_of, count_points, plan
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 MEDIA = {"sweep.json": "application/json", "sweep.csv": "text/csv", "sweep.png": "image/png"}
@@ -29,14 +29,17 @@ async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: R
     trials run in the server's campaign worker processes (`--campaign-processes`),
     and it writes sweep.json, sweep.csv and sweep.png, which its result lists.
     Answers 202 with `Location: /api/jobs/{id}`."""
-    sc = await run_in_threadpool(host.scenarios.load, body.scenario, body.set)
-    axes = axes_of(sc, body.vary)
-    points = len(grid(axes))
-    trials = body.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
-    if trials * points > settings.max_campaign_trials:
-        raise ValueError(f"{points} points x {trials} trials is more than this server runs in one sweep "
-                         f"({settings.max_campaign_trials} trials)")
-    planned = await run_in_threadpool(plan, sc, axes)  # every point checked now: 422, not a failed job
+    def check():  # off the event loop: parsing, counting (before building) and checking every point
+        sc = host.scenarios.load(body.scenario, body.set)
+        axes = axes_of(sc, body.vary)
+        points = count_points(axes)
+        trials = body.trials or (sc.sweep.trials if sc.sweep and sc.sweep.trials else sc.campaign.trials)
+        if trials * points > settings.max_campaign_trials:
+            raise ValueError(f"{points} points x {trials} trials is more than this server runs in one sweep "
+                             f"({settings.max_campaign_trials} trials)")
+        return sc, axes, trials, plan(sc, axes)  # every point checked now: 422, not a failed job
+
+    sc, axes, trials, planned = await run_in_threadpool(check)
     params = {"scenario": body.scenario, "set": body.set, "vary": body.vary, "trials": trials,
               "seed": body.seed if body.seed is not None else sc.campaign.seed}
     job = runner.submit_sweep(sc, axes, planned, params, caller, settings.data_dir / "sweeps")
