@@ -42,8 +42,11 @@ class PlayheadClock(SimClock):
 
 
 class PlaybackScene:
-    def __init__(self, timeline: Timeline, host: str = "127.0.0.1", port: int = 0, speed: float = 1.0):
+    def __init__(self, timeline: Timeline, host: str = "127.0.0.1", port: int = 0, speed: float = 1.0,
+                 door=None):
+        """`door`: who may connect to its viewer (a `server.view.door.ViewerDoor`; None: its default)."""
         self.tl = timeline
+        self.door = door
         self.scenario = scenario_of(timeline.rec.header)
         self.host, self.port = host, port
         self.speed = speed
@@ -65,7 +68,8 @@ class PlaybackScene:
         if self.view is None:
             from server.view.live import CellView  # viser only when a playback is shown
 
-            self.view = CellView(self.cell, self.host, self.port, animate=False, time_scale=self.speed)
+            self.view = CellView(self.cell, self.host, self.port, animate=False, time_scale=self.speed,
+                                 door=self.door)
             self.view.clock = PlayheadClock(self.speed)
             self.view.server.gui.add_markdown(f"**Playback** of session `{self.tl.rec.id}` "
                                               f"(scenario {self.tl.rec.scenario_name}, seed {self.tl.rec.seed})")

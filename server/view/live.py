@@ -36,8 +36,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import viser
 
+from server.view.door import ViewerDoor, guarded_server
 from server.view.estimates import draw_c_estimate, draw_calibration, draw_hole_estimate, fill_hole
 from server.view.gui import build_gui, camera_presets, errors_markdown, on_camera, status_markdown, target_svg
 from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3, show_labels, z_quat
@@ -64,11 +64,14 @@ def _pace(time_scale) -> float | None:
 
 class CellView:
     def __init__(self, cell, host: str = "127.0.0.1", port: int = 0, *, time_scale: float | str | None = None,
-                 fps: float = 30.0, animate: bool = True, clock: Callable[[], float] = time.monotonic):
+                 fps: float = 30.0, animate: bool = True, clock: Callable[[], float] = time.monotonic,
+                 door: ViewerDoor | None = None):
         """`time_scale`: the server's pacing (sim s per wall s, or "instant"); None
         estimates it from event arrivals. `animate=False` runs no frame thread
-        (tests call `step`)."""
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        (tests call `step`). `door`: who may connect (`server.view.door`; by
+        default the loopback names and `host`, from pages of those names)."""
+        self.door = door or ViewerDoor.for_viewer(host)
+        self.server = guarded_server(host, port, self.door)
         # no shadow pass and no environment map: each frame of a motion renders the scene
         # once, which halves its cost where WebGL runs in software (the console's test machine)
         self.server.scene.configure_default_lights(cast_shadow=False)
