@@ -50,6 +50,8 @@ async def _validation(request: Request, exc: RequestValidationError) -> JSONResp
 
 
 async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    if exc.status_code == 400 and exc.__cause__ is not None:  # FastAPI's "error parsing the body"
+        return await _validation(request, not_json(exc.__cause__))
     try:
         title = HTTPStatus(exc.status_code).phrase
     except ValueError:
@@ -60,6 +62,15 @@ async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     if exc.status_code == 405:  # every method of the path, not only the first route's
         headers["Allow"] = ", ".join(allowed_methods(request.app, request.url.path))
     return response(body, headers or None)
+
+
+def not_json(cause: BaseException) -> RequestValidationError:
+    """A body that is not JSON at all, as FastAPI answers a JSON syntax error (422,
+    `json_invalid`): bytes that are not UTF-8, or nesting deeper than the parser goes."""
+    why = ("not UTF-8" if isinstance(cause, UnicodeError) else
+           "nested too deep" if isinstance(cause, RecursionError) else "not JSON")
+    return RequestValidationError([{"type": "json_invalid", "loc": ("body",), "msg": f"JSON decode error: {why}",
+                                    "input": {}}])
 
 
 def allowed_methods(app, path: str) -> list[str]:
@@ -128,5 +139,6 @@ def responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     from server.api.schemas import Problem
     text = {401: "missing or wrong bearer token", 404: "unknown module, hole, job or scenario",
             409: "refused: interlock, e-stop, busy cell, or a strategy that could not complete",
-            422: "invalid input: wrong types, unknown fields, non-finite or absurd numbers"}
+            422: "invalid input: a body that is not JSON, wrong types, unknown fields, non-finite or absurd "
+                 "numbers"}
     return {s: {"model": Problem, "description": text.get(s, HTTPStatus(s).phrase)} for s in statuses}

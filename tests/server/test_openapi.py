@@ -47,3 +47,27 @@ async def test_a_job_is_typed_by_its_kind(client):
     assert results == {"insertion": ["InsertionResult", ""], "campaign": ["CampaignResult", ""],
                        "sweep": ["SweepResult", ""]}
     assert {"inserted", "radial_error_um"} <= set(models["Outcome"]["properties"])
+
+
+# ---- the document and the server agree (issue 29, item 8) -----------------------------------------------
+def _operations(doc: dict):
+    for path, item in doc["paths"].items():
+        for method, op in item.items():
+            yield path, method, op
+
+
+def _concrete(path: str) -> str:
+    return path.replace("{module}", "gripper").replace("{job_id}", "nojob").replace("{name}", "x") \
+        .replace("{session_id}", "nosession")
+
+
+@pytest.mark.parametrize("raw", [b'{"hole": "\x80"}', b"[" * 100_000, b"\xff\xfe\xfd"])
+async def test_a_body_that_is_not_json_is_a_documented_422_on_every_operation_with_a_body(client, problem, raw):
+    doc = (await client.get("/openapi.json")).json()
+    with_body = [(p, m, op) for p, m, op in _operations(doc) if "requestBody" in op]
+    assert len(with_body) >= 11
+    for path, method, op in with_body:
+        assert "application/problem+json" in op["responses"]["422"]["content"], (method, path)
+        r = await client.request(method, _concrete(path), content=raw, headers={"content-type": "application/json"})
+        body = problem(r, 422, "validation-error")
+        assert body["errors"][0]["type"] == "json_invalid", (method, path, body)
