@@ -36,6 +36,7 @@ DESCRIPTION = """Operate the Workcell Twin: the simulated peg-in-hole cell of Pa
 Positions are mm, errors um, times s, angles deg; every field carries its unit in its name.
 Every error is an RFC 9457 `application/problem+json` body. With a server token, POST and
 DELETE need `Authorization: Bearer <token>`. Jobs answer 202 with `Location: /api/jobs/{id}`.
+A method that a path does not take answers 405, its `Allow` header naming those it does.
 """
 
 
@@ -150,7 +151,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(r)
     static = settings.static_dir
     if static is not None and static.is_dir():
-        app.mount("/", StaticFiles(directory=static, html=True), name="console")
+        app.mount("/", problems.Fallback(StaticFiles(directory=static, html=True)), name="console")
     else:
         @app.get("/", include_in_schema=False)
         async def root():

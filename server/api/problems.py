@@ -93,6 +93,20 @@ def allowed_methods(app, path: str) -> list[str]:
     return sorted(methods)
 
 
+class Fallback:
+    """The app behind the API's routes (the console's files, mounted at "/"): a path
+    that an API route takes, asked with a method none of them takes, reaches it, and
+    answers 405 with `Allow` (as it would without the console), not its 404."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http" and allowed_methods(scope["app"], scope["path"]):
+            raise StarletteHTTPException(405)
+        return await self.app(scope, receive, send)
+
+
 class ProblemMiddleware:
     """Outermost safety net (inside Starlette's error middleware): an exception no
     handler took is logged with an incident id and answered as a problem."""
