@@ -115,3 +115,59 @@ async def test_another_method_on_a_path_answers_405_with_allow_where_the_console
         assert paths >= 18
         assert (await c.get("/")).status_code == 200  # the console itself
         problem(await c.get("/api/no-such-thing"), 404)
+
+
+# ---- the document and the server agree (issue 29, item 8) -----------------------------------------------
+def _operations(doc: dict):
+    for path, item in doc["paths"].items():
+        for method, op in item.items():
+            yield path, method, op
+
+
+def _concrete(path: str) -> str:
+    return path.replace("{module}", "gripper").replace("{job_id}", "nojob").replace("{name}", "x") \
+        .replace("{session_id}", "nosession")
+
+
+@pytest.mark.parametrize("raw", [b'{"hole": "\x80"}', b"[" * 100_000, b"\xff\xfe\xfd"])
+async def test_a_body_that_is_not_json_is_a_documented_422_on_every_operation_with_a_body(client, problem, raw):
+    doc = (await client.get("/openapi.json")).json()
+    with_body = [(p, m, op) for p, m, op in _operations(doc) if "requestBody" in op]
+    assert len(with_body) >= 11
+    for path, method, op in with_body:
+        assert "application/problem+json" in op["responses"]["422"]["content"], (method, path)
+        r = await client.request(method, _concrete(path), content=raw, headers={"content-type": "application/json"})
+        body = problem(r, 422, "validation-error")
+        assert body["errors"][0]["type"] == "json_invalid", (method, path, body)
+
+
+async def test_another_method_on_a_path_answers_405_with_allow_where_the_console_is_served(app_with, problem):
+    """The console's files are mounted at "/": a GET of a POST-only path reached them (404)."""
+    from server.settings import STATIC_DIR
+    async with app_with(static_dir=STATIC_DIR) as c:
+        doc = (await c.get("/openapi.json")).json()
+        assert "405" in doc["info"]["description"] and "Allow" in doc["info"]["description"]
+        paths = 0
+        for path, item in doc["paths"].items():
+            other = [m for m in ("get", "post", "delete", "put", "patch") if m not in item]
+            for method in other:
+                r = await c.request(method, _concrete(path))
+                problem(r, 405)
+                allow = {m.lower() for m in r.headers["allow"].split(", ")}
+                assert set(item) <= allow, (method, path, r.headers["allow"])
+            paths += bool(other)
+        assert paths >= 18
+        assert (await c.get("/")).status_code == 200  # the console itself
+        problem(await c.get("/api/no-such-thing"), 404)
+
+
+async def test_jog_check_declares_the_limits_it_enforces(client, problem):
+    doc = (await client.get("/openapi.json")).json()
+    params = {p["name"]: p["schema"]["anyOf"][0] for p in doc["paths"]["/api/modules/{module}/jog/check"]["get"]
+              ["parameters"] if p["in"] == "query"}
+    assert params["speed_mm_s"]["minimum"] == 0.01 and params["speed_mm_s"]["maximum"] == 10_000
+    assert params["dx_mm"]["maximum"] == 2000 and params["x_mm"]["minimum"] == -5000
+    assert params["theta_deg"]["maximum"] == 360
+    problem(await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 1, "speed_mm_s": 0.001}), 422)
+    assert (await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 1, "speed_mm_s": 0.01})
+            ).status_code == 200

@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from server.api.deps import Caller, HostDep, RunnerDep, run_command
 from server.api.problems import responses
-from server.api.schemas import JogCheck, JogRequest, JogResponse, Pose
+from server.api.schemas import Angle, Coord, JogCheck, JogRequest, JogResponse, Pose, Speed, Step
 
 router = APIRouter(prefix="/api/modules", tags=["modules"])
 
@@ -39,13 +39,13 @@ async def put_back(runner: RunnerDep, caller: Caller):
 
 @router.get("/{module}/jog/check", response_model=JogCheck, responses=responses(404, 409, 422),
             summary="Would this jog be allowed? Nothing moves")
-async def jog_check(module: str, host: HostDep, dx_mm: Annotated[float | None, Query()] = None,
-                    dy_mm: Annotated[float | None, Query()] = None, dz_mm: Annotated[float | None, Query()] = None,
-                    x_mm: Annotated[float | None, Query()] = None, y_mm: Annotated[float | None, Query()] = None,
-                    z_mm: Annotated[float | None, Query()] = None,
-                    speed_mm_s: Annotated[float | None, Query()] = None,
-                    dtheta_deg: Annotated[float | None, Query()] = None,
-                    theta_deg: Annotated[float | None, Query()] = None):
+async def jog_check(module: str, host: HostDep, dx_mm: Annotated[Step | None, Query()] = None,
+                    dy_mm: Annotated[Step | None, Query()] = None, dz_mm: Annotated[Step | None, Query()] = None,
+                    x_mm: Annotated[Coord | None, Query()] = None, y_mm: Annotated[Coord | None, Query()] = None,
+                    z_mm: Annotated[Coord | None, Query()] = None,
+                    speed_mm_s: Annotated[Speed | None, Query()] = None,
+                    dtheta_deg: Annotated[Angle | None, Query()] = None,
+                    theta_deg: Annotated[Angle | None, Query()] = None):
     """The same step or target as POST .../jog takes, checked by the same interlocks
     against the cell as it stands: `allowed`, and the `reason` it would be refused
     (what the console shows before a jog is sent); an engaged e-stop refuses it too.
