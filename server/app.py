@@ -122,9 +122,25 @@ def _openapi(app: FastAPI):
         schemas = doc.get("components", {}).get("schemas", {})
         for unused in ("HTTPValidationError", "ValidationError"):
             schemas.pop(unused, None)
+        _integer_bounds(doc)
         app.openapi_schema = doc
         return doc
     return build
+
+
+def _integer_bounds(node) -> None:
+    """An integer's bounds written as integers: FastAPI's OpenAPI model holds every
+    bound as a float (29.0; 2**63 as 9.223372036854776e18)."""
+    if isinstance(node, dict):
+        if node.get("type") == "integer":
+            for key in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "multipleOf"):
+                if isinstance(node.get(key), float) and node[key].is_integer():
+                    node[key] = int(node[key])
+        for v in node.values():
+            _integer_bounds(v)
+    elif isinstance(node, list):
+        for v in node:
+            _integer_bounds(v)
 
 
 def operation_id(route: APIRoute) -> str:

@@ -10,14 +10,22 @@ import math
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
+
+def _integral(v: Any) -> Any:
+    return int(v) if isinstance(v, float) and v.is_integer() else v
+
+
+#: with an int's limits: 29.0 is an integer (as JSON Schema's "integer", a number without a fraction); 29.5 and
+#: true are not
+INTEGRAL = BeforeValidator(_integral)
 Step = Annotated[float, Field(ge=-2000, le=2000, allow_inf_nan=False)]
 Coord = Annotated[float, Field(ge=-5000, le=5000, allow_inf_nan=False)]
 Angle = Annotated[float, Field(ge=-360, le=360, allow_inf_nan=False)]
 Speed = Annotated[float, Field(ge=0.01, le=10_000, allow_inf_nan=False)]  # (twin.jog.MIN_JOG_SPEED_MM_S)
-Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
-Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based")]
+Seed = Annotated[int, Field(ge=0, lt=2**63), INTEGRAL]  # (lt: OpenAPI's bounds are floats, 2**63 one exactly)
+Hole = Annotated[int, Field(ge=0, le=9999, description="hole index, 0-based"), INTEGRAL]
 Name = Annotated[str, Field(min_length=1, max_length=128)]
 SET_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*){0,7}")
 
@@ -90,7 +98,7 @@ class JogRequest(Request):
 class CalibrationRequest(Request):
     model_config = ConfigDict(json_schema_extra={"examples": [{"module": "gripper", "points_per_beam": 4}]})
     module: Name = Field("gripper", description="the module that crosses the beams (gripper: with the pin)")
-    points_per_beam: Annotated[int, Field(ge=2, le=50)] | None = Field(
+    points_per_beam: Annotated[int, Field(ge=2, le=50), INTEGRAL] | None = Field(
         None, description="crossings per beam (default: the scenario's)")
 
 
@@ -112,7 +120,7 @@ class CampaignRequest(Request):
     model_config = ConfigDict(json_schema_extra={"examples": [
         {"scenario": "paper-1993", "trials": 200, "seed": 1993, "set": {"hole.clearance_um": 30}}]})
     scenario: Name
-    trials: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+    trials: Annotated[int, Field(ge=1, le=1_000_000), INTEGRAL] | None = Field(
         None, description="trials per row (default: the scenario's campaign.trials)")
     seed: Seed | None = Field(None, description="default: the scenario's campaign.seed")
     set: dict[str, Any] = Field(default_factory=dict, max_length=64,
@@ -136,7 +144,7 @@ class SweepRequest(CampaignRequest):
         {"scenario": "paper-1993", "trials": 500,
          "vary": ["hole.clearance_um=10:40:4", "strategy.hole_pattern=paper,two_diameters"]}]})
     vary: list[Annotated[str, Field(max_length=2000)]] = Field(default_factory=list, max_length=8)
-    trials: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+    trials: Annotated[int, Field(ge=1, le=1_000_000), INTEGRAL] | None = Field(
         None, description="trials per point (default: the scenario's sweep.trials, else campaign.trials)")
 
 

@@ -103,3 +103,33 @@ async def test_jog_check_declares_the_limits_it_enforces(client, problem):
     problem(await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 1, "speed_mm_s": 0.001}), 422)
     assert (await client.get("/api/modules/gripper/jog/check", params={"dx_mm": 1, "speed_mm_s": 0.01})
             ).status_code == 200
+
+
+async def test_an_integer_bound_is_written_as_an_exact_integer(client):
+    r = await client.get("/openapi.json")
+    seed = r.json()["components"]["schemas"]["ResetRequest"]["properties"]["seed"]["anyOf"][0]
+    assert seed == {"type": "integer", "minimum": 0, "exclusiveMaximum": 2**63}
+    assert '"exclusiveMaximum":9223372036854775808' in r.text and "e+18" not in r.text
+
+    def floats(node):
+        if isinstance(node, dict):
+            if node.get("type") == "integer":
+                yield from (k for k, v in node.items() if isinstance(v, float))
+            for v in node.values():
+                yield from floats(v)
+        elif isinstance(node, list):
+            for v in node:
+                yield from floats(v)
+    assert list(floats(r.json())) == []
+
+
+async def test_an_integral_float_is_an_integer(client, problem):
+    """JSON Schema counts 29.0 as an integer: so does the server (29.5 and true it refuses)."""
+    r = await client.post("/api/cell/reset", json={"seed": 29.0})
+    assert r.status_code == 200, r.text
+    assert (await client.get("/api/health")).json()["seed"] == 29
+    for seed in (29.5, True, "29", 2.0**63, float("1e300")):
+        problem(await client.post("/api/cell/reset", json={"seed": seed}), 422, "validation-error")
+    r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 3.0, "seed": 1.0})
+    assert r.status_code == 202, r.text
+    problem(await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 3.5}), 422)
