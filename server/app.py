@@ -122,10 +122,22 @@ def _openapi(app: FastAPI):
         schemas = doc.get("components", {}).get("schemas", {})
         for unused in ("HTTPValidationError", "ValidationError"):
             schemas.pop(unused, None)
+        _bearer_where_required(doc, bool(app.state.settings.token))
         _integer_bounds(doc)
         app.openapi_schema = doc
         return doc
     return build
+
+
+def _bearer_where_required(doc: dict, token: bool) -> None:
+    """The bearer token as this server asks for it: on POST and DELETE with a token
+    (but the e-stop, which anyone may send), nowhere without one."""
+    for path, item in doc.get("paths", {}).items():
+        for method, op in item.items():
+            if not token or (path == ESTOP and method == "post"):
+                op.pop("security", None)
+    if not token:
+        doc.get("components", {}).pop("securitySchemes", None)
 
 
 def _integer_bounds(node) -> None:

@@ -133,3 +133,16 @@ async def test_an_integral_float_is_an_integer(client, problem):
     r = await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 3.0, "seed": 1.0})
     assert r.status_code == 202, r.text
     problem(await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 3.5}), 422)
+
+
+async def test_the_bearer_token_is_documented_as_the_server_asks_for_it(client, app_with):
+    doc = (await client.get("/openapi.json")).json()  # no token: nothing asks for one
+    assert not [(p, m) for p, m, op in _operations(doc) if "security" in op]
+    assert "securitySchemes" not in doc.get("components", {})
+    async with app_with(token="t0ken") as c:
+        doc = (await c.get("/openapi.json")).json()
+        secured = {(p, m) for p, m, op in _operations(doc) if op.get("security") == [{"HTTPBearer": []}]}
+        changing = {(p, m) for p, m, _ in _operations(doc) if m in ("post", "delete")}
+        assert secured == changing - {("/api/estop", "post")}
+        assert (await c.post("/api/estop")).status_code == 200  # anyone may stop the cell
+        assert (await c.post("/api/estop/release")).status_code == 401
