@@ -1,7 +1,11 @@
 """The viewer's side panel: view toggles, camera presets, live status, and the
 magnified inset for micrometre errors (a 'target' of the insertions: each peg
 axis against the hole's clearance circle, in um), which no cell-scale view can
-show."""
+show.
+
+The panel is shared by every viewer, but what a viewer shows is its own: its
+toggles (`Display`) are in its own GUI scope (`client.gui`, inside the shared
+View folder) and show or hide the groups for it alone (`client.scene`)."""
 
 from __future__ import annotations
 
@@ -19,8 +23,7 @@ from twin.truth import CellTruth
 
 @dataclass
 class Gui:
-    belief: viser.GuiCheckboxHandle
-    trails: viser.GuiCheckboxHandle
+    view: viser.GuiFolderHandle  # each viewer's own toggles go in it (`Display`), before `clear`
     clear: viser.GuiButtonHandle
     camera: viser.GuiButtonGroupHandle
     status: viser.GuiMarkdownHandle
@@ -33,11 +36,7 @@ def build_gui(server: viser.ViserServer) -> Gui:
     gui.configure_theme(control_width="small", show_logo=False, show_share_button=False)
     gui.main_panel.dock_right()  # beside the scene, not over it (the console embeds the view small)
     gui.main_panel.minimize()  # collapsed to a strip until opened: the scene gets the whole frame
-    with gui.add_folder("View"):
-        belief = gui.add_checkbox("Controller belief", False,
-                                  hint="Ghosts at the reported positions, the drawing's holes, the calibrated "
-                                       "beams and the localizations of C (blue)")
-        trails = gui.add_checkbox("Tool paths", True, hint="Sniffer and peg paths below the beam heads")
+    with gui.add_folder("View") as view:
         clear = gui.add_button("Clear paths")
         camera = gui.add_button_group("Camera", ("Overview", "Cross-beam", "Fixture", "Bin"))
     with gui.add_folder("Status"):
@@ -46,7 +45,34 @@ def build_gui(server: viser.ViserServer) -> Gui:
         target = gui.add_html(target_svg([], 25.0, 12.5))
     with gui.add_folder("Errors (um)", expand_by_default=False):
         errors = gui.add_markdown("(nothing localized yet)")
-    return Gui(belief, trails, clear, camera, status, target, errors)
+    return Gui(view, clear, camera, status, target, errors)
+
+
+class Display:
+    """One viewer's toggles, in its own GUI scope, and the groups they show: a
+    frame of its own at /cell/belief and at /cell/trail (client-scoped: for this
+    viewer it shadows the shared one, whose children hang from it), so a
+    toggle shows or hides a group for this viewer alone. A rebuild of the
+    shared scene leaves them be (viser's scopes are separate)."""
+
+    def __init__(self, client: viser.ClientHandle, gui: Gui):
+        self.client = client
+        with gui.view:  # a client's elements may nest in a shared folder (not the reverse)
+            self.belief = client.gui.add_checkbox(
+                "Controller belief", False, order=gui.clear.order - 0.6,
+                hint="Ghosts at the reported positions, the drawing's holes, the calibrated beams and the "
+                     "localizations of C (blue)")
+            self.trails = client.gui.add_checkbox("Tool paths", True, order=gui.clear.order - 0.3,
+                                                  hint="Sniffer and peg paths below the beam heads")
+        with client.atomic():
+            self.groups = {"belief": client.scene.add_frame("/cell/belief", show_axes=False, visible=False),
+                           "trail": client.scene.add_frame("/cell/trail", show_axes=False, visible=True)}
+        self.belief.on_update(lambda _: setattr(self.groups["belief"], "visible", self.belief.value))
+        self.trails.on_update(lambda _: setattr(self.groups["trail"], "visible", self.trails.value))
+
+    def shown(self) -> dict[str, bool]:
+        """What this viewer shows of each group."""
+        return {name: bool(frame.visible) for name, frame in self.groups.items()}
 
 
 def camera_presets(model: CellModel, truth: CellTruth) -> dict[str, tuple[tuple, tuple]]:

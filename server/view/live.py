@@ -10,7 +10,8 @@ TRUTH: each module at the true position of its axis for its reported position
 (`twin.truth.true_xy`, a pure map of the static truth), the true beams, holes,
 tool offsets and grasp. Where the controller believes things are (modules at
 their reported positions, the drawing's holes, the calibrated beams, the
-localizations of C) is a group toggled from the panel ("Controller belief").
+localizations of C) is a group toggled from the panel ("Controller belief"),
+by each viewer for itself (`view_gui.Display`), as the tool paths are.
 Micrometre errors get a magnified inset in the panel (`view_gui.target_svg`).
 
 `handle` only queues the event (and, at a reset in place, the cell's
@@ -39,7 +40,7 @@ import numpy as np
 
 from server.view.door import ViewerDoor, guarded_server
 from server.view.estimates import draw_c_estimate, draw_calibration, draw_hole_estimate, fill_hole
-from server.view.gui import build_gui, camera_presets, errors_markdown, on_camera, status_markdown, target_svg
+from server.view.gui import Display, build_gui, camera_presets, errors_markdown, on_camera, status_markdown, target_svg
 from server.view.scene import BROKEN, COLOR, MADE, SPOT, M, Nodes, build, mm3, show_labels, z_quat
 from server.view.timeline import INSTANT, SimClock, Track, movement_from
 from server.view.trail import Trail
@@ -87,8 +88,9 @@ class CellView:
         self._frame_wall = 0.0
         self._since_build = 0
         self.gui = build_gui(self.server)
-        self.gui.belief.on_update(lambda _: self._set_belief(self.gui.belief.value))
-        self.gui.trails.on_update(lambda _: self._set_trails(self.gui.trails.value))
+        self.displays: dict[int, Display] = {}  # each connected viewer's own toggles, by client id
+        self.server.on_client_connect(self._joined)
+        self.server.on_client_disconnect(lambda client: self.displays.pop(client.client_id, None))
         self.gui.clear.on_click(lambda _: self._inbox.append((self._wall(), "clear", None, None)))
         self._presets: dict = {}
         on_camera(self.gui, lambda: self._presets, self._labels_for)
@@ -133,6 +135,9 @@ class CellView:
     @time_scale.setter
     def time_scale(self, value: float | str | None) -> None:
         self.clock.fixed = _pace(value)
+
+    def _joined(self, client) -> None:
+        self.displays[client.client_id] = Display(client, self.gui)
 
     def close(self) -> None:
         self._stop_thread()
@@ -222,8 +227,6 @@ class CellView:
             self._estimate(rep)
         for h in self.look.filled:
             self._fill({"hole": h, "inserted": True, "miss_um": [0.0, 0.0]})
-        self._set_belief(self.gui.belief.value)
-        self._set_trails(self.gui.trails.value)
         self.gui.target.content = target_svg([], self.model.scenario.hole.clearance_um,
                                              self.model.insert_margin_mm * 1e3, region=self._region())
 
@@ -370,16 +373,6 @@ class CellView:
         with self._lock:
             if hasattr(self, "nodes"):
                 show_labels(self.nodes, preset)
-
-    def _set_belief(self, on: bool) -> None:
-        with self._lock:
-            if hasattr(self, "nodes"):
-                self.nodes.belief.visible = on
-
-    def _set_trails(self, on: bool) -> None:
-        with self._lock:
-            if hasattr(self, "nodes"):
-                self.nodes.trail.visible = on
 
     def _clear_trails(self) -> None:
         if hasattr(self, "trails"):

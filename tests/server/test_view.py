@@ -198,18 +198,15 @@ def test_estop_stop_cuts_the_motion_where_it_stopped(rig):
     assert shown(view, "sniffer")[:2] == pytest.approx(true_of(cell, SNIFFER, at), abs=POSE_TOL)
 
 
-def test_belief_toggle_and_reset_rebuild(rig):
+def test_a_reset_rebuilds_the_scene(rig):
+    """(Each viewer's toggles are its own and survive a rebuild: test_view_clients.py.)"""
     cell, view, _, _ = rig
-    assert not view.nodes.belief.visible
-    view.gui.belief.value = True
-    view.step()
-    assert view.nodes.belief.visible
+    assert not view.nodes.belief.visible and view.nodes.trail.visible  # the shared defaults
     cell.jog("gripper", delta_mm=[50.0, 0.0, 0.0])
     new = Cell(Scenario(), seed=11)
     view.set_cell(new)  # what the server does after a reset
     home = new.snapshot()["modules"]["gripper"]["true_mm"]
     assert shown(view, "gripper")[:2] == pytest.approx([home["x"], home["y"]], abs=10 * UM)
-    assert view.nodes.belief.visible  # the toggle survives the rebuild
     assert view.nodes.beams["M"].points[0, 0, 1] / M == pytest.approx(
         new.truth.beam_point[0, 0, 1] + np.tan(new.truth.beam_angle[0, 0]) * (view.nodes.beams["M"].points[0, 0, 0] / M
                                                                              - new.truth.beam_point[0, 0, 0]),

@@ -6,24 +6,20 @@ page, the console's (which embeds it) and clients without a browser connect."""
 
 from __future__ import annotations
 
-import socket
-
 import httpx
-import msgspec
 import pytest
 import viser
-import websockets.sync.client
-import zstandard
 from websockets.exceptions import InvalidStatus
 
 from server.settings import Settings
 from server.view.door import DoorNotInstalled, ViewerDoor, guarded_server
 from server.view.live import CellView
+from tests.server.viser_client import connect as connect_to
+from tests.server.viser_client import messages
 from twin.cell import Cell
 from twin.scenario import Scenario
 
 API_PORT = 8123  # the console's port in these settings (nothing listens there: the viewer only compares)
-SUBPROTOCOL = f"viser-v{viser.__version__}"
 
 
 @pytest.fixture(scope="module")
@@ -35,26 +31,14 @@ def view():
     v.close()
 
 
-def frames(ws, n: int = 50, timeout: float = 5.0) -> list[dict]:
-    """The scene messages of the first frames a client receives (viser's wire format:
-    sizes, zstd-compressed msgpack, binary buffers), until one names /cell/gripper."""
-    out: list[dict] = []
-    for _ in range(n):
-        raw = ws.recv(timeout=timeout)
-        size, packed = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
-        inner = zstandard.ZstdDecompressor().decompress(raw[16:16 + packed], max_output_size=size)
-        out += msgspec.msgpack.decode(inner)["messages"]
-        if any(m.get("name") == "/cell/gripper" for m in out):
-            break
-    return out
-
-
 def connect(view: CellView, origin: str | None = None, host: str = "127.0.0.1"):
-    """A websocket to the viewer that names it `host` (the socket goes to 127.0.0.1
-    whatever the name: what a rebinding page does)."""
-    sock = socket.create_connection(("127.0.0.1", view.port), timeout=5)
-    return websockets.sync.client.connect(f"ws://{host}:{view.port}/", sock=sock, origin=origin,
-                                          subprotocols=[SUBPROTOCOL], open_timeout=5)
+    return connect_to(view.port, origin, host)
+
+
+def scene_comes(ws) -> bool:
+    def gripper(got):
+        return any(m.get("name") == "/cell/gripper" for m in got)
+    return gripper(messages(ws, until=gripper))
 
 
 def refused(view: CellView, origin: str | None = None, host: str = "127.0.0.1") -> int:
@@ -81,7 +65,7 @@ def test_the_console_its_own_pages_and_clients_without_a_browser_connect(view):
                    "http://tools.example:9000",  # an --allow-origin
                    None):
         with connect(view, origin, host="localhost" if origin and "localhost" in origin else "127.0.0.1") as ws:
-            assert any(m.get("name") == "/cell/gripper" for m in frames(ws)), origin  # the scene comes
+            assert scene_comes(ws), origin
 
 
 def test_the_page_itself_is_behind_the_door(view):
