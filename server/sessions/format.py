@@ -2,11 +2,11 @@
 
 A recording is JSON Lines, one JSON object per line, UTF-8:
 
-    {"format": "workcell-twin-recording", "format_version": 1, "twin_version": ..., "id": ...,
-     "started_at": ..., "scenario": {"name", "title", "data"}, "seed": ...}       <- the header
-    {"type": "command", "t_s": 0.0, "seq": 1, ...}                                <- events, as they happened
+    {"format": "workcell-twin-recording", "format_version": 3, "twin_version": ..., "id": ...,
+     "started_at": ..., "scenario": {"name", "title", "data"}, "seed": ..., "chain": ...}  <- the header
+    {"type": "command", "t_s": 0.0, "seq": 1, ..., "chain": ...}                   <- events, as they happened
     ...
-    {"type": "recording_end", "t_s": ..., "reason": "reset", "events": N, ...}    <- only on a clean close
+    {"type": "recording_end", "t_s": ..., "reason": "reset", "events": N, ..., "chain": ...}  <- a clean close
 
 The header carries the whole scenario (every parameter, defaults filled in) so
 that the session can be re-created without the scenario file. Events are the
@@ -15,9 +15,21 @@ rounded to `ROUND_SIG` significant digits (`normalize`), the same rounding
 that a verification applies to a re-run before comparing (the kinds are
 declared in `twin.events`). The recorder adds only `recording_end`.
 
-Format 1 (before `grasp` events) is still read: `read` upgrades its events
-(`upgrade`): a switch's "beam:M" becomes sensor "beam", beam "M", and the
-recorder's `truth` lines and the gripper's dwell labels become `grasp` events.
+The chain (format 3): every line's `chain` is the hex SHA-256 of the line
+before's chain and this line's content without its `chain` (`canonical`: the
+JSON with sorted keys, no spaces); the header's "line before" is `chain_seed`,
+a hash of the format, the session's id and its start, so that a line cannot
+move between recordings either. `read` checks it line by line: the first line
+whose chain does not follow (a line edited, inserted, deleted or moved there)
+is `damaged_line`, as an unreadable one is, and reading stops there. What the
+chain does not stop: someone who rewrites the file and computes the chain
+again, and a cut at a line boundary with the end line gone (a `kill -9` leaves
+the same); see the README.
+
+Formats 2 and 1 carry no chain and are still read (`chained` is False).
+Format 1 (before `grasp` events) is upgraded as it loads (`upgrade`): a
+switch's "beam:M" becomes sensor "beam", beam "M", and the recorder's `truth`
+lines and the gripper's dwell labels become `grasp` events.
 
 A writer flushes every line. A process killed mid-write (`kill -9`) leaves
 at most one partial last line: `read` returns every whole line before it and
@@ -27,6 +39,7 @@ says the recording was cut (`truncated`; a recording without its end line is
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import secrets
@@ -44,7 +57,10 @@ from twin.folders import NAME, NamedFiles
 from twin.scenario import Scenario, validate
 
 FORMAT = "workcell-twin-recording"
-FORMAT_VERSION = 2  # 2: typed switch fields (sensor, beam), `grasp` events, no `truth` lines
+FORMAT_VERSION = 3  # 3: every line chained (`chain`); 2: typed switch fields (sensor, beam), `grasp` events
+#: the first format whose lines carry a chain
+CHAINED_FROM = 3
+CHAIN = "chain"
 SUFFIX = ".jsonl"
 #: floats are written with this many significant digits (1e-9 mm at a metre, 1e-9 s at 1000 s)
 ROUND_SIG = 12
@@ -71,6 +87,35 @@ def normalize(obj: Any) -> Any:
 def dumps(obj: Any) -> str:
     """One line of a recording (no newline)."""
     return json.dumps(normalize(obj), separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+
+
+def canonical(obj: dict) -> str:
+    """What a line's chain covers: its content (without `chain`) as JSON, keys sorted."""
+    body = {k: v for k, v in obj.items() if k != CHAIN}
+    return json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+
+
+def chain_seed(header: dict) -> str:
+    """The chain's start: the format and the session's id and start, so that a line
+    chained in one recording does not follow in another."""
+    start = f"{FORMAT}\n{header.get('id')}\n{header.get('started_at')}"
+    return hashlib.sha256(start.encode()).hexdigest()
+
+
+def link(prev: str, obj: dict) -> str:
+    """A line's chain: SHA-256 over the line before's chain and this line's content."""
+    return hashlib.sha256((prev + "\n" + canonical(obj)).encode()).hexdigest()
+
+
+def chained(objs: list[dict]) -> list[str]:
+    """Whole lines (with newlines) of a recording, header first, chained anew (the
+    golden recordings' fixed stamps are written through this)."""
+    out, prev = [], ""
+    for n, obj in enumerate(objs):
+        body = normalize({k: v for k, v in obj.items() if k != CHAIN})
+        prev = link(chain_seed(body) if n == 0 else prev, body)
+        out.append(dumps({**body, CHAIN: prev}) + "\n")
+    return out
 
 
 def new_id(now: datetime | None = None) -> str:
@@ -110,11 +155,15 @@ class RecordingWriter:
         self.events = 0
         self.last_t_s = 0.0
         self.header = normalize(header)
+        self._chain = chain_seed(self.header)
         self._line(self.header)
 
     def _line(self, obj: dict) -> None:
-        self._f.write(dumps(obj) + "\n")
+        body = normalize(obj)
+        chain = link(self._chain, body)
+        self._f.write(dumps({**body, CHAIN: chain}) + "\n")
         self._f.flush()
+        self._chain = chain
 
     def append(self, event: dict) -> None:
         with self._lock:
@@ -149,8 +198,15 @@ class Recording:
     events: list[dict] = field(default_factory=list)
     end: dict | None = None  # the end line, if the recording was closed cleanly
     truncated: bool = False  # the last line was incomplete (and is left out)
-    damaged_line: int | None = None  # 1-based line number of an unreadable whole line (reading stopped there)
+    damaged_line: int | None = None  # 1-based number of the first line unreadable or off the chain (read up to it)
+    damage: str | None = None  # what is wrong with that line, in words
     size_bytes: int = 0
+
+    @property
+    def chained(self) -> bool:
+        """Its lines carry a chain (format 3 on): an edit, an insertion or a deletion shows."""
+        v = self.header.get("format_version")
+        return isinstance(v, int) and v >= CHAINED_FROM
 
     @property
     def id(self) -> str:
@@ -254,21 +310,45 @@ def read(path: str | Path) -> Recording:
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise RecordingError(f"{path.name!r} is not a workcell recording (its first line is not JSON)") from None
     rec = Recording(path, header, truncated=truncated, size_bytes=len(data))
+    prev = chain_seed(header) if rec.chained else None
+    if prev is not None:
+        prev = _follows(rec, 1, header, prev)
     for n, raw in enumerate(lines[1:], start=2):
+        if rec.damaged_line is not None:
+            break
         try:
             obj = json.loads(raw)
         except (json.JSONDecodeError, UnicodeDecodeError):
             obj = None
         if not isinstance(obj, dict) or "type" not in obj:
-            rec.damaged_line = n
+            rec.damaged_line, rec.damage = n, "not a JSON event"
             break
+        if prev is not None:
+            prev = _follows(rec, n, obj, prev)
+            if prev is None:
+                break
         if obj["type"] == END:
             rec.end = obj
+            if prev is not None and n < len(lines):  # (format 2 and 1: what follows the end is not read)
+                rec.damaged_line, rec.damage = n + 1, "a line after the recording's end line"
             break
         rec.events.append(obj)
     if header.get("format_version") == 1:
         rec.events = upgrade(rec.events, header)
     return rec
+
+
+def _follows(rec: Recording, n: int, obj: dict, prev: str) -> str | None:
+    """Line n's chain if it follows from `prev` (taken out of `obj`), else None, the
+    line marked as damaged."""
+    got = obj.pop(CHAIN, None)
+    want = link(prev, obj)
+    if got == want:
+        return want
+    rec.damaged_line = n
+    rec.damage = ("it has no chain" if got is None else
+                  "its chain does not follow from the line before (a line edited, inserted, deleted or moved)")
+    return None
 
 
 def summary(rec: Recording) -> dict[str, Any]:
@@ -281,6 +361,7 @@ def summary(rec: Recording) -> dict[str, Any]:
             "commands": sum(1 for e in rec.events if e.get("type") == "command"),
             "insertions": types.count("insertion_result"), "errors": types.count("error"),
             "cut": rec.cut, "truncated": rec.truncated, "ended": rec.end is not None,
+            "damaged_line": rec.damaged_line, "chained": rec.chained,
             "end_reason": rec.end.get("reason") if rec.end else None,
             "format_version": h.get("format_version"), "twin_version": h.get("twin_version"),
             "size_bytes": rec.size_bytes}

@@ -22,7 +22,7 @@ from server.sessions.format import RecordingError, SessionStore, read, summary
 
 log = logging.getLogger("workcell.sessions")
 INDEX_NAME = ".index.json"
-INDEX_VERSION = 1
+INDEX_VERSION = 2  # 2: summaries say `damaged_line` and `chained`
 
 
 class SessionIndex:

@@ -32,6 +32,7 @@ from server.hosting.bus import EventBus  # noqa: E402
 from server.hosting.host import CellHost  # noqa: E402
 from server.hosting.pacing import WallPacer  # noqa: E402
 from server.hosting.scenarios import ScenarioRegistry  # noqa: E402
+from server.sessions.format import chained  # noqa: E402
 from server.sessions.recorder import Recorder  # noqa: E402
 from twin.events import Interrupted  # noqa: E402
 
@@ -130,15 +131,17 @@ SESSIONS: dict[str, Callable[[CellHost], None]] = {
 
 
 def fix_stamps(lines: list[str], name: str) -> list[str]:
-    out = []
+    """The id and wall-clock stamps fixed, the lines chained again (the chain starts
+    from the id and start: `format.chain_seed`)."""
+    objs = []
     for line in lines:
         obj = json.loads(line)
         if "format" in obj:
             obj["id"], obj["started_at"] = name, FIXED_START
         if obj.get("type") == "recording_end":
             obj["ended_at"] = FIXED_START
-        out.append(json.dumps(obj, separators=(",", ":"), ensure_ascii=False) + "\n")
-    return out
+        objs.append(obj)
+    return chained(objs)
 
 
 def make(name: str) -> Path:

@@ -14,6 +14,7 @@ from server.sessions.format import (
     RecordingWriter,
     SessionStore,
     dumps,
+    link,
     make_header,
     normalize,
     read,
@@ -52,11 +53,14 @@ def test_header_carries_format_versions_scenario_and_seed(tmp_path):
 def test_one_json_object_per_line_flushed_as_written(tmp_path):
     p = tmp_path / "a.jsonl"
     w = write(p, [], close=False)
+    prev = json.loads(p.read_bytes().split(b"\n")[0])["chain"]
     for k, ev in enumerate(EVENTS, start=2):
         w.append(ev)
         lines = p.read_bytes().split(b"\n")  # another reader sees every line at once
         assert len(lines) == k + 1 and lines[-1] == b""
-        assert json.loads(lines[k - 1]) == ev
+        line = json.loads(lines[k - 1])
+        assert line.pop("chain") == link(prev, ev) and line == ev  # chained to the line before
+        prev = link(prev, ev)
     w.close("test")
     rec = read(p)
     assert rec.events == EVENTS and not rec.cut and rec.end["reason"] == "test" and rec.end["events"] == 3
@@ -90,6 +94,59 @@ def test_a_damaged_line_stops_the_reader_there(tmp_path):
     p.write_text("\n".join(lines) + "\n")
     rec = read(p)
     assert rec.events == EVENTS[:1] and rec.damaged_line == 3 and rec.cut
+
+
+def _tampered(tmp_path, lines, name="t.jsonl"):
+    p = tmp_path / name
+    p.write_text("\n".join(lines) + "\n")
+    return read(p)
+
+
+def test_every_line_is_chained_and_an_edit_insertion_deletion_or_move_breaks_it_there(tmp_path):
+    p = tmp_path / "a.jsonl"
+    write(p, EVENTS)
+    lines = p.read_text().splitlines()
+    rec = read(p)
+    assert rec.chained and rec.damaged_line is None and rec.events == EVENTS and "chain" not in rec.header
+    edited = json.loads(lines[2])
+    edited["state"] = "made"  # an edit that leaves the line valid JSON, its old chain kept
+    cases = {"edited": (lines[:2] + [json.dumps(edited)] + lines[3:], 3),
+             "deleted": (lines[:2] + lines[3:], 3),
+             "inserted": (lines[:3] + [lines[2]] + lines[3:], 4),  # a copy of a line, chain and all
+             "moved": (lines[:2] + [lines[3], lines[2]] + lines[4:], 3),
+             "header edited": ([lines[0].replace('"seed":7', '"seed":8')] + lines[1:], 1),
+             "after the end": (lines + [lines[1]], len(lines) + 1)}
+    for what, (tampered, line) in cases.items():
+        rec = _tampered(tmp_path, tampered)
+        assert rec.damaged_line == line and rec.cut, what
+        assert ("chain" in rec.damage or "after the recording's end" in rec.damage), (what, rec.damage)
+        assert rec.events == (EVENTS if what == "after the end" else EVENTS[:max(0, line - 2)]), what  # up to it
+    no_chain = json.loads(lines[1])
+    del no_chain["chain"]
+    assert _tampered(tmp_path, [lines[0], json.dumps(no_chain)] + lines[2:]).damage == "it has no chain"
+
+
+def test_a_line_does_not_follow_in_another_recording(tmp_path):
+    """The chain starts from the session's id and start: the same events recorded
+    under another id chain differently, so lines cannot be swapped between them."""
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    write(a, EVENTS)
+    w = RecordingWriter(b, make_header(Scenario(), 7, "test", "rec-2", started_at=read(a).header["started_at"]))
+    for e in EVENTS:
+        w.append(e)
+    w.close("test")
+    la, lb = a.read_text().splitlines(), b.read_text().splitlines()
+    assert la[1] != lb[1] and read(b).damaged_line is None
+    assert _tampered(tmp_path, la[:1] + lb[1:]).damaged_line == 2
+    header = json.loads(la[0])
+    header["id"] = "rec-2"  # the header's own chain breaks when its id is changed
+    assert _tampered(tmp_path, [json.dumps(header)] + la[1:]).damaged_line == 1
+
+
+def test_a_format_2_recording_reads_without_a_chain():
+    rec = read(__import__("pathlib").Path(__file__).parent / "data" / "estop-v2.jsonl")
+    assert rec.header["format_version"] == 2 and not rec.chained and rec.damaged_line is None and not rec.cut
+    assert summary(rec)["chained"] is False and summary(rec)["damaged_line"] is None
 
 
 @pytest.mark.parametrize("content, needle", [

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from server.sessions.format import RECORDER_TYPES, read
+from server.sessions.format import RECORDER_TYPES, chained, read
 
 from .conftest import GOLDEN, REPO
 
@@ -46,7 +46,7 @@ def test_a_changed_event_is_a_mismatch_naming_the_first_one(tmp_path):
     ev["error_um"]["radial"] += 0.5  # as if the physics had changed
     lines[k] = json.dumps(ev, separators=(",", ":"))
     bad = tmp_path / "changed.jsonl"
-    bad.write_text("\n".join(lines) + "\n")
+    bad.write_text("".join(chained([json.loads(x) for x in lines])))  # as another twin would record it
     proc = workcell("replay", "--verify", str(bad))
     assert proc.returncode == 1, proc.stdout + proc.stderr
     out = proc.stdout.splitlines()

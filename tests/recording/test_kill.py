@@ -100,7 +100,8 @@ def test_kill_9_mid_job_then_restart_reads_back_to_the_cut(tmp_path):
         old = by_id[live]
         assert old["cut"] and not old["live"] and not old["ended"] and old["event_count"] == len(rec.events)
         lines = api.get(f"/api/sessions/{live}/events").text.splitlines()
-        assert len(lines) == 1 + len(rec.events) and json.loads(lines[-1]) == rec.events[-1]
+        last = json.loads(lines[-1])
+        assert len(lines) == 1 + len(rec.events) and last.pop("chain") and last == rec.events[-1]
         api.close()
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -8,7 +8,7 @@ import json
 import threading
 
 from server.hosting.pacing import WallPacer
-from server.sessions.format import read
+from server.sessions.format import chained, read
 from server.sessions.verify import differences, verify
 from twin.events import Interrupted
 
@@ -84,7 +84,7 @@ def test_a_missing_event_is_found(session, tmp_path):
     k = next(i for i, x in enumerate(lines) if '"type":"motion"' in x)
     del lines[k]
     bad = tmp_path / "bad.jsonl"
-    bad.write_text("\n".join(lines) + "\n")
+    bad.write_text("".join(chained([json.loads(x) for x in lines])))  # chained again: the re-run finds it
     v = verify(bad)
     assert not v.ok and v.line == k + 1 and v.replayed["type"] == "motion"
 
