@@ -52,14 +52,29 @@ class RecoverRequest(Request):
     home: bool = Field(False, description="also send both modules home")
 
 
+#: a jog's kinds: a step, a target, a turn, a turn to
+JOG_KINDS = (("dx_mm", "dy_mm", "dz_mm"), ("x_mm", "y_mm", "z_mm"), ("dtheta_deg",), ("theta_deg",))
+
+
+def _one_kind_schema(schema: dict[str, Any]) -> None:
+    """The one-kind rule in the document, as what it refuses (a `not`, which generated clients leave
+    alone): no kind given (each field left out or null), or fields of two kinds given."""
+    def some(keys: tuple[str, ...]) -> dict[str, Any]:
+        return {"anyOf": [{"required": [k], "properties": {k: {"type": "number"}}} for k in keys]}
+    schema["examples"] = [{"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0},
+                          {"dtheta_deg": 5.0}]
+    schema["not"] = {"anyOf": [{"properties": {k: {"type": "null"} for ks in JOG_KINDS for k in ks}},
+                               *({"allOf": [some(a), some(b)]} for i, a in enumerate(JOG_KINDS)
+                                 for b in JOG_KINDS[i + 1:])]}
+
+
 class JogRequest(Request):
     """A relative step (dx_mm, dy_mm, dz_mm) or an absolute target (x_mm, y_mm, z_mm;
     an axis left out stays where it is), never both. A move in both xy and z rises
     first, or descends last. Or, for the gripper, a turn of its theta axis (a
     prismatic part turns with it): dtheta_deg, or theta_deg, alone."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [
-        {"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0}, {"dtheta_deg": 5.0}]})
+    model_config = ConfigDict(json_schema_extra=_one_kind_schema)
     dx_mm: Step | None = None
     dy_mm: Step | None = None
     dz_mm: Step | None = None

@@ -146,3 +146,22 @@ async def test_the_bearer_token_is_documented_as_the_server_asks_for_it(client, 
         assert secured == changing - {("/api/estop", "post")}
         assert (await c.post("/api/estop")).status_code == 200  # anyone may stop the cell
         assert (await c.post("/api/estop/release")).status_code == 401
+
+
+JOGS = [{"dx_mm": 1}, {"dx_mm": 1, "dz_mm": 2, "speed_mm_s": 5}, {"x_mm": 400, "y_mm": None}, {"z_mm": 50},
+        {"dtheta_deg": 5}, {"theta_deg": 0, "speed_mm_s": 5}, {"dx_mm": 1, "x_mm": None, "theta_deg": None},
+        {}, {"speed_mm_s": 5}, {"dx_mm": None}, {"dx_mm": 1, "x_mm": 2}, {"dy_mm": 1, "dtheta_deg": 2},
+        {"z_mm": 1, "theta_deg": 2}, {"dtheta_deg": 1, "theta_deg": 2}, {"dx_mm": 1, "y_mm": 2, "theta_deg": 3}]
+
+
+async def test_the_jog_bodys_one_kind_rule_is_in_the_document(client):
+    """A step, a target, a turn or a turn to: the document refuses what the server refuses."""
+    import jsonschema
+    doc = (await client.get("/openapi.json")).json()
+    check = jsonschema.Draft202012Validator(doc["components"]["schemas"]["JogRequest"])
+    verdicts = []
+    for body in JOGS:
+        r = await client.post("/api/modules/gripper/jog", json=body)
+        verdicts.append((body, check.is_valid(body), r.status_code != 422))
+    assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
+    assert sum(ok for _, ok, _ in verdicts) == 7
