@@ -15,8 +15,8 @@ pytestmark = pytest.mark.anyio
 class FakeView:
     made: list[FakeView] = []
 
-    def __init__(self, cell, host, port, time_scale=None):
-        self.cell, self.host, self.port, self.time_scale = cell, host, port, time_scale
+    def __init__(self, cell, host, port, time_scale=None, door=None):
+        self.cell, self.host, self.port, self.time_scale, self.door = cell, host, port, time_scale, door
         self.url = f"http://{host}:{port or 9999}"
         self.events, self.cells, self.closed = [], [], False
         FakeView.made.append(self)
