@@ -131,6 +131,16 @@ class InsertionRequest(Request):
                                                    "(a part already held must be put back first)")
 
 
+def _set_value_refused(depth: int) -> dict[str, Any]:
+    """What `_check_value` refuses at `depth`, as a schema (for a `not`, which generated clients leave
+    alone): an object, a number beyond 1e12, a string longer than 1,000 characters, a list of more than 100
+    items or nested more than 3 deep."""
+    deeper = _set_value_refused(depth + 1) if depth < 3 else {}
+    return {"anyOf": [{"type": "object"}, {"type": "number", "not": {"minimum": -1e12, "maximum": 1e12}},
+                      {"type": "string", "minLength": 1001}, {"type": "array", "minItems": 101},
+                      {"type": "array", "contains": deeper}]}
+
+
 class CampaignRequest(Request):
     model_config = ConfigDict(json_schema_extra={"examples": [
         {"scenario": "paper-1993", "trials": 200, "seed": 1993, "set": {"hole.clearance_um": 30}}]})
@@ -138,8 +148,11 @@ class CampaignRequest(Request):
     trials: Annotated[int, Field(ge=1, le=1_000_000), INTEGRAL] | None = Field(
         None, description="trials per row (default: the scenario's campaign.trials)")
     seed: Seed | None = Field(None, description="default: the scenario's campaign.seed")
+    # ((?!\n): a Python `$`, as jsonschema's and hypothesis', also matches before a last newline)
     set: dict[str, Any] = Field(default_factory=dict, max_length=64,
-                                description="dotted parameter path -> value, as `workcell run --set`")
+                                description="dotted parameter path -> value, as `workcell run --set`",
+                                json_schema_extra={"propertyNames": {"pattern": f"^{SET_PATH.pattern}(?!\\n)$"},
+                                                   "additionalProperties": {"not": _set_value_refused(0)}})
 
     @field_validator("set")
     @classmethod

@@ -165,3 +165,23 @@ async def test_the_jog_bodys_one_kind_rule_is_in_the_document(client):
         verdicts.append((body, check.is_valid(body), r.status_code != 422))
     assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
     assert sum(ok for _, ok, _ in verdicts) == 7
+
+
+SETS = [{"hole.clearance_um": 30}, {"a.b_2.C": [1, "x", None, True]}, {"x": [[[[]]]]}, {"x": [[["s"]]]}, {"x": None},
+        {"x": -1e12}, {"x": 1e13}, {"bad path": 1}, {"a..b": 1}, {"1a": 1}, {"a\n": 1}, {"x": {"y": 1}},
+        {"x": "s" * 1001}, {"x": [1] * 101}, {"x": [[[[1]]]]}, {"x": [[{"y": 1}]]}, {f"k{i}": 1 for i in range(65)}]
+
+
+async def test_a_campaigns_overrides_are_checked_as_the_document_says(client):
+    """`set`: dotted paths, and values of the kinds and sizes the server takes (what a scenario makes of
+    them is its own refusal: an unknown path, a value out of range)."""
+    import jsonschema
+    doc = (await client.get("/openapi.json")).json()
+    check = jsonschema.Draft202012Validator(doc["components"]["schemas"]["CampaignRequest"]["properties"]["set"])
+    verdicts = []
+    for overrides in SETS:  # (an unknown scenario: nothing runs)
+        r = await client.post("/api/campaigns", json={"scenario": "no-such-scenario", "set": overrides})
+        refused = r.status_code == 422 and r.json()["type"] == "/problems/validation-error"
+        verdicts.append((str(overrides)[:40], check.is_valid(overrides), not refused))
+    assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
+    assert sum(ok for _, ok, _ in verdicts) == 6
