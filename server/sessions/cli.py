@@ -139,9 +139,16 @@ def _verify(path: Path) -> int:
         out.write(f"verified {path}: all {v.compared} events match (scenario {rec.scenario_name}, seed {rec.seed})"
                   f"{'; ' + v.note if v.note else ''}\n")
         return 0
+    if v.recorded is None and v.replayed is None and rec.damaged_line is not None:
+        out.write(f"MISMATCH {path}: line {rec.damaged_line} is damaged ({rec.damage}); the {v.compared} events "
+                  "before it match\n")
+        for d in v.diffs:
+            out.write(f"  {d}\n")
+        return 1
     where = (f"event {v.index + 1} (line {v.line}, type {v.recorded.get('type')!r}, t = {v.recorded.get('t_s')} s)"
              if v.recorded is not None else "after the last recorded event")
-    out.write(f"MISMATCH {path}: {where} differs, after {v.compared} matching events\n")
+    out.write(f"MISMATCH {path}: {where} differs, after {v.compared} matching events"
+              f"{'; ' + v.note if v.note else ''}\n")
     for d in v.diffs[:12]:
         out.write(f"  differs: {d}\n")
     if len(v.diffs) > 12:
