@@ -22,6 +22,7 @@ from server.api.routes import ROUTERS
 from server.hosting.bus import EventBus
 from server.hosting.host import CellHost
 from server.hosting.jobs import JobRunner
+from server.hosting.looplag import LoopLag
 from server.hosting.scenarios import ScenarioRegistry
 from server.hosting.stopline import StopLine, StopPath
 from server.sessions.playback import Playback
@@ -45,12 +46,14 @@ def _start_view(settings: Settings, host: CellHost, bus: EventBus):
         return None
     try:
         from server.view import CellView
+        from server.view.door import ViewerDoor
     except ImportError as err:
         log.warning("3D viewer not available (%s): serving without it", err)
         return None
     try:
         kw = {"time_scale": settings.time_scale} if "time_scale" in inspect.signature(CellView).parameters else {}
-        view = CellView(host.cell, settings.viewer_host, settings.viewer_port, **kw)
+        view = CellView(host.cell, settings.viewer_host, settings.viewer_port, door=ViewerDoor.from_settings(settings),
+                        **kw)
     except Exception:
         log.exception("the 3D viewer did not start: serving without it")
         return None
@@ -75,6 +78,7 @@ async def lifespan(app: FastAPI):
     runner.start()
     start_fork_server()  # (in the background: a campaign's workers fork from it, warm)
     app.state.bus, app.state.host, app.state.runner = bus, host, runner
+    app.state.loop_lag = LoopLag().start()
     app.state.stop = StopPath(host, runner.estop, bus)
     app.state.stop_line = (None if settings.estop_port is None
                            else StopLine(app.state.stop, settings.host, settings.estop_port).start())
@@ -84,6 +88,7 @@ async def lifespan(app: FastAPI):
     try:
         yield
     finally:
+        app.state.loop_lag.stop()
         if app.state.stop_line is not None:
             app.state.stop_line.close()
         bus.close_streams()
@@ -124,6 +129,7 @@ def _openapi(app: FastAPI):
             schemas.pop(unused, None)
         _bearer_where_required(doc, bool(app.state.settings.token))
         _integer_bounds(doc)
+        _query_objects(doc)
         app.openapi_schema = doc
         return doc
     return build
@@ -153,6 +159,24 @@ def _integer_bounds(node) -> None:
     elif isinstance(node, list):
         for v in node:
             _integer_bounds(v)
+
+
+def _query_objects(doc: dict) -> None:
+    """A query whose parameters depend on each other (`schemas.QUERY_RULE`) written as OpenAPI 3.1 can
+    say it: one exploded form object (the same `?dx_mm=5&speed_mm_s=20` on the wire), required, whose
+    schema has the rule; each field as the parameter had it, but not null (a query has no nulls)."""
+    from server.api.schemas import QUERY_RULE
+    for item in doc.get("paths", {}).values():
+        for op in item.values():
+            rule = op.pop(QUERY_RULE, None)
+            if rule is None:
+                continue
+            query = [p for p in op["parameters"] if p["in"] == "query"]
+            fields = {p["name"]: next(s for s in p["schema"].get("anyOf", [p["schema"]]) if s.get("type") != "null")
+                      for p in query}
+            op["parameters"] = [p for p in op["parameters"] if p["in"] != "query"] + [
+                {"name": "query", "in": "query", "style": "form", "explode": True, "required": True,
+                 "schema": {"type": "object", "properties": fields, "not": rule}}]
 
 
 def operation_id(route: APIRoute) -> str:

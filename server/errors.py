@@ -51,6 +51,13 @@ class TooManyJobs(ServerError):
     retry_after_s = 5
 
 
+class Overloaded(ServerError):
+    """The server serves as many of these at once as it may (event streams, connections); try again soon."""
+
+    kind = "overloaded"
+    retry_after_s = 2
+
+
 class ViewerMissing(ServerError):
     """The 3D viewer's client page is not installed (GET /viewer/)."""
 
@@ -82,6 +89,7 @@ TABLE: list[tuple[type[BaseException], int, str]] = [
     (ScenarioError, 422, "Invalid scenario"),
     (RecordingError, 422, "Not a readable recording"),
     (InternalFault, 500, "Unexpected fault"),
+    (Overloaded, 503, "Too many at once"),
     (TwinError, 422, "The cell refused the request"),
     (ValueError, 422, "Invalid request"),
 ]

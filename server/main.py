@@ -6,6 +6,7 @@ can build its parser cheaply."""
 from __future__ import annotations
 
 import argparse
+import asyncio
 import contextlib
 import gc
 import logging
@@ -66,6 +67,15 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--campaign-processes", type=_processes, metavar="N",
                    help=f"worker processes per campaign or sweep job (default: the number of cores, "
                         f"{d.campaign_processes} here)")
+    p.add_argument("--max-connections", type=int, metavar="N",
+                   help=f"open API connections at once; beyond, 503 with Retry-After (default {d.max_connections})")
+    p.add_argument("--max-event-streams", type=int, metavar="N",
+                   help=f"event-stream clients at once; beyond, 503 with Retry-After (default {d.max_event_streams})")
+    p.add_argument("--header-timeout", type=float, metavar="S", dest="header_timeout_s",
+                   help=f"seconds a request may take to send its headers (default {d.header_timeout_s:g})")
+    p.add_argument("--idle-timeout", type=float, metavar="S", dest="idle_timeout_s",
+                   help=f"seconds a connection may send nothing, between requests or in a body "
+                        f"(default {d.idle_timeout_s:g})")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
 
 
@@ -85,7 +95,9 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
                              time_scale=args.time_scale, token=args.token, data_dir=args.data_dir,
                              allow_hosts=tuple(getattr(args, "allow_host", None) or ()) or None,
                              allow_origins=tuple(getattr(args, "allow_origin", None) or ()) or None,
-                             campaign_processes=getattr(args, "campaign_processes", None))
+                             campaign_processes=getattr(args, "campaign_processes", None),
+                             **{k: getattr(args, k, None) for k in ("max_connections", "max_event_streams",
+                                                                    "header_timeout_s", "idle_timeout_s")})
 
 
 def check_data_dir(data_dir: Path) -> None:
@@ -114,6 +126,25 @@ def check_port(host: str, port: int | None, what: str) -> None:
             raise TwinError(f"{what} {port} on {host}: {err.strerror or err}") from None
 
 
+def uvicorn_config(app, settings: Settings, log_level: str = "info"):
+    """uvicorn's configuration for the API: its connections bounded (server.transport),
+    the open-file limit raised so that those bounds, not it, hold."""
+    import uvicorn
+
+    from server.transport import FD_RESERVE, protocol_class, raise_fd_limit
+
+    limit = raise_fd_limit(settings.max_connections + settings.max_event_streams + FD_RESERVE)
+    connections = settings.max_connections
+    if limit < connections + FD_RESERVE:
+        connections = max(16, limit - FD_RESERVE)
+        logging.getLogger("workcell.server").warning(
+            "the open-file limit is %d: serving at most %d connections at once (not %d)", limit, connections,
+            settings.max_connections)
+    return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                          timeout_graceful_shutdown=3, lifespan="on", timeout_keep_alive=settings.idle_timeout_s,
+                          http=protocol_class(settings.header_timeout_s, settings.idle_timeout_s, connections))
+
+
 def serve(settings: Settings, log_level: str = "info") -> int:
     why = settings.check_exposure()
     if why:
@@ -133,11 +164,13 @@ def serve(settings: Settings, log_level: str = "info") -> int:
 
     from server.app import create_app
     from server.hosting.stopline import ESTOP_PATH
+    from server.transport import quiet_accept_errors
 
     app = create_app(settings)
 
     class Server(uvicorn.Server):
         async def startup(self, sockets=None) -> None:
+            quiet_accept_errors(asyncio.get_running_loop())
             await super().startup(sockets)
             # what is alive once started (the imports' objects, numba's compiler among them: ~150,000)
             # is exempt from the cyclic collector, whose full passes otherwise stop every thread for
@@ -167,9 +200,7 @@ def serve(settings: Settings, log_level: str = "info") -> int:
                 bus.close_streams()  # end the event streams, or they would hold the shutdown
             await super().shutdown(sockets)
 
-    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
-                            timeout_graceful_shutdown=3, lifespan="on")
-    server = Server(config)
+    server = Server(uvicorn_config(app, settings, log_level))
     server.run()
     return 0 if server.started else 1
 

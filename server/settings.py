@@ -90,6 +90,16 @@ class Settings(BaseModel):
         (), description="other page origins (host:port) that may send state-changing requests")
     max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = Field(
         1 << 20, description="largest request body accepted (413 beyond)")
+    max_event_streams: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        2000, description="event-stream (SSE) clients served at once (503 with Retry-After beyond)")
+    max_connections: Annotated[int, Field(ge=16, le=1_000_000)] = Field(
+        4096, description="open connections to the API at once; beyond, a new one is answered 503 with "
+                          "Retry-After and closed (server.hosting.door)")
+    header_timeout_s: Annotated[float, Field(gt=0, le=600)] = Field(
+        10.0, description="a connection must send a request's whole headers within this (else it is closed)")
+    idle_timeout_s: Annotated[float, Field(gt=0, le=3600)] = Field(
+        10.0, description="a connection that sends nothing this long, between requests or within a body, is "
+                          "closed")
     max_motion_s: Annotated[float, Field(gt=0, le=86_400)] = Field(
         600.0, description="a commanded motion (a jog) planned to take longer than this is refused")
 

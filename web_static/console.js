@@ -526,13 +526,15 @@
       if (err.problem) problem("Reading the insertions", err.problem);
     }
     try {
-      const { data } = await api("GET", "/api/jobs");
+      // the newest jobs' summaries (a page, newest first: no results; a job's own GET has its result)
+      const { data } = await api("GET", "/api/jobs?limit=200");
       for (const j of data.jobs) { S.jobKind[j.job_id] = j.kind; jobName(j); }
       const campaigns = data.jobs.filter((j) => j.kind === "campaign");
       // a cell job running when the page loaded: its progress shown, its result taken, as if pressed here
       const cellJob = data.jobs.find((j) => j.kind === "insertion" && !TERMINAL.includes(j.status));
       if (cellJob) follow(jobName(cellJob), cellJob, () => {}, (res) => res && addInsertion(res));
-      const done = campaigns.filter((j) => j.status === "succeeded").pop();
+      const last = campaigns.find((j) => j.status === "succeeded");
+      const done = last && (await api("GET", last.location)).data;
       if (done) { window.WorkcellTable1.render(ctxOf(), done.result); campaignStatus(done); }
       const running = campaigns.find((j) => !TERMINAL.includes(j.status));
       if (running && !S.campaignJob) followCampaign(running);

@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.errors import TooManyJobs, Unauthorized, problem, problem_for
+from server.errors import Overloaded, TooManyJobs, Unauthorized, problem, problem_for
 from twin.errors import TwinError
 
 log = logging.getLogger("workcell.server")
@@ -29,14 +29,14 @@ def response(body: dict[str, Any], headers: dict[str, str] | None = None) -> JSO
 def _headers(exc: BaseException) -> dict[str, str] | None:
     if isinstance(exc, Unauthorized):
         return {"WWW-Authenticate": 'Bearer realm="workcell"'}
-    if isinstance(exc, TooManyJobs):
+    if isinstance(exc, TooManyJobs | Overloaded):
         return {"Retry-After": str(exc.retry_after_s)}
     return None
 
 
 async def _twin_error(request: Request, exc: Exception) -> JSONResponse:
     body = problem_for(exc, request.url.path)
-    if body["status"] >= 500:
+    if body["status"] >= 500 and not isinstance(exc, Overloaded):  # (a full house is no fault, and not logged)
         log.error("%s %s: %s", request.method, request.url.path, body["detail"])
     return response(body, _headers(exc))
 

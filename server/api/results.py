@@ -216,5 +216,12 @@ class SweepJob(JobBase):
 Job = Annotated[InsertionJob | CampaignJob | SweepJob, Field(discriminator="kind")]
 
 
+class JobSummary(JobBase):
+    """A job as a listing shows it: everything but its result (GET /api/jobs/{id} has that)."""
+    kind: Literal["insertion", "campaign", "sweep"]
+    has_result: bool = Field(description="whether GET /api/jobs/{id} carries a result")
+
+
 class JobList(Open):
-    jobs: list[Job]
+    jobs: list[JobSummary] = Field(description="newest first")
+    next_cursor: str | None = Field(None, description="pass as `cursor` for the next (older) page; null: no more")

@@ -56,16 +56,24 @@ class RecoverRequest(Request):
 JOG_KINDS = (("dx_mm", "dy_mm", "dz_mm"), ("x_mm", "y_mm", "z_mm"), ("dtheta_deg",), ("theta_deg",))
 
 
-def _one_kind_schema(schema: dict[str, Any]) -> None:
-    """The one-kind rule in the document, as what it refuses (a `not`, which generated clients leave
+def one_kind_rule() -> dict[str, Any]:
+    """The one-kind rule as a schema of what it refuses (for a `not`, which generated clients leave
     alone): no kind given (each field left out or null), or fields of two kinds given."""
     def some(keys: tuple[str, ...]) -> dict[str, Any]:
         return {"anyOf": [{"required": [k], "properties": {k: {"type": "number"}}} for k in keys]}
+    return {"anyOf": [{"properties": {k: {"type": "null"} for ks in JOG_KINDS for k in ks}},
+                      *({"allOf": [some(a), some(b)]} for i, a in enumerate(JOG_KINDS) for b in JOG_KINDS[i + 1:])]}
+
+
+def _one_kind_schema(schema: dict[str, Any]) -> None:
     schema["examples"] = [{"dx_mm": 10.0}, {"x_mm": 400.0, "y_mm": 600.0}, {"dz_mm": -20.0, "speed_mm_s": 20.0},
                           {"dtheta_deg": 5.0}]
-    schema["not"] = {"anyOf": [{"properties": {k: {"type": "null"} for ks in JOG_KINDS for k in ks}},
-                               *({"allOf": [some(a), some(b)]} for i, a in enumerate(JOG_KINDS)
-                                 for b in JOG_KINDS[i + 1:])]}
+    schema["not"] = one_kind_rule()
+
+
+#: an operation's `openapi_extra` key: its query's parameters depend on each other by this rule (a schema for
+#: a `not`), and the document writes them as one object (server.app._query_objects)
+QUERY_RULE = "x-query-rule"
 
 
 class JogRequest(Request):
@@ -265,6 +273,9 @@ class Health(Open):
     estop_port: int | None = Field(None, description="the stop line's port (POST /api/estop there engages the "
                                                      "e-stop on a listener of its own), or null if none is open")
     event_clients: int
+    loop_lag: dict[str, Any] = Field(default_factory=dict, description="how late the event loop ran (ms): the "
+                                     "worst this minute, of the last hour, and of each minute "
+                                     "(server.hosting.looplag)")
     last_event_seq: int
     token_required: bool
 

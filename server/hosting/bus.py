@@ -10,9 +10,10 @@ that reconnects asks for `since=seq` and gets the rest from the history."""
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import threading
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -24,6 +25,8 @@ Event = dict[str, Any]
 
 #: a client whose queue grows past this many events is dropped (it may reconnect with `since`)
 CLIENT_QUEUE_MAX = 100_000
+#: the JSON of this many recent events is kept (`json_of`): clients that lag further make their own
+JSON_KEPT = 4096
 _CLOSE = object()
 
 
@@ -35,10 +38,21 @@ class _Client:
         self.dropped = False
 
     def put(self, item) -> None:
-        try:
-            self.loop.call_soon_threadsafe(self.queue.put_nowait, item)
-        except RuntimeError:  # the loop is closed: the client is gone
-            self.dropped = True
+        _deliver(self.loop, [self], item)
+
+
+def _deliver(loop: asyncio.AbstractEventLoop, clients: list[_Client], item) -> None:
+    """Put `item` on each client's queue, in their loop's thread: one wake-up of the
+    loop for all of them (a thousand streams cost the publisher one call, not a
+    thousand, each of which could wait for the GIL)."""
+    def put_all():
+        for c in clients:
+            c.queue.put_nowait(item)
+    try:
+        loop.call_soon_threadsafe(put_all)
+    except RuntimeError:  # the loop is closed: its clients are gone
+        for c in clients:
+            c.dropped = True
 
 
 class EventBus:
@@ -49,6 +63,7 @@ class EventBus:
         self._subscribers: Listeners[Event] = Listeners("event bus")
         self._clients: set[_Client] = set()
         self._closed = False
+        self._json: OrderedDict[int, str] = OrderedDict()  # seq -> the event's JSON (`json_of`)
 
     @property
     def last_seq(self) -> int:
@@ -62,6 +77,7 @@ class EventBus:
             ev["seq"] = self._seq
             self._history.append(ev)
             self._subscribers(ev)  # a consumer's fault never breaks a command
+            by_loop: dict[asyncio.AbstractEventLoop, list[_Client]] = {}
             for c in list(self._clients):
                 if c.pending >= CLIENT_QUEUE_MAX:
                     c.dropped = True
@@ -69,8 +85,23 @@ class EventBus:
                     c.put(_CLOSE)
                     continue
                 c.pending += 1
-                c.put(ev)
+                by_loop.setdefault(c.loop, []).append(c)
+            for loop, clients in by_loop.items():
+                _deliver(loop, clients, ev)
         return ev
+
+    def json_of(self, ev: Event) -> str:
+        """The event's compact JSON, made once however many clients stream it."""
+        seq = ev["seq"]
+        with self._lock:
+            text = self._json.get(seq)
+        if text is None:
+            text = json.dumps(ev, separators=(",", ":"))
+            with self._lock:
+                self._json[seq] = text
+                while len(self._json) > JSON_KEPT:
+                    self._json.popitem(last=False)
+        return text
 
     def subscribe(self, callback: Callable[[Event], None]) -> Callable[[], None]:
         """A synchronous consumer, called for every later event (in the publisher's

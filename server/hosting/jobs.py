@@ -54,6 +54,7 @@ class Job:
     caller: dict[str, Any]
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:16])
     number: int = 0  # its place among the server's jobs of its kind, from 1 (set as it is added)
+    seq: int = 0  # its place among all the server's jobs, from 1 (set as it is added; a listing's cursor)
     status: str = "queued"
     progress: dict[str, Any] = field(default_factory=dict)
     result: Any = None
@@ -70,10 +71,14 @@ class Job:
         return self.kind not in ("campaign", "sweep")
 
     def public(self) -> dict[str, Any]:
+        return {**self.summary(), "result": self.result}
+
+    def summary(self) -> dict[str, Any]:
+        """The job without its result (what a listing shows)."""
         end = self.finished_at or time.time()
         return {"job_id": self.id, "number": self.number, "kind": self.kind, "status": self.status,
-                "params": self.params,
-                "progress": dict(self.progress), "result": self.result, "error": self.error,
+                "params": self.params, "has_result": self.result is not None,
+                "progress": dict(self.progress), "error": self.error,
                 "created_at": _iso(self.created_at), "started_at": _iso(self.started_at),
                 "finished_at": _iso(self.finished_at),
                 "elapsed_s": None if self.started_at is None else round(end - self.started_at, 4),
@@ -97,6 +102,7 @@ class JobRunner:
         self._busy: str | None = None  # what the worker is doing
         self._estop_cancelled: list[str] = []  # cell jobs the worker cancelled under an engaged e-stop
         self._numbers: dict[str, int] = {}  # jobs of each kind so far (`Job.number`)
+        self._seq = 0  # jobs so far (`Job.seq`)
         self._worker = threading.Thread(target=self._work, name="workcell-cell", daemon=True)
         self._pool = ThreadPoolExecutor(max_workers=campaign_workers, thread_name_prefix="workcell-campaign")
         self._stopping = False
@@ -149,6 +155,20 @@ class JobRunner:
             self._expire()
             return list(self._jobs.values())
 
+    def page(self, limit: int, before: int | None = None, kind: str | None = None) -> tuple[list[Job], int | None]:
+        """Up to `limit` jobs, newest first, older than the job numbered `before` (`Job.seq`)
+        and of `kind` if given; and the `before` of the next page (None: no more)."""
+        with self._lock:
+            self._expire()
+            out: list[Job] = []
+            for job in reversed(self._jobs.values()):
+                if (before is not None and job.seq >= before) or (kind is not None and job.kind != kind):
+                    continue
+                if len(out) == limit:
+                    return out, out[-1].seq
+                out.append(job)
+            return out, None
+
     def _expire(self) -> None:
         """Forget finished jobs older than ttl_s (under the lock)."""
         old = time.time() - self.ttl_s
@@ -165,6 +185,7 @@ class JobRunner:
                 raise TooManyJobs(f"{live} jobs are queued or running, the most this server takes "
                                   f"({self.max_queued}); wait for some to end, or cancel them (DELETE /api/jobs)")
             self._numbers[job.kind] = job.number = self._numbers.get(job.kind, 0) + 1
+            self._seq = job.seq = self._seq + 1
             self._jobs[job.id] = job
             while len(self._jobs) > self.max_jobs:
                 old = next((k for k, j in self._jobs.items() if j.status in TERMINAL), None)

@@ -136,7 +136,7 @@ def test_an_insertion_adds_its_result_row(page: Page, instant_server: LiveServer
     expect(row).to_be_visible(timeout=20_000)
     expect(page.locator(tid("insertion-row"))).to_have_count(1)
     expect(row.locator("td").nth(1)).to_have_text("1")
-    job = instant_server.api.get("/api/jobs").json()["jobs"][-1]
+    job = instant_server.api.get(instant_server.api.get("/api/jobs").json()["jobs"][0]["location"]).json()
     assert job["status"] == "succeeded"
     outcome = job["result"]["outcome"]
     expect(row.locator(tid("insertion-outcome"))).to_have_text("inserted" if outcome["inserted"] else "missed")
@@ -225,7 +225,7 @@ def test_a_square_peg_cell_operates_in_the_console(page: Page, instant_server: L
         page.click(tid("insert"))
         row = page.locator(tid("insertion-row")).first
         expect(row).to_be_visible(timeout=30_000)
-        job = instant_server.api.get("/api/jobs").json()["jobs"][-1]
+        job = instant_server.api.get(instant_server.api.get("/api/jobs").json()["jobs"][0]["location"]).json()
         assert job["status"] == "succeeded" and "angle_error_mrad" in job["result"]["outcome"]
         for what in ("loc-hole-1", "loc-peg"):
             expect(page.locator(tid(what)).locator("td").last).to_contain_text("mrad")

@@ -282,9 +282,9 @@ def test_the_campaign_form_says_what_it_will_run_and_can_cancel(page: Page, inst
     expect(page.locator(tid("campaign-cancel"))).to_be_enabled()
     page.click(tid("campaign-cancel"))
     expect(page.locator(tid("campaign-status"))).to_contain_text("cancelled", timeout=20_000)
-    jobs = instant_server.api.get("/api/jobs").json()["jobs"]
-    assert jobs[-1]["kind"] == "campaign" and jobs[-1]["status"] == "cancelled"
-    expect(page.locator(tid("job-status"))).not_to_contain_text(jobs[-1]["job_id"][:8])  # a name, not an id
+    jobs = instant_server.api.get("/api/jobs").json()["jobs"]  # newest first
+    assert jobs[0]["kind"] == "campaign" and jobs[0]["status"] == "cancelled"
+    expect(page.locator(tid("job-status"))).not_to_contain_text(jobs[0]["job_id"][:8])  # a name, not an id
     expect(page.locator(tid("job-status"))).to_contain_text("campaign")
 
 
@@ -306,7 +306,7 @@ def test_the_sweep_form_runs_a_grid_and_shows_its_plot_and_files(page: Page, ins
     plot = page.locator(tid("sweep-plot"))
     expect(plot).to_be_visible()
     page.wait_for_function("() => document.querySelector('[data-testid=sweep-plot]').naturalWidth > 300")
-    job = instant_server.api.get("/api/jobs").json()["jobs"][-1]
+    job = instant_server.api.get(instant_server.api.get("/api/jobs").json()["jobs"][0]["location"]).json()
     assert job["kind"] == "sweep" and job["status"] == "succeeded" and len(job["result"]["points"]) == 4
     for k in ("png", "json", "csv"):
         href = page.locator(tid(f"sweep-file-{k}")).get_attribute("href")

@@ -246,3 +246,30 @@ async def test_a_sweep_with_a_bad_axis_is_refused_at_the_door(client, problem):
         assert says in problem(r, 422)["detail"]
     jobs = (await client.get("/api/jobs")).json()
     assert not [j for j in (jobs["jobs"] if isinstance(jobs, dict) else jobs) if j["kind"] == "sweep"]
+
+
+async def test_the_job_listing_is_paged_newest_first_without_results(client, job_done, problem):
+    """GET /api/jobs: summaries (no result bodies), newest first, `limit` at a time,
+    `next_cursor` on to the older ones, `kind` to pick; a bad cursor is a 422."""
+    made = []
+    for _ in range(5):
+        made.append((await client.post("/api/campaigns", json={"scenario": "paper-1993", "trials": 1})).json())
+    for j in made:
+        await job_done(client, j["location"])
+    ids, cursor, pages = [], None, 0
+    while True:
+        page = (await client.get("/api/jobs", params={"limit": 2, **({"cursor": cursor} if cursor else {})})).json()
+        assert len(page["jobs"]) <= 2
+        for j in page["jobs"]:
+            assert "result" not in j and j["has_result"] is True and j["status"] == "succeeded"
+        ids += [j["job_id"] for j in page["jobs"]]
+        pages += 1
+        cursor = page["next_cursor"]
+        if cursor is None:
+            break
+    assert ids == [j["job_id"] for j in reversed(made)] and pages == 3
+    full = (await client.get(made[0]["location"])).json()
+    assert full["result"]["rows"][0]["attempted"] == 1
+    assert (await client.get("/api/jobs", params={"kind": "insertion"})).json() == {"jobs": [], "next_cursor": None}
+    problem(await client.get("/api/jobs", params={"cursor": "abc"}), 422)
+    problem(await client.get("/api/jobs", params={"limit": 501}), 422)

@@ -14,22 +14,30 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query
 from fastapi.responses import StreamingResponse
 
-from server.api.deps import BusDep
+from server.api.deps import BusDep, SettingsDep
+from server.api.offloop import json_response
+from server.api.problems import responses
+from server.errors import Overloaded
+from server.hosting.bus import EventBus
 
 router = APIRouter(prefix="/api/events", tags=["events"])
 
 
-def _sse(ev: dict) -> str:
-    return f"id: {ev['seq']}\ndata: {json.dumps(ev, separators=(',', ':'))}\n\n"
+def _sse(bus: EventBus, ev: dict) -> str:
+    return f"id: {ev['seq']}\ndata: {bus.json_of(ev)}\n\n"
 
 
 @router.get("", response_class=StreamingResponse, summary="The event stream (text/event-stream)",
             responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
-                             "description": "one SSE message per event; id = seq"}})
-async def events(bus: BusDep,
+                             "description": "one SSE message per event; id = seq"}, **responses(503)})
+async def events(bus: BusDep, settings: SettingsDep,
                  since: Annotated[int | None, Query(ge=0, le=2**62, description="replay events after this seq")] = None,
                  follow: Annotated[bool, Query(description="false: send the replay, then end")] = True,
                  last_event_id: Annotated[str | None, Header(max_length=32)] = None):
+    """At most `--max-event-streams` clients stream at once: beyond, 503 with Retry-After."""
+    if follow and bus.clients >= settings.max_event_streams:
+        raise Overloaded(f"{bus.clients} clients are streaming events, the most this server serves at once "
+                         f"({settings.max_event_streams}); try again shortly, or read GET /api/events/history")
     start = since
     if start is None and last_event_id is not None and last_event_id.strip().isdigit():
         start = int(last_event_id.strip())
@@ -41,10 +49,10 @@ async def events(bus: BusDep,
             yield f"data: {json.dumps(gap)}\n\n"
         if not follow:
             for ev in bus.history(start or 0):
-                yield _sse(ev)
+                yield _sse(bus, ev)
             return
         async for ev in bus.stream(start):
-            yield ": keep-alive\n\n" if ev is None else _sse(ev)
+            yield ": keep-alive\n\n" if ev is None else _sse(bus, ev)
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
@@ -53,5 +61,4 @@ async def events(bus: BusDep,
 @router.get("/history", summary="The kept history as JSON (for tests, recorders and late viewers)")
 async def history(bus: BusDep, since: Annotated[int, Query(ge=0, le=2**62)] = 0,
                   limit: Annotated[int, Query(ge=1, le=100_000)] = 1000) -> dict:
-    evs = bus.history(since, limit)
-    return {"events": evs, "last_seq": bus.last_seq}
+    return await json_response(lambda: {"events": bus.history(since, limit), "last_seq": bus.last_seq})

@@ -19,5 +19,5 @@ async def health(request: Request, host: HostDep, runner: RunnerDep, bus: BusDep
     return {"status": "ok", "version": twin.__version__, "scenario": host.scenario_name, "seed": cell.seed,
             "t_s": cell.t_s, "time_scale": settings.time_scale, "estop_engaged": host.estop_engaged,
             "busy": runner.busy, "viewer_url": viewer_url, "estop_port": None if line is None else line.port,
-            "event_clients": bus.clients,
+            "event_clients": bus.clients, "loop_lag": request.app.state.loop_lag.report(),
             "last_event_seq": bus.last_seq, "token_required": bool(settings.token)}
