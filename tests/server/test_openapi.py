@@ -95,8 +95,8 @@ async def test_another_method_on_a_path_answers_405_with_allow_where_the_console
 
 async def test_jog_check_declares_the_limits_it_enforces(client, problem):
     doc = (await client.get("/openapi.json")).json()
-    params = {p["name"]: p["schema"]["anyOf"][0] for p in doc["paths"]["/api/modules/{module}/jog/check"]["get"]
-              ["parameters"] if p["in"] == "query"}
+    query, = [p for p in doc["paths"]["/api/modules/{module}/jog/check"]["get"]["parameters"] if p["in"] == "query"]
+    params = query["schema"]["properties"]
     assert params["speed_mm_s"]["minimum"] == 0.01 and params["speed_mm_s"]["maximum"] == 10_000
     assert params["dx_mm"]["maximum"] == 2000 and params["x_mm"]["minimum"] == -5000
     assert params["theta_deg"]["maximum"] == 360
@@ -165,6 +165,24 @@ async def test_the_jog_bodys_one_kind_rule_is_in_the_document(client):
         verdicts.append((body, check.is_valid(body), r.status_code != 422))
     assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
     assert sum(ok for _, ok, _ in verdicts) == 7
+
+
+async def test_jog_check_has_the_one_kind_rule_in_the_document(client):
+    """Its query's fields depend on each other: one exploded form object (the same query string on the
+    wire) whose schema has the rule, as the body's has."""
+    import jsonschema
+    doc = (await client.get("/openapi.json")).json()
+    params = doc["paths"]["/api/modules/{module}/jog/check"]["get"]["parameters"]
+    query, = [p for p in params if p["in"] == "query"]
+    assert (query["style"], query["explode"], query["required"]) == ("form", True, True)
+    assert query["schema"]["not"] == doc["components"]["schemas"]["JogRequest"]["not"]
+    check = jsonschema.Draft202012Validator(query["schema"])
+    verdicts = []
+    for body in JOGS:
+        given = {k: v for k, v in body.items() if v is not None}  # (a query has no nulls)
+        r = await client.get("/api/modules/gripper/jog/check", params=given)
+        verdicts.append((given, check.is_valid(given), r.status_code != 422))
+    assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
 
 
 SETS = [{"hole.clearance_um": 30}, {"a.b_2.C": [1, "x", None, True]}, {"x": [[[[]]]]}, {"x": [[["s"]]]}, {"x": None},

@@ -11,7 +11,18 @@ from pydantic import ValidationError
 
 from server.api.deps import Caller, HostDep, RunnerDep, run_command
 from server.api.problems import responses
-from server.api.schemas import Angle, Coord, JogCheck, JogRequest, JogResponse, Pose, Speed, Step
+from server.api.schemas import (
+    QUERY_RULE,
+    Angle,
+    Coord,
+    JogCheck,
+    JogRequest,
+    JogResponse,
+    Pose,
+    Speed,
+    Step,
+    one_kind_rule,
+)
 
 router = APIRouter(prefix="/api/modules", tags=["modules"])
 
@@ -38,7 +49,7 @@ async def put_back(runner: RunnerDep, caller: Caller):
 
 
 @router.get("/{module}/jog/check", response_model=JogCheck, responses=responses(404, 409, 422),
-            summary="Would this jog be allowed? Nothing moves")
+            summary="Would this jog be allowed? Nothing moves", openapi_extra={QUERY_RULE: one_kind_rule()})
 async def jog_check(module: str, host: HostDep, dx_mm: Annotated[Step | None, Query()] = None,
                     dy_mm: Annotated[Step | None, Query()] = None, dz_mm: Annotated[Step | None, Query()] = None,
                     x_mm: Annotated[Coord | None, Query()] = None, y_mm: Annotated[Coord | None, Query()] = None,
