@@ -7,10 +7,13 @@
     workcell export RECORDING --format mcap -o session.mcap      for Foxglove
     workcell export RECORDING --format html -o session.html      a self-contained viser page (offline)
     workcell export RECORDING --format viser -o session.viser    viser's scene recording file
+    workcell export RECORDING --partial ...   a damaged recording: what precedes the damage (exit 3)
 
 RECORDING is a file, or the id of a session in the data folder (--data-dir,
 else $WORKCELL_DATA_DIR, else ~/.local/share/workcell-twin; recordings/ inside it).
 Bad input (no such file, not a recording) exits 2 with one `workcell: error:` line.
+Export refuses a damaged recording (a line unreadable or off its chain): exit 1,
+nothing written; with --partial it writes what precedes the damage and exits 3.
 Nothing heavy is imported until a command runs (the `workcell` parser is built
 for every subcommand).
 """
@@ -27,6 +30,9 @@ from fractions import Fraction
 from pathlib import Path
 
 SPEED_MIN, SPEED_MAX = 0.125, 8.0
+#: export's exit statuses beyond 0 (written) and 2 (bad input): a damaged recording, nothing
+#: written; a damaged recording's part before the damage written (--partial)
+EXIT_DAMAGED, EXIT_PARTIAL = 1, 3
 FORMATS = {"mcap": ".mcap", "html": ".html", "viser": ".viser"}
 
 
@@ -166,6 +172,9 @@ def configure_export(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", type=Path, metavar="FILE", help="where to write (default: ID.EXT here)")
     p.add_argument("--fps", type=float, default=None, metavar="N",
                    help="pose samples per simulated second (default: 20 for mcap, 10 for viser)")
+    p.add_argument("--partial", action="store_true",
+                   help=f"a damaged recording (a line unreadable or off its chain): export what precedes the "
+                        f"damage and exit {EXIT_PARTIAL}, instead of writing nothing and exiting {EXIT_DAMAGED}")
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -179,6 +188,12 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise TwinError(f"--fps {args.fps} is outside 0.5 to 120")
     if not out.parent.is_dir():  # said before the export's work, not after it
         raise TwinError(f"-o {str(out)!r}: no folder {str(out.parent)!r}")
+    damaged = rec.damaged_line is not None
+    if damaged and not args.partial:
+        sys.stderr.write(f"workcell: error: {rec.id}: line {rec.damaged_line} is damaged ({rec.damage}); the "
+                         f"recording cannot be trusted from there on, and nothing was written (--partial writes "
+                         f"the {len(rec.events)} events before it, exit {EXIT_PARTIAL})\n")
+        return EXIT_DAMAGED
     with contextlib.redirect_stdout(sys.stderr):  # viser's banner is not the command's output
         data, info = export.export(rec, args.format, fps=args.fps)
     try:
@@ -186,4 +201,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     except OSError as err:
         raise TwinError(f"-o {str(out)!r}: cannot write: {err.strerror or err}") from None
     sys.stdout.write(f"wrote {out} ({len(data)} bytes, {args.format}: {info})\n")
+    if damaged:
+        sys.stderr.write(f"workcell: partial: {rec.id}: line {rec.damaged_line} is damaged ({rec.damage}); wrote "
+                         f"the {len(rec.events)} events before it, not what follows\n")
+        return EXIT_PARTIAL
     return 0

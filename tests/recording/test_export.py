@@ -14,6 +14,9 @@ from server.sessions.export.mcap import to_mcap
 from server.sessions.export.viser import to_viser
 from server.sessions.format import read
 
+from .conftest import GOLDEN, assert_problem
+from .test_golden import workcell
+
 SCHEMAS = {"/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms", "/workcell/events": "workcell.Event"}
 
 
@@ -91,3 +94,57 @@ def test_a_square_peg_session_records_verifies_and_exports(session):
     assert info["topics"]["/workcell/events"] == len(rec.events)
     raw, vinfo = to_viser(rec, fps=5, html=False)
     assert vinfo["frames"] >= 5 * rec.duration_s
+
+
+# ---- a damaged recording is not exported as if whole ------------------------------------------------------
+def _damaged(folder, line: int = 87):
+    """The golden insert recording with line `line` made unreadable: the 85 events before it are whole."""
+    folder.mkdir(parents=True, exist_ok=True)
+    lines = (GOLDEN / "insert.jsonl").read_text().splitlines()
+    lines[line - 1] = lines[line - 1][:20] + "#"
+    p = folder / "damaged.jsonl"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_export_of_a_damaged_recording_fails_or_with_partial_says_how_much(tmp_path):
+    bad, out = _damaged(tmp_path), tmp_path / "s.mcap"
+    proc = workcell("export", str(bad), "--format", "mcap", "-o", str(out))
+    assert proc.returncode == 1 and proc.stdout == "" and not out.exists(), proc.stdout + proc.stderr
+    assert proc.stderr.startswith("workcell: error: damaged: line 87 is damaged (not a JSON event)")
+    assert "nothing was written" in proc.stderr and "--partial" in proc.stderr
+    proc = workcell("export", str(bad), "--format", "mcap", "-o", str(out), "--partial")
+    assert proc.returncode == 3 and out.stat().st_size > 0, proc.stdout + proc.stderr
+    assert "line 87 is damaged" in proc.stderr and "wrote the 85 events before it" in proc.stderr
+    summary = make_reader(io.BytesIO(out.read_bytes())).get_summary()
+    counts = {c.topic: summary.statistics.channel_message_counts[c.id] for c in summary.channels.values()}
+    assert counts["/workcell/events"] == 85
+
+
+def test_export_of_an_edited_line_fails_at_its_line(tmp_path):
+    """An edit that keeps the line JSON breaks its chain: the export fails there too."""
+    lines = (GOLDEN / "estop.jsonl").read_text().splitlines()
+    lines[9] = lines[9].replace('"t_s":', '"t_s":1', 1)
+    bad = tmp_path / "edited.jsonl"
+    bad.write_text("\n".join(lines) + "\n")
+    proc = workcell("export", str(bad), "-o", str(tmp_path / "e.mcap"))
+    assert proc.returncode == 1 and "line 10 is damaged (its chain does not follow" in proc.stderr, proc.stderr
+
+
+def test_the_api_refuses_a_damaged_export_unless_partial(app_with, tmp_path):
+    data = tmp_path / "data"
+    _damaged(data / "recordings")
+    with app_with(data_dir=data) as c:
+        r = c.get("/api/sessions/damaged/export", params={"format": "mcap"})
+        body = assert_problem(r, 409, "recording-damaged")
+        assert body["damaged_line"] == 87 and body["events_before"] == 85 and "partial=true" in body["detail"]
+        assert r.headers["X-Workcell-Damaged-Line"] == "87"
+        r = c.get("/api/sessions/damaged/export", params={"format": "mcap", "partial": "true"})
+        assert r.status_code == 200 and r.headers["X-Workcell-Damaged-Line"] == "87"
+        assert r.headers["X-Workcell-Export"].startswith("partial=True, events=85")
+        summary = make_reader(io.BytesIO(r.content)).get_summary()
+        assert sum(summary.statistics.channel_message_counts.values()) > 85
+        whole = c.get("/api/sessions/damaged/events")
+        assert whole.headers["X-Workcell-Damaged-Line"] == "87" and len(whole.text.splitlines()) == 86
+        listed = {x["id"]: x for x in c.get("/api/sessions").json()["sessions"]}["damaged"]
+        assert listed["damaged_line"] == 87 and listed["cut"] and listed["chained"]

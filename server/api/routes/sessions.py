@@ -1,5 +1,8 @@
 """Recorded sessions: GET /api/sessions, GET/DELETE /api/sessions/{id},
-GET /api/sessions/{id}/events (its lines, streamed) and /export (MCAP, viser)."""
+GET /api/sessions/{id}/events (its lines, streamed) and /export (MCAP, viser).
+A damaged recording (a line unreadable or off its chain) is never passed off as
+whole: `/events` stops before the damage, `/export` refuses it (409) unless
+`partial=true`; both name the line in `X-Workcell-Damaged-Line`."""
 
 from __future__ import annotations
 
@@ -12,13 +15,15 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict
 
 from server.api.deps import Caller
-from server.api.problems import responses
+from server.api.problems import response, responses
+from server.errors import problem
 from server.sessions.export import FORMATS, export
 from server.sessions.format import read, whole_lines
 from server.sessions.recorder import Recorder
 
 log = logging.getLogger("workcell.server")
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+DAMAGED = "X-Workcell-Damaged-Line"  # the header that names a damaged recording's first bad line
 
 
 def _recorder(request: Request) -> Recorder:
@@ -89,23 +94,42 @@ async def session_events(session_id: str, recorder: RecorderDep):
     rec = await run_in_threadpool(read, path)
     lines = whole_lines(path)
     if rec.damaged_line is not None:
-        headers["X-Workcell-Damaged-Line"] = str(rec.damaged_line)
+        headers[DAMAGED] = str(rec.damaged_line)
         lines = (line for n, line in enumerate(whole_lines(path), start=1) if n < rec.damaged_line)
     return StreamingResponse(lines, media_type="application/x-ndjson", headers=headers)
 
 
 @router.get("/{session_id}/export", response_class=Response, responses={
     200: {"content": {"application/octet-stream": {}, "text/html": {}},
-          "description": "mcap: for Foxglove; html: a self-contained viser page; viser: a .viser file"},
-    **responses(404, 422)}, summary="Export a session: MCAP (Foxglove) or a viser recording")
-async def export_session(session_id: str, recorder: RecorderDep,
+          "description": "mcap: for Foxglove; html: a self-contained viser page; viser: a .viser file (with "
+                         "`partial=true`, of a damaged recording: what precedes the damage, the line named in "
+                         f"`{DAMAGED}`)"},
+    **responses(404, 422),
+    409: {**responses(409)[409], "description": "the recording is damaged (a line unreadable or off its chain): "
+                                                "not exported without `partial=true`"}},
+    summary="Export a session: MCAP (Foxglove) or a viser recording")
+async def export_session(request: Request, session_id: str, recorder: RecorderDep,
                          format: Annotated[Literal["mcap", "html", "viser"], Query()] = "mcap",
-                         fps: Annotated[float | None, Query(ge=0.5, le=120)] = None):
+                         fps: Annotated[float | None, Query(ge=0.5, le=120)] = None,
+                         partial: Annotated[bool, Query(description="a damaged recording: export what precedes "
+                                                                    "the damage")] = False):
     path = recorder.store.path(session_id)
-    data, info = await run_in_threadpool(lambda: export(read(path), format, fps))
+    rec = await run_in_threadpool(read, path)
+    headers: dict[str, str] = {}
+    if rec.damaged_line is not None:
+        headers[DAMAGED] = str(rec.damaged_line)
+        if not partial:
+            return response(problem(
+                409, "recording-damaged", "The recording is damaged",
+                f"line {rec.damaged_line} of session {session_id} is damaged ({rec.damage}): the recording "
+                f"cannot be trusted from there on; partial=true exports the {len(rec.events)} events before it",
+                request.url.path, damaged_line=rec.damaged_line, events_before=len(rec.events)), headers)
+    data, info = await run_in_threadpool(export, rec, format, fps)
+    if rec.damaged_line is not None:
+        info = {"partial": True, "events": len(rec.events), **info}
     media, ext = FORMATS[format]
     return Response(data, media_type=media, headers={
-        "Content-Disposition": f'attachment; filename="{session_id}{ext}"',
+        "Content-Disposition": f'attachment; filename="{session_id}{ext}"', **headers,
         "X-Workcell-Export": ", ".join(f"{k}={v}" for k, v in info.items() if not isinstance(v, dict))})
 
 
