@@ -519,9 +519,14 @@
   // everything a panel shows that lives on the server, read again: after a load, a reset, a reconnect
   async function loadHistory() {
     try {
-      const { data } = await api("GET", "/api/insertions");
+      const reports = [];
+      for (let cursor = null, first = true; first || cursor; first = false) { // every page, oldest first
+        const { data } = await api("GET", `/api/insertions?limit=1000${cursor ? `&cursor=${cursor}` : ""}`);
+        reports.push(...data.insertions);
+        cursor = data.next_cursor;
+      }
       clearInsertions();
-      for (const rep of data.insertions) addInsertion(rep, true);
+      for (const rep of reports) addInsertion(rep, true);
     } catch (err) {
       if (err.problem) problem("Reading the insertions", err.problem);
     }

@@ -99,7 +99,9 @@ class InsertionResult(Open):
 
 
 class InsertionList(Open):
-    insertions: list[InsertionResult] = Field(description="every insertion since the cell's reset, oldest first")
+    insertions: list[InsertionResult] = Field(description="the insertions since the cell's reset, oldest first, "
+                                                          "a page at a time")
+    next_cursor: str | None = Field(None, description="pass as `cursor` for the next page; null: no more")
 
 
 # ---- a campaign and a sweep -----------------------------------------------------------

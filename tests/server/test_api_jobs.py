@@ -273,3 +273,16 @@ async def test_the_job_listing_is_paged_newest_first_without_results(client, job
     assert (await client.get("/api/jobs", params={"kind": "insertion"})).json() == {"jobs": [], "next_cursor": None}
     problem(await client.get("/api/jobs", params={"cursor": "abc"}), 422)
     problem(await client.get("/api/jobs", params={"limit": 501}), 422)
+
+
+async def test_the_insertion_listing_is_paged_oldest_first(client, job_done, problem):
+    assert (await client.post("/api/calibration/beams")).status_code == 200
+    for hole in (0, 1, 2):
+        r = await client.post("/api/insertions", json={"hole": hole})
+        await job_done(client, r.headers["location"])
+    first = (await client.get("/api/insertions", params={"limit": 2})).json()
+    assert [i["hole"] for i in first["insertions"]] == [0, 1] and first["next_cursor"]
+    rest = (await client.get("/api/insertions", params={"limit": 2, "cursor": first["next_cursor"]})).json()
+    assert [i["hole"] for i in rest["insertions"]] == [2] and rest["next_cursor"] is None
+    assert len((await client.get("/api/insertions")).json()["insertions"]) == 3
+    problem(await client.get("/api/insertions", params={"cursor": "-1"}), 422)

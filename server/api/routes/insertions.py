@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
 
 from server.api.deps import Caller, HostDep, RunnerDep, refused
+from server.api.offloop import json_response
+from server.api.paging import Cursor, cursor_value
 from server.api.problems import responses
 from server.api.results import InsertionJob, InsertionList
 from server.api.schemas import LOCATION, InsertionRequest
 from twin.errors import TwinError
 
 router = APIRouter(prefix="/api/insertions", tags=["insertions"])
+PAGE_MAX = 1000
 
 
 @router.post("", status_code=202, response_model=InsertionJob,
@@ -31,9 +36,18 @@ async def insert(body: InsertionRequest, response: Response, host: HostDep, runn
     return job.public()
 
 
-@router.get("", response_model=InsertionList, summary="Every insertion since the cell's last reset")
-async def list_insertions(host: HostDep):
+@router.get("", response_model=InsertionList, responses=responses(422),
+            summary="The insertions since the cell's last reset, oldest first, a page at a time")
+async def list_insertions(host: HostDep,
+                          limit: Annotated[int, Query(ge=1, le=PAGE_MAX, description="insertions per page")] = 200,
+                          cursor: Cursor = None):
     """Each insertion's report (outcome, the true miss, the target and every estimate
     beside the truth, the cycle's split), oldest first: what a console shows after a
-    reload, or a second operator sees on joining."""
-    return {"insertions": list(host.cell.insertions)}
+    reload, or a second operator sees on joining. `next_cursor` pages on."""
+    start = cursor_value(cursor) or 0
+
+    def build() -> dict:
+        done = list(host.cell.insertions)
+        page = done[start:start + limit]
+        return {"insertions": page, "next_cursor": str(start + limit) if start + limit < len(done) else None}
+    return await json_response(build)

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query
 
 from server.api.deps import Caller, RunnerDep
 from server.api.offloop import json_response
+from server.api.paging import Cursor, cursor_value
 from server.api.problems import responses
 from server.api.results import Job, JobList
 
@@ -17,24 +18,15 @@ router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 PAGE_DEFAULT, PAGE_MAX = 50, 500
 
 
-def _cursor(text: str | None) -> int | None:
-    if text is None:
-        return None
-    if not text.isdigit() or len(text) > 18:
-        raise ValueError(f"cursor {text!r}: pass the next_cursor of the page before, as it was given")
-    return int(text)
-
-
 @router.get("", response_model=JobList, responses=responses(422),
             summary="The jobs the server remembers, newest first, a page at a time, without their results")
 async def list_jobs(runner: RunnerDep,
                     limit: Annotated[int, Query(ge=1, le=PAGE_MAX, description="jobs per page")] = PAGE_DEFAULT,
-                    cursor: Annotated[str | None, Query(max_length=18, description="next_cursor of the page "
-                                                                                    "before")] = None,
+                    cursor: Cursor = None,
                     kind: Annotated[Literal["insertion", "campaign", "sweep"] | None, Query()] = None):
     """Each job's status, progress and error, not its result (`has_result` says whether
     GET /api/jobs/{id} has one). `next_cursor` pages on to older jobs."""
-    before = _cursor(cursor)
+    before = cursor_value(cursor)
 
     def build() -> dict:
         jobs, after = runner.page(limit, before, kind)
