@@ -84,7 +84,8 @@ async def lifespan(app: FastAPI):
                            else StopLine(app.state.stop, settings.host, settings.estop_port).start())
     app.state.view = _start_view(settings, host, bus)
     app.state.recorder = recorder
-    app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host)
+    app.state.playback = Playback(recorder.store, viewer=settings.viewer, host=settings.viewer_host,
+                                  door=getattr(app.state.view, "door", None))
     try:
         yield
     finally:

@@ -16,8 +16,9 @@ event streams, a sweep being checked) has no hold on it. It answers:
     POST /api/estop       engage (no token, any Host, any Origin, any body: the safe direction)
     GET  /api/estop       {"engaged": ...}
 
-and nothing else (404 / 405 as problem bodies). Each connection has
-`TIMEOUT_S` to send its request; at most `MAX_HANDLERS` are served at once,
+and nothing else (404 / 405 as problem bodies). Each request must be whole
+within `TIMEOUT_S` (a watchdog cuts one that trickles in, or a kept-alive
+connection idle that long); at most `MAX_HANDLERS` are served at once,
 more are answered 503 at once and closed, so a flood on this port cannot
 exhaust the process either. Releasing the stop is not here: it needs the
 token, on the main API.
@@ -41,7 +42,7 @@ log = logging.getLogger("workcell.estop")
 
 ESTOP_PATH = "/api/estop"
 TIMEOUT_S = 2.0
-MAX_HANDLERS = 32
+MAX_HANDLERS = 64
 MAX_BODY_BYTES = 64 * 1024
 PROBLEM = "application/problem+json"
 
@@ -76,7 +77,14 @@ def _problem(status: int, kind: str, title: str, detail: str, path: str) -> dict
 class _Handler(BaseHTTPRequestHandler):
     server: _Server
     protocol_version = "HTTP/1.1"
-    timeout = TIMEOUT_S  # the whole request (line, headers, body) must come within it
+    timeout = TIMEOUT_S  # each read; the server's watchdog bounds the whole request too
+
+    def handle_one_request(self) -> None:
+        self.server.watch(self.connection)  # the request (line, headers, body) must be whole within TIMEOUT_S
+        try:
+            super().handle_one_request()
+        finally:
+            self.server.unwatch(self.connection)
 
     def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
         log.debug("stop line %s: " + format, self.client_address[0], *args)
@@ -146,8 +154,35 @@ class _Server(ThreadingHTTPServer):
     def __init__(self, address: tuple[str, int], stop: StopPath):
         self.stop = stop
         self._slots = threading.BoundedSemaphore(MAX_HANDLERS)
+        self._deadlines: dict[socket.socket, float] = {}
+        self._watch_lock = threading.Lock()
         self.address_family = socket.AF_INET6 if ":" in address[0] else socket.AF_INET
         super().__init__(address, _Handler)
+        threading.Thread(target=self._watchdog, name="workcell-stop-line-watchdog", daemon=True).start()
+
+    def watch(self, sock: socket.socket) -> None:
+        with self._watch_lock:
+            self._deadlines[sock] = time.monotonic() + TIMEOUT_S
+
+    def unwatch(self, sock: socket.socket) -> None:
+        with self._watch_lock:
+            self._deadlines.pop(sock, None)
+
+    def _watchdog(self) -> None:
+        """Cut a connection whose request is not whole by its deadline (one that
+        trickles a byte a second would pass every read's timeout)."""
+        while self.socket.fileno() != -1:
+            time.sleep(TIMEOUT_S / 8)
+            now = time.monotonic()
+            with self._watch_lock:
+                late = [s for s, t in self._deadlines.items() if t < now]
+                for s in late:
+                    del self._deadlines[s]
+            for s in late:
+                try:
+                    s.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
 
     def process_request(self, request, client_address) -> None:
         if not self._slots.acquire(blocking=False):  # full: say so at once, hold nothing

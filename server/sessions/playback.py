@@ -43,9 +43,12 @@ def check_speed(speed: float) -> float:
 
 class Playback:
     def __init__(self, store: SessionStore, *, viewer: bool = True, host: str = "127.0.0.1", port: int = 0,
-                 fps: float = 20.0, clock: Callable[[], float] = time.monotonic, animate: bool = True):
+                 fps: float = 20.0, clock: Callable[[], float] = time.monotonic, animate: bool = True,
+                 door=None):
+        """`door`: who may connect to the playback's viewer (a `server.view.door.ViewerDoor`,
+        the live view's; None: the viewer's own default)."""
         self.store = store
-        self.viewer, self.host, self.port = viewer, host, port
+        self.viewer, self.host, self.port, self.door = viewer, host, port, door
         self.fps, self._wall, self.animate = fps, clock, animate
         self._lock = threading.RLock()
         self.session: str | None = None
@@ -203,7 +206,7 @@ class Playback:
         if not self.viewer:
             return
         try:
-            self.scene = PlaybackScene(self.tl, self.host, self.port, self.speed)
+            self.scene = PlaybackScene(self.tl, self.host, self.port, self.speed, door=self.door)
             self.scene.rebuild()
             self.view_error = None
         except Exception as err:

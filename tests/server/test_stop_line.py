@@ -6,6 +6,7 @@ a 422 at once while the e-stop answers."""
 from __future__ import annotations
 
 import asyncio
+import select
 import socket
 import threading
 import time
@@ -109,3 +110,27 @@ def test_workcell_serve_prints_and_opens_the_stop_line(tmp_path):
             assert httpx.post(f"http://127.0.0.1:{port}/api/estop", timeout=5.0).status_code == 200
     finally:
         assert live_server.stop(proc) == 0
+
+
+
+async def test_a_request_trickling_into_the_stop_line_is_cut_at_its_deadline(app_with):
+    """One byte every 0.3 s passes every read's 2 s timeout; the watchdog cuts the
+    request at its 2 s deadline all the same, and the line serves the next one."""
+    async with app_with() as c:
+        line = StopLine(c.app.state.stop, "127.0.0.1", 0).start()
+        try:
+            with socket.create_connection(("127.0.0.1", line.port)) as s:
+                t0, cut = time.monotonic(), None
+                for b in b"POST /api/estop HTTP/1.1\r\nHost: x\r\nX-Slow: " + b"y" * 40:
+                    try:
+                        s.sendall(bytes([b]))
+                    except OSError:
+                        cut = time.monotonic() - t0
+                        break
+                    if select.select([s], [], [], 0.3)[0] and s.recv(4096) == b"":
+                        cut = time.monotonic() - t0
+                        break
+            assert cut is not None and 1.9 < cut < 3.5, cut
+            assert httpx.post(f"http://127.0.0.1:{line.port}/api/estop", timeout=5.0).status_code == 200
+        finally:
+            line.close()
