@@ -106,14 +106,14 @@
   // ---- sessions ------------------------------------------------------------------------------
   async function listSessions(keep) {
     try {
-      const data = await api("GET", "/api/sessions");
+      const data = await api("GET", "/api/sessions?limit=200"); // the newest 200, newest first
       const sel = $("pb-session");
       const want = keep || sel.value;
       const rows = data.sessions.filter((s) => !s.error);
       sel.innerHTML = rows.length ? rows.map((s) => `<option value="${esc(s.id)}">${esc(s.id)} · ${esc(s.scenario)} seed ${s.seed} · ${f2(s.duration_s)} s · ${s.event_count} ev${s.live ? " · recording now" : s.cut ? " · cut" : ""}</option>`).join("")
         : '<option value="">(no recordings)</option>';
       if (want && rows.some((s) => s.id === want)) sel.value = want;
-      else if (rows.length) sel.value = rows[rows.length - 1].id;
+      else if (rows.length) sel.value = rows[0].id;
       showExports();
     } catch (err) {
       message(err.message);

@@ -330,7 +330,7 @@ def test_a_recording_made_after_a_reset_starts_at_its_own_first_event(page: Page
     new_clock = instant_server.cell()["t_s"]
     # the list learns of the new recording by itself (no ↻)
     expect(page.locator(tid("pb-session")).locator("option")).to_have_count(sessions_before + 1, timeout=10_000)
-    current = instant_server.api.get("/api/sessions").json()["sessions"][-1]["id"]
+    current = instant_server.api.get("/api/sessions").json()["sessions"][0]["id"]  # (newest first)
     page.select_option(tid("pb-session"), current)
     page.click(tid("pb-load"))
     expect(page.locator(tid("pb-duration"))).to_have_text(f"{new_clock:.3f}")

@@ -35,8 +35,8 @@ def test_a_session_through_the_api_is_recorded(app_with, tmp_path):
         live = listing["recording"]
         assert listing["folder"] == str(tmp_path / "data" / "recordings")
         ids = [s["id"] for s in listing["sessions"]]
-        assert len(ids) == 2 and ids[-1] == live  # the server's start (seed 7), then the reset to seed 3
-        first, now = listing["sessions"]
+        assert len(ids) == 2 and ids[0] == live  # newest first: the reset to seed 3, then the server's start
+        now, first = listing["sessions"]
         assert first["seed"] == 7 and not first["cut"] and first["ended"] and not first["live"]
         assert now["seed"] == 3 and now["live"] and not now["cut"] and now["scenario"] == "paper-1993"
         assert now["commands"] == 3 and now["insertions"] == 1 and now["duration_s"] > 10
@@ -92,3 +92,23 @@ def test_export_routes(app_with, golden, tmp_path):
         r = c.get("/api/sessions/estop/export", params={"format": "html", "fps": 2})
         assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
         assert "window.__VISER_EMBED_DATA__" in r.text
+
+
+def test_the_session_listing_is_paged_newest_first(app_with):
+    with app_with() as c:
+        for seed in (1, 2, 3):
+            assert c.post("/api/cell/reset", json={"seed": seed}).status_code == 200
+        listing = c.get("/api/sessions").json()
+        everything = [s["id"] for s in listing["sessions"]]
+        assert len(everything) == 4 and everything[0] == listing["recording"] and listing["next_cursor"] is None
+        assert everything == sorted(everything, reverse=True)
+        ids, cursor = [], None
+        while True:
+            page = c.get("/api/sessions", params={"limit": 3, **({"cursor": cursor} if cursor else {})}).json()
+            ids += [s["id"] for s in page["sessions"]]
+            cursor = page["next_cursor"]
+            if cursor is None:
+                break
+        assert ids == everything
+        assert_problem(c.get("/api/sessions", params={"cursor": "../x"}), 422)
+        assert_problem(c.get("/api/sessions", params={"limit": 0}), 422)

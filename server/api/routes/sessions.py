@@ -12,14 +12,16 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from server.api.deps import Caller
+from server.api.offloop import json_response
 from server.api.problems import response, responses
 from server.errors import problem
 from server.sessions.export import FORMATS, export
 from server.sessions.format import read, whole_lines
 from server.sessions.recorder import Recorder
+from twin.folders import NAME
 
 log = logging.getLogger("workcell.server")
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
@@ -48,7 +50,8 @@ class SessionSummary(BaseModel):
 class SessionList(BaseModel):
     recording: str | None
     folder: str
-    sessions: list[SessionSummary]
+    sessions: list[SessionSummary] = Field(description="newest first, a page at a time")
+    next_cursor: str | None = Field(None, description="pass as `cursor` for the next (older) page; null: no more")
 
 
 class SessionDetail(SessionSummary):
@@ -64,12 +67,18 @@ def _summary(recorder: Recorder, rec_id: str, base: dict | None = None) -> dict:
     return out
 
 
-@router.get("", response_model=SessionList, summary="Every recorded session, oldest first")
-async def list_sessions(recorder: RecorderDep):
-    def build() -> list[dict]:
-        return [s if "error" in s else _summary(recorder, s["id"], s) for s in recorder.index.summaries()]
-    sessions = await run_in_threadpool(build)
-    return {"recording": recorder.current_id, "folder": str(recorder.folder), "sessions": sessions}
+@router.get("", response_model=SessionList, responses=responses(422),
+            summary="The recorded sessions, newest first, a page at a time")
+async def list_sessions(recorder: RecorderDep,
+                        limit: Annotated[int, Query(ge=1, le=1000, description="sessions per page")] = 100,
+                        cursor: Annotated[str | None, Query(max_length=128, pattern=f"^{NAME.pattern}$",
+                                                            description="next_cursor of the page before")] = None):
+    def build() -> dict:
+        older = [s for s in reversed(recorder.index.summaries()) if cursor is None or s["id"] < cursor]
+        page = [s if "error" in s else _summary(recorder, s["id"], s) for s in older[:limit]]
+        return {"recording": recorder.current_id, "folder": str(recorder.folder), "sessions": page,
+                "next_cursor": page[-1]["id"] if len(older) > limit else None}
+    return await json_response(build)
 
 
 @router.get("/{session_id}", response_model=SessionDetail, responses=responses(404, 422),
