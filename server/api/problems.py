@@ -153,6 +153,8 @@ def responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     from server.api.schemas import Problem
     text = {401: "missing or wrong bearer token", 404: "unknown module, hole, job or scenario",
             409: "refused: interlock, e-stop, busy cell, or a strategy that could not complete",
-            422: "invalid input: a body that is not JSON, wrong types, unknown fields, non-finite or absurd "
-                 "numbers"}
+            422: "invalid input, as this document says (validation-error: a body that is not JSON, wrong types, "
+                 "unknown fields, non-finite or absurd numbers), or a well-formed request that the scenario or "
+                 "the cell refuses (invalid-scenario, invalid-request: a parameter it has not got, a value out "
+                 "of its range, a speed above its axis limit)"}
     return {s: {"model": Problem, "description": text.get(s, HTTPStatus(s).phrase)} for s in statuses}

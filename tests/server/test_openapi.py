@@ -203,3 +203,11 @@ async def test_a_campaigns_overrides_are_checked_as_the_document_says(client):
         verdicts.append((str(overrides)[:40], check.is_valid(overrides), not refused))
     assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
     assert sum(ok for _, ok, _ in verdicts) == 6
+
+
+async def test_a_422_says_which_refusals_are_the_documents_and_which_the_scenarios(client):
+    """(tests/server/fuzz_checks.py leaves a scenario's or the cell's 422 to them, as this says.)"""
+    doc = (await client.get("/openapi.json")).json()
+    for path in ("/api/campaigns", "/api/sweeps", "/api/modules/{module}/jog"):
+        text = doc["paths"][path]["post"]["responses"]["422"]["description"]
+        assert all(kind in text for kind in ("validation-error", "invalid-scenario", "invalid-request")), text
