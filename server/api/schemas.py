@@ -172,6 +172,11 @@ class CampaignRequest(Request):
         return v
 
 
+#: an axis's form, as twin.sweep.parse_axis reads it: a dotted key, "=", something (what the scenario makes of
+#: them, the twin says: a 422 invalid-scenario)
+VARY_FORM = r"^\s*[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\s*=[\s\S]*\S[\s\S]*$"
+
+
 class SweepRequest(CampaignRequest):
     """A campaign at every point of a grid (as `workcell sweep`): `vary` holds the
     axes, each "KEY=START:STOP:N" or "KEY=V1,V2,..."; none: the scenario's [sweep]."""
@@ -179,7 +184,8 @@ class SweepRequest(CampaignRequest):
     model_config = ConfigDict(json_schema_extra={"examples": [
         {"scenario": "paper-1993", "trials": 500,
          "vary": ["hole.clearance_um=10:40:4", "strategy.hole_pattern=paper,two_diameters"]}]})
-    vary: list[Annotated[str, Field(max_length=2000)]] = Field(default_factory=list, max_length=8)
+    vary: list[Annotated[str, Field(max_length=2000, json_schema_extra={"pattern": VARY_FORM})]] = Field(
+        default_factory=list, max_length=8)
     trials: Annotated[int, Field(ge=1, le=1_000_000), INTEGRAL] | None = Field(
         None, description="trials per point (default: the scenario's sweep.trials, else campaign.trials)")
 

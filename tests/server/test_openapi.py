@@ -211,3 +211,21 @@ async def test_a_422_says_which_refusals_are_the_documents_and_which_the_scenari
     for path in ("/api/campaigns", "/api/sweeps", "/api/modules/{module}/jog"):
         text = doc["paths"][path]["post"]["responses"]["422"]["description"]
         assert all(kind in text for kind in ("validation-error", "invalid-scenario", "invalid-request")), text
+
+
+VARIES = ["hole.clearance_um=10:40:2", " hole.clearance_um = 10,20 ", "hole.clearance_um=\n10", "=1",
+          "hole.clearance_um=", "hole.clearance_um=  ", "hole clearance_um=1", "0=1", "hole.clearance_um"]
+
+
+async def test_a_sweeps_axes_have_their_form_in_the_document(client):
+    """What the twin reads as an axis matches the document's pattern; what does not, it refuses."""
+    import jsonschema
+    doc = (await client.get("/openapi.json")).json()
+    check = jsonschema.Draft202012Validator(doc["components"]["schemas"]["SweepRequest"]["properties"]["vary"])
+    verdicts = []
+    for axis in VARIES:
+        r = await client.post("/api/sweeps", json={"scenario": "paper-1993", "trials": 1, "vary": [axis]})
+        verdicts.append((axis, check.is_valid([axis]), r.status_code == 202))
+    await client.delete("/api/jobs")
+    assert all(doc_ok == server_ok for _, doc_ok, server_ok in verdicts), verdicts
+    assert sum(ok for _, ok, _ in verdicts) == 3
