@@ -36,6 +36,13 @@ from server.errors import TYPE_BASE
 
 log = logging.getLogger("workcell.server")
 
+#: the protocol's hooks this module extends: if uvicorn renames one, fail here, not silently unguarded
+HOOKS = ("connection_made", "connection_lost", "data_received", "on_message_begin", "on_headers_complete",
+         "on_body", "on_message_complete")
+_missing = [h for h in HOOKS if not callable(getattr(HttpToolsProtocol, h, None))]
+if _missing:
+    raise ImportError(f"uvicorn's HttpToolsProtocol lacks {', '.join(_missing)}: server/transport.py needs them")
+
 ACCEPT_LOG_EVERY_S = 10.0
 RETRY_AFTER_S = 2
 #: descriptors kept for everything but the API's connections (recordings, the viewer, the stop line, workers)

@@ -55,8 +55,8 @@ def test_fastapi_only_in_the_api_room_and_the_app_factory():
         web = {d.split(".")[0] for d in deps} & {"fastapi", "starlette"}
         if web:
             assert mod.startswith("server.api") or mod == "server.app", (mod, web)
-        if "uvicorn" in {d.split(".")[0] for d in deps}:
-            assert mod == "server.main", mod
+        if "uvicorn" in {d.split(".")[0] for d in deps}:  # the command, and the protocol it serves with
+            assert mod in ("server.main", "server.transport"), mod
 
 
 def test_no_import_cycle():
