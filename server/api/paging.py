@@ -7,7 +7,8 @@ from typing import Annotated
 
 from fastapi import Query
 
-Cursor = Annotated[str | None, Query(max_length=18, description="the next_cursor of the page before")]
+Cursor = Annotated[str | None, Query(min_length=1, max_length=18, pattern="^[0-9]+$",
+                                     description="the next_cursor of the page before")]
 
 
 def cursor_value(text: str | None) -> int | None:
