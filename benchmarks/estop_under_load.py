@@ -8,8 +8,9 @@ first makes the server remember 1,000 jobs (campaigns of 1 trial, submitted
 in waves under the queue's limit of 64), then runs each case: a load started
 in processes of its own (so that this process only measures), N e-stops
 timed through the stop line (`POST http://127.0.0.1:ESTOP_PORT/api/estop`,
-a new connection each, as a stop button would) and N through the main API
-(`POST /api/estop` on one kept-alive connection), each followed by an untimed
+a new connection each, as a stop button would), N through the main API
+(`POST /api/estop` on one kept-alive connection, as the console's) and N
+through the main API on a new connection each, each followed by an untimed
 release on the main API. "Cut" is the wall time from sending an e-stop to a
 dedicated event-stream reader of this process receiving the `estop` event
 with `engaged: true`. An e-stop with no answer within `--timeout` counts as
@@ -409,6 +410,7 @@ class StreamWatch:
                 s = socket.create_connection((self.host, self.port), timeout=5)
                 s.sendall(f"GET /api/events HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n\r\n".encode())
                 s.settimeout(None)
+                s.recv(1)  # the answer has begun: connected
                 self.connects += 1
                 buf = b""
                 while self.alive:
@@ -453,6 +455,15 @@ class Measure:
         self.api: http.client.HTTPConnection | None = None
         self.watch = StreamWatch(base)
 
+    def fresh_watch(self) -> None:
+        """A new dedicated reader, once it is connected (the old one ends at its next read)."""
+        self.watch.alive = False
+        self.watch = StreamWatch(f"http://{self.host}:{self.port}")
+        end = time.monotonic() + 10
+        while self.watch.connects == 0 and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(0.2)
+
     def _post(self, conn: http.client.HTTPConnection, path: str) -> int:
         conn.request("POST", path, body=b"", headers={"Content-Length": "0"})
         r = conn.getresponse()
@@ -480,13 +491,15 @@ class Measure:
         raise AssertionError
 
     def one(self, way: str) -> tuple[float | None, float | None, str | None]:
-        """One e-stop by `way` ("line" or "api"): its round trip and cut (ms, None if none came), and a failure."""
+        """One e-stop by `way` ("line", "api" or "api-new": the API on a new connection): its round trip and
+        cut (ms, None if none came), and a failure."""
         self.watch.drain()
         t0 = time.perf_counter()
         fail = None
         try:
-            if way == "line":
-                conn = http.client.HTTPConnection(self.host, self.estop_port, timeout=self.timeout)
+            if way in ("line", "api-new"):
+                port = self.estop_port if way == "line" else self.port
+                conn = http.client.HTTPConnection(self.host, port, timeout=self.timeout)
                 try:
                     status = self._post(conn, "/api/estop")
                 finally:
@@ -570,11 +583,12 @@ def run_case(name: str, loads: list[str], base: str, m: Measure, n: int, ways: l
     for r in readies:
         r.wait(max(1.0, 120 - (time.monotonic() - t_ready)))
     time.sleep(1.0 if loads else 0.0)
+    m.fresh_watch()  # a stream of its own per case: no backlog of the case before
     t0, ev0, co0 = time.monotonic(), m.watch.events, m.watch.connects
     res = m.case(n, ways, CASE_BUDGET_S)
     took = time.monotonic() - t0
     print(f"    {name}: the dedicated stream reader: {m.watch.events - ev0} events, "
-          f"{m.watch.connects - co0} re-connects", flush=True)
+          f"{m.watch.connects - co0} re-connects during the case", flush=True)
     stop.set()
     notes = {}
     for p in procs:
@@ -600,7 +614,7 @@ def fmt(x: float) -> str:
 def table(rows: list[dict], ways: list[str]) -> list[str]:
     out = [f"{'case':<10} {'way':<5} {'ok':>4} {'failed':<22} {'p50':>7} {'p99':>7} {'max':>7}   "
            f"{'cut p50':>7} {'cut p99':>7} {'no cut':>6}   target"]
-    names = {"line": "line", "api": "API"}
+    names = {"line": "line", "api": "API", "api-new": "API+"}
     for row in rows:
         for w in ways:
             r = row["res"][w]
@@ -640,7 +654,7 @@ def main() -> int:
         try:
             health = httpx.get(base + "/api/health", timeout=10).json()
             estop_port = health.get("estop_port")
-            ways = ["line", "api"] if estop_port else ["api"]
+            ways = (["line"] if estop_port else []) + ["api", "api-new"]
             print(f"server at {base}, stop line {'on port ' + str(estop_port) if estop_port else 'none'}; "
                   f"RSS {rss_mb(proc.pid):.0f} MB", flush=True)
             if any(c in ("jobs", "all") for c in cases):
@@ -664,7 +678,8 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 proc.kill()
     print(f"\ne-stops: {n} per way per case, each released (untimed) before the next; ms; target p99 and cut p99 "
-          f"< {TARGET_P99_MS:.0f} ms; 'line' = the stop line (a new connection each), 'API' = POST /api/estop")
+          f"< {TARGET_P99_MS:.0f} ms; 'line' = the stop line (a new connection each), 'API' = POST /api/estop "
+          "(one kept-alive connection), 'API+' = the same on a new connection each")
     print("\n".join(table(rows, ways)))
     if lag is not None:
         print(f"loop lag (GET /api/health): {json.dumps(lag)[:600]}")
