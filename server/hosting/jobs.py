@@ -64,6 +64,9 @@ class Job:
     finished_at: float | None = None
     cancel: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
+    #: what only its run needs (a sweep's checked grid), let go when the job ends: a job cancelled while it
+    #: waits stays in the pool's queue until a worker is free
+    work: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def uses_cell(self) -> bool:
@@ -214,6 +217,7 @@ class JobRunner:
             return False
         job.status, job.result, job.error = status, result, error
         job.finished_at = time.time()
+        job.work.clear()
         return True
 
     def _unstarted(self, job: Job, error: dict) -> bool:
@@ -338,17 +342,18 @@ class JobRunner:
         its files go to `out`/<job id>/."""
         job = Job("sweep", "sweep", params, caller)
         job.progress = {"done_trials": 0, "total_trials": None, "fraction": 0.0}
+        job.work["planned"] = planned  # (the pool's queue holds the job, not the grid: 10,000 points are ~210 MB)
         self._add(job)
         self._pool.submit(self._run_campaign, job, scenario,
-                          lambda progress: self._sweep(job, scenario, axes, planned, progress, out))
+                          lambda progress: self._sweep(job, scenario, axes, progress, out))
         return job
 
-    def _sweep(self, job: Job, sc: Scenario, axes: list, planned: tuple, progress, out: Path) -> dict:
+    def _sweep(self, job: Job, sc: Scenario, axes: list, progress, out: Path) -> dict:
         from twin.sweep import run_sweep, write
 
         p = job.params
         result = run_sweep(sc, axes, p["trials"], p["seed"], progress, should_stop=job.cancel.is_set,
-                           workers=self.processes, run_here=False, planned=planned)
+                           workers=self.processes, run_here=False, planned=job.work["planned"])
         paths = write(result, out / job.id)
         return {**result, "files": {k: f"/api/sweeps/{job.id}/{v.name}" for k, v in paths.items()}}
 
