@@ -16,6 +16,10 @@ from pathlib import Path
 from server.settings import MAX_CAMPAIGN_PROCESSES, Settings
 
 PROG = "workcell serve"
+#: the server process's GIL switch interval (s): the e-stop's p99 under a sweep being checked, 100 e-stops
+#: each (benchmarks/estop_under_load.py --cases sweep, one run each, 2 cores): 5 ms (Python's default)
+#: 68-107 ms through the stop line, 0.5 ms 24 ms, 0.2 ms 14 ms
+SWITCH_INTERVAL_S = 0.0002
 
 
 def _time_scale(text: str) -> float | str:
@@ -176,6 +180,10 @@ def serve(settings: Settings, log_level: str = "info") -> int:
             # is exempt from the cyclic collector, whose full passes otherwise stop every thread for
             # ~60 ms (measured), a jog's round trip and the e-stop's among them
             gc.freeze()
+            # a thread that waits for the GIL (the stop line's, the loop's) gets it within this, not
+            # Python's 5 ms: a request takes it a dozen times, each a wait behind a busy thread (a sweep
+            # being checked). The campaigns' worker processes, forked before, keep the default.
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
             if self.started:
                 port = self.servers[0].sockets[0].getsockname()[1] if self.servers else settings.port
                 host = f"[{settings.host}]" if ":" in settings.host else settings.host

@@ -13,6 +13,7 @@ from server.api.deps import Caller, HostDep, RunnerDep, SettingsDep
 from server.api.problems import responses
 from server.api.results import SweepJob
 from server.api.schemas import LOCATION, SweepRequest
+from server.hosting.collector import long_lived
 from twin.errors import UnknownName
 from twin.sweep import axes_of, count_points, plan
 
@@ -37,7 +38,9 @@ async def sweep(body: SweepRequest, response: Response, host: HostDep, runner: R
         if trials * points > settings.max_campaign_trials:
             raise ValueError(f"{points} points x {trials} trials is more than this server runs in one sweep "
                              f"({settings.max_campaign_trials} trials)")
-        return sc, axes, trials, plan(sc, axes)  # every point checked now: 422, not a failed job
+        with long_lived():  # (the grid lives till its job ends: no full collection walks it)
+            planned = plan(sc, axes)  # every point checked now: 422, not a failed job
+        return sc, axes, trials, planned
 
     sc, axes, trials, planned = await run_in_threadpool(check)
     params = {"scenario": body.scenario, "set": body.set, "vary": body.vary, "trials": trials,
