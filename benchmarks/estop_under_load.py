@@ -43,21 +43,18 @@ import json
 import multiprocessing as mp
 import os
 import queue
-import re
 import resource
 import selectors
-import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
 import httpx
+from served import REPO, rss_mb, start_server, stop_server  # (this folder)
 
-REPO = Path(__file__).resolve().parent.parent
 TARGET_P99_MS = 20.0
 BODY_BYTES = 1_000_000
 JOBS_REMEMBERED = 1000
@@ -69,39 +66,7 @@ IDLE_TOTAL, IDLE_PROCS, IDLE_REOPEN_PER_S = 20_000, 4, 2000
 PARTIAL = b"GET /api/cell HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Half-Sent: "
 
 
-# ---- the server ----------------------------------------------------------------------------------
-
-def start_server(root: Path, data_dir: str) -> tuple[subprocess.Popen, str, list[str]]:
-    """`python -m server` from `root`; the process, the API's base URL and its output (read on in a thread)."""
-    env = {**os.environ, "PYTHONPATH": str(root), "WORKCELL_DATA_DIR": data_dir}
-    env.pop("WORKCELL_TOKEN", None)
-    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", "0", "--no-viewer", "--time-scale", "instant",
-                             "--log-level", "warning"], cwd=root, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 60:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        m = re.search(r"console and API at (http://\S+?)/ ", line)
-        if m:
-            threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()  # never a full pipe
-            return proc, m.group(1), lines
-    proc.kill()
-    raise SystemExit("the server did not start:\n" + "".join(lines))
-
-
-def rss_mb(pid: int) -> float:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float("nan")
-
+# ---- figures ---------------------------------------------------------------------------------------
 
 def percentile(xs: list[float], q: float) -> float:
     if not xs:
@@ -672,11 +637,7 @@ def main() -> int:
             m.watch.alive = False
             lag = httpx.get(base + "/api/health", timeout=30).json().get("loop_lag")
         finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop_server(proc)
     print(f"\ne-stops: {n} per way per case, each released (untimed) before the next; ms; target p99 and cut p99 "
           f"< {TARGET_P99_MS:.0f} ms; 'line' = the stop line (a new connection each), 'API' = POST /api/estop "
           "(one kept-alive connection), 'API+' = the same on a new connection each")

@@ -18,38 +18,24 @@ it ends): what an operator's jog costs while an engineer's campaign runs.
 from __future__ import annotations
 
 import argparse
-import os
-import re
 import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import httpx
+import served  # (this folder)
+from served import REPO
 
-REPO = Path(__file__).resolve().parent.parent
 TARGET_P99_MS = 10.0
 
 
 def start_server(data_dir: str) -> tuple[subprocess.Popen, str]:
-    env = {**os.environ, "PYTHONPATH": str(REPO), "WORKCELL_DATA_DIR": data_dir}
-    env.pop("WORKCELL_TOKEN", None)
-    proc = subprocess.Popen([sys.executable, "-m", "server", "--port", "0", "--no-viewer", "--time-scale", "instant",
-                             "--log-level", "warning"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 30:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        m = re.search(r"console and API at (http://\S+?)/ ", line)
-        if m:
-            return proc, m.group(1)
-    proc.kill()
-    raise SystemExit("the server did not start")
+    """`python -m server` from this checkout: the process and the API's base URL."""
+    proc, base, _ = served.start_server(REPO, data_dir)
+    return proc, base
 
 
 def percentile(xs: list[float], q: float) -> float:

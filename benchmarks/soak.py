@@ -27,7 +27,6 @@ import csv
 import http.client
 import json
 import os
-import signal
 import socket
 import subprocess
 import tempfile
@@ -36,7 +35,8 @@ import time
 from pathlib import Path
 
 import httpx
-from estop_under_load import REPO, hostport, percentile, rss_mb, start_server  # (this folder)
+from estop_under_load import hostport, percentile  # (this folder)
+from served import REPO, rss_mb, start_server, stop_server
 
 TARGET_RSS_GROWTH_PCT = 2.0
 TARGET_P99_DRIFT_PCT = 20.0
@@ -201,11 +201,7 @@ def main() -> int:
                 t.join(35)
             health = httpx.get(base + "/api/health", timeout=30).json()
         finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop_server(proc)
 
     raw = {"minutes": minutes, "window": window, "t_start": t_start, "samples": samples,
            "requests": traffic.requests, "estops": traffic.estops, "sse_bytes": traffic.sse_bytes[0],
