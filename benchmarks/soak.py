@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 import httpx
-from estop_under_load import hostport, percentile  # (this folder)
+from estop_under_load import hostport, percentile, remember_jobs  # (this folder)
 from served import REPO, rss_mb, start_server, stop_server
 
 TARGET_RSS_GROWTH_PCT = 2.0
@@ -170,6 +170,9 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=30.0, help="how long (default 30; 1 to 240)")
     ap.add_argument("--server-root", type=Path, default=REPO, help="the checkout whose server runs (default: this)")
     ap.add_argument("--out", type=Path, default=REPO / "docs", help="where soak.png and the CSVs go (default docs/)")
+    ap.add_argument("--prefill-jobs", type=int, default=0, metavar="N",
+                    help="first make the server remember N finished jobs (1,000: its job store full from the start, "
+                         "so that its filling is not counted as growth; default 0)")
     args = ap.parse_args()
     minutes = max(1.0, min(args.minutes, 240.0))
     window = min(10.0, minutes / 3)  # the first and last windows compared (10 min in a 30-min soak)
@@ -184,6 +187,8 @@ def main() -> int:
         proc, base, lines = start_server(root, tmp)
         try:
             estop_port = httpx.get(base + "/api/health", timeout=10).json().get("estop_port")
+            if args.prefill_jobs > 0:
+                print("  " + remember_jobs(base, args.prefill_jobs), flush=True)
             t_start = time.time()
             end = time.monotonic() + minutes * 60
             traffic = Traffic(base, estop_port, end)
